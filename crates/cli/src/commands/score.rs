@@ -1,0 +1,10 @@
+//! Subcommand (filled in by its issue).
+
+/// Arguments.
+#[derive(clap::Args, Debug)]
+pub struct Args {}
+
+/// Runs the subcommand.
+pub fn run(_args: Args) -> anyhow::Result<()> {
+    anyhow::bail!("this subcommand is not built yet")
+}

@@ -1,0 +1,50 @@
+//! `exo2egopose`: the command-line tool of the exo2egopose project.
+//!
+//! Every subcommand lives in its own module under `commands/`, with its clap argument struct and a
+//! `run` function; this file only dispatches.
+
+mod commands;
+
+use clap::{Parser, Subcommand};
+
+/// Vision-language guided egocentric 3D hand pose forecasting (Exo2EgoPose, ACM MM 2026).
+#[derive(Parser, Debug)]
+#[command(name = "exo2egopose", version, about, long_about = None)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand, Debug)]
+enum Command {
+    /// Generate the synthetic ego-exo benchmark (deterministic from a seed).
+    Synth(commands::synth::Args),
+    /// Run the frozen encoders over an episode directory and write a feature cache.
+    Extract(commands::extract::Args),
+    /// Print parameter counts per component and tokens per timestep of a model config.
+    ModelInfo(commands::model_info::Args),
+    /// Train a model on a benchmark directory (and its feature cache) into a run directory.
+    Train(commands::train::Args),
+    /// Evaluate a trained run on a split with the fixed protocol; writes scores and forecasts.
+    Eval(commands::eval::Args),
+    /// Score a forecast file (no model needed).
+    Score(commands::score::Args),
+    /// Forecast the next poses of one episode at one time from a trained run.
+    Forecast(commands::forecast::Args),
+    /// The main job: synthetic benchmark → features → train → evaluate → table and images.
+    Demo(commands::demo::Args),
+}
+
+fn main() -> anyhow::Result<()> {
+    let cli = Cli::parse();
+    match cli.command {
+        Command::Synth(a) => commands::synth::run(a),
+        Command::Extract(a) => commands::extract::run(a),
+        Command::ModelInfo(a) => commands::model_info::run(a),
+        Command::Train(a) => commands::train::run(a),
+        Command::Eval(a) => commands::eval::run(a),
+        Command::Score(a) => commands::score::run(a),
+        Command::Forecast(a) => commands::forecast::run(a),
+        Command::Demo(a) => commands::demo::run(a),
+    }
+}

@@ -1,0 +1,37 @@
+//! The Exo2EgoPose model (ACM MM 2026, §3) and the shared forecasting interface.
+//!
+//! - [`forecaster`]: the typed batch ([`Inputs`], [`Targets`], [`Batch`]), the typed output
+//!   ([`ForecastOutput`]) and the [`Forecaster`] trait every method implements.
+//! - [`exo2egopose`]: the full model and its config ([`Exo2EgoPoseConfig`], presets `paper()`,
+//!   `tiny()` and one function per Table 2 row).
+//! - Blocks, one file per paper block: [`perceiver`] (§3.2), [`pose_encoder`] (§3.2),
+//!   [`backbone`] (GR-1's GPT-2), [`derm`] (§3.3), [`amu`] and [`glmm`] (§3.4),
+//!   [`pose_head`] and [`losses`] (§3.4, eq. 22).
+//! - [`checkpoint`]: safetensors save/load with PyTorch-style names.
+//!
+//! `docs/model.md` documents every choice made where the paper is silent.
+
+pub mod amu;
+pub mod backbone;
+pub mod batch;
+pub mod checkpoint;
+pub mod derm;
+pub mod error;
+pub mod exo2egopose;
+pub mod forecaster;
+pub mod glmm;
+pub mod layers;
+pub mod losses;
+pub mod perceiver;
+pub mod pose_encoder;
+pub mod pose_head;
+
+pub use error::ModelError;
+pub use exo2egopose::{Exo2EgoPose, Exo2EgoPoseConfig, GlmmKind, ParamCounts};
+pub use forecaster::{AuxOutput, Batch, ForecastOutput, Forecaster, Inputs, Targets};
+pub use losses::{LossReport, LossValues};
+
+/// Number of hand joints (right 0–20, left 21–41; DESIGN.md §2).
+pub const JOINTS: usize = 42;
+/// Joints per hand.
+pub const HAND_JOINTS: usize = 21;
