@@ -1,0 +1,33 @@
+//! Errors of the models crate.
+
+/// Everything that can go wrong when building, feeding or (de)serialising a model.
+#[derive(Debug, thiserror::Error)]
+pub enum ModelError {
+    /// The configuration is inconsistent (the message names the fields).
+    #[error("invalid model config: {0}")]
+    InvalidConfig(String),
+    /// A user config file could not be parsed or has unknown keys.
+    #[error("config file: {0}")]
+    ConfigFile(String),
+    /// An input tensor has the wrong shape for the config.
+    #[error("tensor `{name}` has shape {got:?}, expected {expected:?}")]
+    Shape {
+        /// Field name of the batch.
+        name: &'static str,
+        /// Shape found.
+        got: Vec<usize>,
+        /// Shape expected by the config.
+        expected: Vec<usize>,
+    },
+    /// A checkpoint could not be written or read, or does not match the model.
+    #[error("checkpoint {path}: {message}")]
+    Checkpoint {
+        /// The file.
+        path: String,
+        /// What went wrong.
+        message: String,
+    },
+    /// The output lacks a field the loss needs (e.g. `aux` was off in `forward`).
+    #[error("output is missing `{0}` (run forward with aux = true for training)")]
+    MissingOutput(&'static str),
+}

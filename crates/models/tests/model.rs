@@ -1,0 +1,390 @@
+//! Behavioural tests of the Exo2EgoPose model (CPU, `tiny` preset unless noted).
+
+use burn::module::{Module, ModuleVisitor, Param};
+use burn::optim::{AdamWConfig, GradientsParams, Optimizer as _};
+use burn::tensor::{Device, Distribution, Tensor};
+use models::exo2egopose::count_params;
+use models::glmm::{GlmmConfig, Guidance};
+use models::{Batch, Exo2EgoPose, Exo2EgoPoseConfig, ForecastOutput, Forecaster, Inputs};
+
+fn device(seed: u64) -> Device {
+    let d = Device::flex();
+    d.seed(seed);
+    d
+}
+
+fn max_diff<const D: usize>(a: &Tensor<D>, b: &Tensor<D>) -> f32 {
+    (a.clone() - b.clone()).abs().max().into_scalar::<f32>()
+}
+
+fn tiny_model(cfg: &Exo2EgoPoseConfig, dev: &Device) -> Exo2EgoPose {
+    cfg.init(dev).expect("valid tiny config")
+}
+
+/// Replaces timesteps > i of a `[batch, time, ...]` tensor by fresh random values.
+fn perturb_after<const D: usize>(x: &Tensor<D>, i: usize) -> Tensor<D> {
+    let l = x.dims()[1];
+    let keep = x.clone().narrow(1, 0, i + 1);
+    let fresh = x.clone().narrow(1, i + 1, l - i - 1);
+    let fresh = fresh.random_like(Distribution::Normal(0.0, 1.0));
+    Tensor::cat(vec![keep, fresh], 1)
+}
+
+fn prefix<const D: usize>(x: &Tensor<D>, n: usize) -> Tensor<D> {
+    x.clone().narrow(1, 0, n)
+}
+
+fn assert_prefix_equal(a: &ForecastOutput, b: &ForecastOutput, n: usize, tol: f32) {
+    assert!(max_diff(&prefix(&a.pose, n), &prefix(&b.pose, n)) <= tol, "pose changed");
+    assert!(
+        max_diff(&prefix(&a.validity_logits, n), &prefix(&b.validity_logits, n)) <= tol,
+        "validity changed"
+    );
+    let (av, bv) = (a.aux.exo_video.as_ref().expect("ver"), b.aux.exo_video.as_ref().expect("ver"));
+    assert!(max_diff(&prefix(av, n), &prefix(bv, n)) <= tol, "exo_video changed");
+    let (af, bf) = (a.aux.exo_frames.as_ref().expect("cfer"), b.aux.exo_frames.as_ref().expect("cfer"));
+    assert!(max_diff(&prefix(af, n), &prefix(bf, n)) <= tol, "exo_frames changed");
+    let (ae, be) = (a.aux.ego_frames.as_ref().expect("ego"), b.aux.ego_frames.as_ref().expect("ego"));
+    let ne = n.min(ae.dims()[1]);
+    assert!(max_diff(&prefix(ae, ne), &prefix(be, ne)) <= tol, "ego_frames changed");
+}
+
+#[test]
+fn paper_parameter_counts_match_table_4() {
+    let cfg = Exo2EgoPoseConfig::paper();
+    let c = count_params(&cfg).expect("paper config");
+    assert_eq!(c.gmm, 2_068_992);
+    assert_eq!(c.lmm, 1_774_080);
+    assert_eq!(c.ver, 295_680);
+    assert_eq!(c.cfer, 295_680);
+    // Query embeddings (pose base 384 + offsets 3840, q_v 384, q_f 3840, q_e 3840), counted apart.
+    assert_eq!(c.queries, 384 + 3840 + 384 + 3840 + 3840);
+    assert_eq!(c.text_proj, 512 * 384 + 384);
+    assert_eq!(cfg.obs_tokens(), 22);
+    assert_eq!(cfg.query_tokens(), 31);
+    assert_eq!(cfg.tokens_per_step(), 53);
+    let sum = c.text_proj
+        + c.pose_encoder
+        + c.perceivers
+        + c.backbone
+        + c.queries
+        + c.gmm
+        + c.lmm
+        + c.ver
+        + c.cfer
+        + c.ego_decoder
+        + c.heads;
+    assert_eq!(sum, c.total_trainable);
+}
+
+#[test]
+fn ablation_presets_build_only_enabled_modules() {
+    let t = Exo2EgoPoseConfig::tiny();
+    let rows = [
+        ("full", t.clone(), [true, true, true, true]),
+        ("glmm-transformer", t.clone().glmm_transformer(), [true, true, true, true]),
+        ("no-gmm", t.clone().no_gmm(), [false, true, true, true]),
+        ("no-lmm", t.clone().no_lmm(), [true, false, true, true]),
+        ("no-glmm", t.clone().no_glmm(), [false, false, true, true]),
+        ("cfer-only", t.clone().cfer_only(), [false, false, false, true]),
+        ("ver-only", t.clone().ver_only(), [false, false, true, false]),
+        ("no-exo", t.clone().no_exo(), [false, false, false, false]),
+    ];
+    for (name, cfg, [gmm, lmm, ver, cfer]) in rows {
+        let by_name = Exo2EgoPoseConfig::preset(&format!("tiny-{name}")).expect("preset");
+        assert_eq!(by_name, cfg, "{name}");
+        let c = count_params(&cfg).expect("valid");
+        assert_eq!(c.gmm > 0, gmm, "{name} gmm");
+        assert_eq!(c.lmm > 0, lmm, "{name} lmm");
+        assert_eq!(c.ver > 0, ver, "{name} ver");
+        assert_eq!(c.cfer > 0, cfer, "{name} cfer");
+    }
+    assert!(Exo2EgoPoseConfig::tiny().with_ver(false).validate().is_err(), "gmm without ver");
+}
+
+#[test]
+fn split_backbone_equals_masked_reference() {
+    let dev = device(1);
+    let cfg = Exo2EgoPoseConfig::tiny();
+    let model = tiny_model(&cfg, &dev);
+    let mut batch = Batch::random(&cfg, 2, &dev);
+    // Second window right-padded after 7 steps.
+    let mask = Tensor::<2>::from_floats([[1.0; 10], [1., 1., 1., 1., 1., 1., 1., 0., 0., 0.]], &dev);
+    batch.inputs.step_mask = mask;
+    let (obs, q) = model.tokens(&batch.inputs).expect("shapes");
+    let (o1, q1) = model.backbone.forward(obs.clone(), q.clone(), &batch.inputs.step_mask);
+    let (o2, q2) = model.backbone.forward_reference(obs, q, &batch.inputs.step_mask);
+    let dq = max_diff(&q1, &q2);
+    // Valid observation outputs (padded observation rows are never read by anyone).
+    let do0 = max_diff(&o1.clone().narrow(0, 0, 1), &o2.clone().narrow(0, 0, 1));
+    let do1 = max_diff(&o1.narrow(0, 1, 1).narrow(1, 0, 7), &o2.narrow(0, 1, 1).narrow(1, 0, 7));
+    assert!(dq <= 1e-5 && do0 <= 1e-5 && do1 <= 1e-5, "split vs reference: q {dq}, obs {do0} {do1}");
+    let a = model.forward(&batch.inputs, true).expect("forward");
+    let b = model.forward_reference(&batch.inputs, true).expect("forward");
+    assert_prefix_equal(&a, &b, 10, 1e-5);
+}
+
+#[test]
+fn outputs_are_causal_in_time() {
+    let dev = device(2);
+    let cfg = Exo2EgoPoseConfig::tiny();
+    let model = tiny_model(&cfg, &dev);
+    let batch = Batch::random(&cfg, 1, &dev);
+    let base = model.forward(&batch.inputs, true).expect("forward");
+    for i in [0usize, 4, 8] {
+        let x = &batch.inputs;
+        let changed = Inputs {
+            mae: perturb_after(&x.mae, i),
+            dino: perturb_after(&x.dino, i),
+            pose: perturb_after(&x.pose, i),
+            pose_valid: x.pose_valid.clone(),
+            ..x.clone()
+        };
+        let out = model.forward(&changed, true).expect("forward");
+        assert_prefix_equal(&base, &out, i + 1, 1e-6);
+        let later = max_diff(&base.pose.clone().narrow(1, i + 1, 1), &out.pose.clone().narrow(1, i + 1, 1));
+        assert!(later > 1e-6, "changing inputs at t = {} must change its forecast", i + 1);
+    }
+    // The instruction is one per window: it changes every timestep.
+    let other_text = Inputs {
+        text: batch.inputs.text.random_like(Distribution::Normal(0.0, 1.0)),
+        ..batch.inputs.clone()
+    };
+    let out = model.forward(&other_text, true).expect("forward");
+    assert!(max_diff(&prefix(&base.pose, 1), &prefix(&out.pose, 1)) > 1e-6);
+}
+
+#[test]
+fn removing_non_pose_queries_keeps_pose_outputs() {
+    let dev = device(3);
+    let cfg = Exo2EgoPoseConfig::tiny();
+    let model = tiny_model(&cfg, &dev);
+    let batch = Batch::random(&cfg, 1, &dev);
+    let (obs, q) = model.tokens(&batch.inputs).expect("shapes");
+    let h = cfg.horizon;
+    let step = &batch.inputs.step_mask;
+    let (_, all) = model.backbone.forward_reference(obs.clone(), q.clone(), step);
+    let (_, pose_only) = model.backbone.forward_reference(obs.clone(), q.clone().narrow(2, 0, h), step);
+    assert!(max_diff(&all.narrow(2, 0, h), &pose_only) <= 1e-5);
+    let (_, split_pose_only) = model.backbone.forward(obs, q.narrow(2, 0, h), step);
+    assert!(max_diff(&split_pose_only, &pose_only) <= 1e-5);
+}
+
+#[test]
+fn padded_timesteps_do_not_change_valid_outputs() {
+    let dev = device(4);
+    let cfg = Exo2EgoPoseConfig::tiny();
+    let model = tiny_model(&cfg, &dev);
+    let mut batch = Batch::random(&cfg, 1, &dev);
+    batch.inputs.step_mask = Tensor::from_floats([[1., 1., 1., 1., 1., 1., 0., 0., 0., 0.]], &dev);
+    let base = model.forward(&batch.inputs, true).expect("forward");
+    let x = &batch.inputs;
+    let changed = Inputs {
+        mae: perturb_after(&x.mae, 5),
+        dino: perturb_after(&x.dino, 5),
+        pose: perturb_after(&x.pose, 5).mul_scalar(10.0),
+        ..x.clone()
+    };
+    let out = model.forward(&changed, true).expect("forward");
+    assert_prefix_equal(&base, &out, 6, 1e-6);
+}
+
+#[test]
+fn glmm_is_identity_at_init_and_not_after_one_step() {
+    let dev = device(5).autodiff();
+    let (c, cv, h, n) = (32, 48, 10, 3);
+    let glmm = GlmmConfig::new().with_dim(c).with_exo_dim(cv).with_heads(4).init(&dev);
+    let normal = Distribution::Normal(0.0, 1.0);
+    let x = Tensor::<3>::random([n, h, c], normal, &dev);
+    let guide = Guidance {
+        video_query: Some(Tensor::random([n, 1, c], normal, &dev)),
+        video: Some(Tensor::random([n, 1, cv], normal, &dev)),
+        frames: Some(Tensor::random([n, h, cv], normal, &dev)),
+    };
+    let out = glmm.forward(x.clone(), &guide);
+    assert!(max_diff(&out, &x) <= 1e-6, "GLMM must start as the identity");
+    let target = x.random_like(normal);
+    let loss = (out - target).powi_scalar(2).mean();
+    let grads = GradientsParams::from_grads(loss.backward(), &glmm);
+    let mut opt = AdamWConfig::new().init();
+    let glmm = opt.step(1e-3, glmm, grads);
+    let out = glmm.forward(x.clone(), &guide);
+    assert!(max_diff(&out, &x) > 1e-5, "GLMM must move after one step");
+}
+
+/// Collects, for every float parameter, its path and whether its gradient is non-zero.
+struct GradCheck<'a> {
+    grads: &'a GradientsParams,
+    path: Vec<String>,
+    zero: Vec<String>,
+    seen: usize,
+}
+
+impl ModuleVisitor for GradCheck<'_> {
+    fn enter_module(&mut self, name: &str, _container_type: &str) {
+        self.path.push(name.to_string());
+    }
+    fn exit_module(&mut self, _name: &str, _container_type: &str) {
+        self.path.pop();
+    }
+    fn visit_float<const D: usize>(&mut self, param: &Param<Tensor<D>>) {
+        self.seen += 1;
+        let nonzero =
+            self.grads.get::<D>(param.id).map(|g| g.abs().max().into_scalar::<f32>() > 0.0).unwrap_or(false);
+        if !nonzero {
+            self.zero.push(self.path.join("."));
+        }
+    }
+}
+
+/// adaLN-Zero makes the modulated branches' gradients exactly zero at initialisation (DiT), so
+/// the check runs after two optimisation steps, from which on every parameter is reached.
+#[test]
+fn every_parameter_gets_a_gradient_in_every_ablation() {
+    let t = Exo2EgoPoseConfig::tiny();
+    let rows = [
+        t.clone(),
+        t.clone().glmm_transformer(),
+        t.clone().no_gmm(),
+        t.clone().no_lmm(),
+        t.clone().cfer_only(),
+        t.clone().no_exo(),
+    ];
+    for cfg in rows {
+        let dev = device(6).autodiff();
+        let mut model = tiny_model(&cfg, &dev);
+        let batch = Batch::random(&cfg, 2, &dev);
+        let mut opt = AdamWConfig::new().init();
+        for step in 0..3 {
+            let out = model.forward(&batch.inputs, true).expect("forward");
+            let report = model.loss(&batch, &out).expect("loss");
+            let v = report.values();
+            assert!(v.total.is_finite() && v.pose > 0.0 && v.validity > 0.0, "{v:?}");
+            let grads = GradientsParams::from_grads(report.total.backward(), &model);
+            if step == 2 {
+                let mut check = GradCheck { grads: &grads, path: vec![], zero: vec![], seen: 0 };
+                model.visit(&mut check);
+                assert_eq!(check.seen, model.num_params_tensors(), "visited every tensor");
+                assert!(check.zero.is_empty(), "{:?}: zero gradient for {:?}", cfg.glmm, check.zero);
+            }
+            model = opt.step(1e-3, model, grads);
+        }
+    }
+}
+
+trait CountTensors {
+    fn num_params_tensors(&self) -> usize;
+}
+impl CountTensors for Exo2EgoPose {
+    fn num_params_tensors(&self) -> usize {
+        models::checkpoint::tensor_names(self).len()
+    }
+}
+
+/// Overfits one fixed batch; L_P must fall by ≥ 100×.
+#[test]
+fn overfits_one_batch() {
+    let dev = device(8).autodiff();
+    let cfg = Exo2EgoPoseConfig::tiny().with_dropout(0.0);
+    let mut model = tiny_model(&cfg, &dev);
+    let batch = Batch::random(&cfg, 2, &dev);
+    let mut opt = AdamWConfig::new().with_weight_decay(1e-4).init();
+    let mut first = None;
+    let mut last = f64::INFINITY;
+    for step in 0..400 {
+        let out = model.forward(&batch.inputs, true).expect("forward");
+        let report = model.loss(&batch, &out).expect("loss");
+        let lp = report.values().pose;
+        first.get_or_insert(lp);
+        last = lp;
+        if step % 50 == 0 {
+            eprintln!("step {step}: L_P = {lp:.3e}");
+        }
+        if lp * 100.0 <= first.unwrap_or(f64::INFINITY) {
+            eprintln!("step {step}: L_P = {lp:.3e} (100x below the start)");
+            break;
+        }
+        let grads = GradientsParams::from_grads(report.total.backward(), &model);
+        model = opt.step(2e-3, model, grads);
+    }
+    let first = first.unwrap_or(f64::NAN);
+    assert!(last * 100.0 <= first, "L_P {first:.3e} -> {last:.3e}");
+}
+
+#[test]
+fn checkpoint_round_trip_with_pytorch_names() {
+    let cfg = Exo2EgoPoseConfig::tiny();
+    let dev = device(9);
+    let model = tiny_model(&cfg, &dev);
+    let dir = std::env::temp_dir().join(format!("models-ck-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).expect("temp dir");
+    let path = dir.join("model.safetensors");
+    models::checkpoint::save(&model, &path).expect("save");
+    models::checkpoint::save(&model, &path).expect("overwrite");
+    let other = tiny_model(&cfg, &device(10));
+    let loaded = models::checkpoint::load(other, &path).expect("load");
+    let batch = Batch::random(&cfg, 1, &dev);
+    let a = model.forward(&batch.inputs, false).expect("forward");
+    let b = loaded.forward(&batch.inputs, false).expect("forward");
+    assert_eq!(max_diff(&a.pose, &b.pose), 0.0);
+    let names = models::checkpoint::tensor_names(&model);
+    let find = |n: &str| names.iter().find(|(k, _)| k == n).map(|(_, s)| s.clone());
+    assert_eq!(find("backbone.h.0.attn.c_attn.weight"), Some(vec![3 * 64, 64]), "PyTorch [out, in]");
+    assert_eq!(find("backbone.ln_f.weight"), Some(vec![64]));
+    assert_eq!(find("glmm.gmm.amu.linear.weight"), Some(vec![6 * 64, 64]));
+    // A model of another config does not load.
+    let wrong = tiny_model(&cfg.clone().no_exo(), &dev);
+    assert!(models::checkpoint::load(wrong, &path).is_err());
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn user_config_merges_over_preset() {
+    let base = Exo2EgoPoseConfig::tiny();
+    let cfg =
+        Exo2EgoPoseConfig::merge_toml(&base, "gmm = false\nlmm = false\n[loss]\npose = 10\n").expect("merge");
+    assert!(!cfg.gmm && !cfg.lmm && cfg.ver && cfg.hidden == 64);
+    assert_eq!(cfg.loss.pose, 10.0);
+    assert_eq!(cfg.loss.frame, 0.1);
+    let t = Exo2EgoPoseConfig::merge_toml(&base, "glmm = \"transformer\"").expect("merge");
+    assert_eq!(t.glmm, models::GlmmKind::Transformer);
+    assert!(Exo2EgoPoseConfig::merge_toml(&base, "hiden = 3").is_err(), "unknown key");
+    assert!(Exo2EgoPoseConfig::merge_toml(&base, "ver = false").is_err(), "gmm needs ver");
+}
+
+#[test]
+fn wrong_input_shape_is_an_error() {
+    let dev = device(11);
+    let cfg = Exo2EgoPoseConfig::tiny();
+    let model = tiny_model(&cfg, &dev);
+    let mut batch = Batch::random(&cfg, 1, &dev);
+    batch.inputs.mae = Tensor::zeros([1, 10, 5, 64], &dev);
+    assert!(matches!(
+        model.forward(&batch.inputs, false),
+        Err(models::ModelError::Shape { name: "mae", .. })
+    ));
+}
+
+/// Paper preset, batch 2: forward + backward on CPU (shape check, peak memory).
+/// Run: `cargo test -p models --release --test model paper_forward_backward -- --ignored --nocapture`
+#[test]
+#[ignore]
+fn paper_forward_backward() {
+    let dev = device(12).autodiff();
+    let cfg = Exo2EgoPoseConfig::paper();
+    let model = cfg.init(&dev).expect("paper");
+    let batch = Batch::random(&cfg, 2, &dev);
+    let out = model.forward(&batch.inputs, true).expect("forward");
+    assert_eq!(out.pose.dims(), [2, 10, 10, 42, 3]);
+    assert_eq!(out.validity_logits.dims(), [2, 10, 10, 42]);
+    assert_eq!(out.aux.ego_frames.as_ref().map(|t| t.dims()), Some([2, 7, 196, 768]));
+    let report = model.loss(&batch, &out).expect("loss");
+    let grads = GradientsParams::from_grads(report.total.backward(), &model);
+    let g = grads.get::<2>(model.backbone.h[0].attn.c_attn.weight.id).expect("grad");
+    assert_eq!(g.dims(), [384, 1152]);
+    eprintln!("losses {:?}", report.values());
+    let status = std::fs::read_to_string("/proc/self/status").unwrap_or_default();
+    for line in status.lines().filter(|l| l.starts_with("VmHWM") || l.starts_with("VmRSS")) {
+        eprintln!("{line}");
+    }
+}
