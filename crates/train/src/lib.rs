@@ -1,1 +1,14 @@
-//! train
+//! Training and evaluation infrastructure of exo2egopose (DESIGN.md §3, §4 training recipe, §9).
+//!
+//! What lives here does not depend on a particular model: the experiment config and its merge
+//! ([`config`]), the learning-rate schedule ([`schedule`]), seeds and data order ([`seeds`]), the
+//! run directory and its logs ([`rundir`], [`metrics_log`], [`tensorboard`], [`progress`]),
+//! checkpoints and bit-exact resume ([`checkpoint`]), the forecast file and scoring
+//! ([`forecast_file`]), plots ([`plot`]), loss guards ([`guard`]) and device parsing
+//! ([`device`]). The training loop that ties a `models::Forecaster` to these pieces builds on them.
+
+pub mod atomic;
+pub mod config;
+pub mod forecast_file;
+pub mod schedule;
+pub mod seeds;

@@ -1,0 +1,136 @@
+//! Atomic file and directory writes (DESIGN.md §9: nothing a user has written is ever left
+//! half-written).
+//!
+//! A file is written to a temporary sibling (`.NAME.tmp-PID-N`), flushed and synced, then renamed
+//! over the target; a reader sees either the old or the new content, never a mix. A directory is
+//! built under a temporary sibling and swapped in with two renames (see [`replace_dir`]).
+
+use std::fs::{self, File};
+use std::io::{self, Write};
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicU64, Ordering};
+
+static COUNTER: AtomicU64 = AtomicU64::new(0);
+
+/// A fresh temporary sibling path of `target` (same directory, so `rename` stays on one file
+/// system). The name starts with a dot and contains `.tmp-`, so it is never mistaken for a result.
+pub fn temp_sibling(target: &Path) -> PathBuf {
+    let n = COUNTER.fetch_add(1, Ordering::Relaxed);
+    let name = target.file_name().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
+    let tmp_name = format!(".{name}.tmp-{}-{n}", std::process::id());
+    match target.parent() {
+        Some(p) => p.join(tmp_name),
+        None => PathBuf::from(tmp_name),
+    }
+}
+
+/// Writes `bytes` to `path` atomically: temporary sibling, `fsync`, rename.
+///
+/// The parent directory must exist. On error the temporary file is removed and the target is
+/// untouched.
+pub fn write_atomic(path: &Path, bytes: &[u8]) -> io::Result<()> {
+    write_atomic_with(path, |f| f.write_all(bytes))
+}
+
+/// Like [`write_atomic`], with a closure that writes the content into the temporary file.
+pub fn write_atomic_with(path: &Path, fill: impl FnOnce(&mut File) -> io::Result<()>) -> io::Result<()> {
+    let tmp = temp_sibling(path);
+    let result = (|| {
+        let mut f = File::create(&tmp)?;
+        fill(&mut f)?;
+        f.flush()?;
+        f.sync_all()?;
+        drop(f);
+        fs::rename(&tmp, path)
+    })();
+    if result.is_err() {
+        let _ = fs::remove_file(&tmp);
+    }
+    result
+}
+
+/// Replaces the directory `target` by the fully written directory `staged` (a sibling of
+/// `target`, e.g. from [`temp_sibling`]).
+///
+/// Sequence: `target` → `target.old` (if it exists), `staged` → `target`, remove `target.old`.
+/// A crash between the two renames leaves `target.old` complete; [`recover_dir`] puts it back.
+pub fn replace_dir(staged: &Path, target: &Path) -> io::Result<()> {
+    let old = old_path(target);
+    if old.exists() {
+        fs::remove_dir_all(&old)?;
+    }
+    if target.exists() {
+        fs::rename(target, &old)?;
+    }
+    fs::rename(staged, target)?;
+    if old.exists() {
+        fs::remove_dir_all(&old)?;
+    }
+    Ok(())
+}
+
+/// If `target` is missing but its `target.old` backup from an interrupted [`replace_dir`] exists,
+/// renames the backup back. Returns whether it did.
+pub fn recover_dir(target: &Path) -> io::Result<bool> {
+    let old = old_path(target);
+    if !target.exists() && old.is_dir() {
+        fs::rename(&old, target)?;
+        return Ok(true);
+    }
+    Ok(false)
+}
+
+fn old_path(target: &Path) -> PathBuf {
+    let mut s = target.as_os_str().to_os_string();
+    s.push(".old");
+    PathBuf::from(s)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn write_atomic_replaces_content_and_leaves_no_temp_file() {
+        let dir = tempfile::tempdir().expect("tempdir");
+        let p = dir.path().join("a.txt");
+        write_atomic(&p, b"first").expect("write");
+        write_atomic(&p, b"second").expect("write");
+        assert_eq!(fs::read(&p).expect("read"), b"second");
+        let names: Vec<_> = fs::read_dir(dir.path()).expect("ls").filter_map(|e| e.ok()).collect();
+        assert_eq!(names.len(), 1);
+    }
+
+    #[test]
+    fn failed_fill_keeps_the_old_file() {
+        let dir = tempfile::tempdir().expect("tempdir");
+        let p = dir.path().join("a.txt");
+        write_atomic(&p, b"keep").expect("write");
+        let e = write_atomic_with(&p, |f| {
+            f.write_all(b"half")?;
+            Err(io::Error::other("boom"))
+        });
+        assert!(e.is_err());
+        assert_eq!(fs::read(&p).expect("read"), b"keep");
+        assert_eq!(fs::read_dir(dir.path()).expect("ls").count(), 1);
+    }
+
+    #[test]
+    fn replace_dir_swaps_and_recover_restores_an_interrupted_swap() {
+        let dir = tempfile::tempdir().expect("tempdir");
+        let target = dir.path().join("last");
+        for content in ["one", "two"] {
+            let staged = temp_sibling(&target);
+            fs::create_dir(&staged).expect("mkdir");
+            fs::write(staged.join("f"), content).expect("write");
+            replace_dir(&staged, &target).expect("replace");
+            assert_eq!(fs::read_to_string(target.join("f")).expect("read"), content);
+        }
+        assert!(!old_path(&target).exists());
+        // Simulate a crash after the first rename.
+        fs::rename(&target, old_path(&target)).expect("rename");
+        assert!(recover_dir(&target).expect("recover"));
+        assert_eq!(fs::read_to_string(target.join("f")).expect("read"), "two");
+        assert!(!recover_dir(&target).expect("recover"));
+    }
+}

@@ -1,0 +1,359 @@
+//! Tests of the forecast file: hand-computed scores and one test per malformed case.
+
+use super::*;
+use serde_json::json;
+
+const H: usize = 2;
+
+fn zeros() -> Vec<Vec<f32>> {
+    vec![vec![0.0; 3]; NUM_JOINTS]
+}
+
+fn ones() -> Vec<u8> {
+    vec![1; NUM_JOINTS]
+}
+
+/// Sample A (all valid, GT at rest at the origin): step 1 has joint 5 off by (3, 4, 0); step 2 is
+/// the whole GT shifted by (0, 0, 12).
+fn sample_a() -> Value {
+    let mut p1 = zeros();
+    p1[5] = vec![3.0, 4.0, 0.0];
+    let p2 = vec![vec![0.0, 0.0, 12.0]; NUM_JOINTS];
+    json!({"episode": "ep_a", "t": 3, "pred": [p1, p2], "gt": [zeros(), zeros()],
+           "gt_valid": [ones(), ones()], "last_obs": zeros(), "last_obs_valid": ones()})
+}
+
+/// Sample B: invalid joints, an invalid GT left wrist at step 1, invalid last-observation joints.
+fn sample_b() -> Value {
+    let mut p1 = zeros();
+    for p in p1.iter_mut().skip(21) {
+        *p = vec![1000.0, 0.0, 0.0]; // left hand far off, but its GT wrist (41) is invalid at k=1
+    }
+    p1[0] = vec![50.0, 0.0, 0.0]; // invalid in GT: never read
+    p1[1] = vec![0.0, 6.0, 8.0]; // 10 mm off
+    let mut p2 = zeros();
+    p2[30] = vec![0.0, 0.0, 2.0];
+    let mut v1: Vec<Value> = ones().into_iter().map(Value::from).collect();
+    v1[41] = json!(false); // booleans and 0/1 mixed on purpose
+    v1[0] = json!(0);
+    let mut last_valid = ones();
+    last_valid[1] = 0;
+    last_valid[2] = 0;
+    json!({"episode": "ep_b", "t": 0, "pred": [p1, p2], "gt": [zeros(), zeros()],
+           "gt_valid": [v1, vec![true; NUM_JOINTS]], "last_obs": zeros(), "last_obs_valid": last_valid})
+}
+
+fn file(samples: Vec<Value>) -> Value {
+    json!({"format": FORMAT, "version": 1, "units": "mm", "horizon": H, "samples": samples})
+}
+
+fn parse(v: &Value) -> Result<ForecastFile, ForecastFileError> {
+    parse_forecast_str(&v.to_string(), "test.json")
+}
+
+fn close(a: Option<f64>, b: f64) {
+    let a = a.expect("a figure");
+    assert!((a - b).abs() < 1e-9, "{a} != {b}");
+}
+
+#[test]
+fn sample_a_scores_by_hand() {
+    let f = parse(&file(vec![sample_a()])).expect("valid");
+    let s = score_file(&f).expect("score");
+    assert_eq!(s.samples, 1);
+    // Root-aligned: step 1 joint 5 at 5 mm over 42 entries; step 2 a rigid shift, 0 over 42.
+    close(s.per_horizon_mm[0], 5.0 / 42.0);
+    close(s.per_horizon_mm[1], 0.0);
+    close(s.final_mm, 0.0);
+    close(s.mpjpe_mm, 5.0 / 84.0);
+    // Absolute: 5 at step 1, 42 × 12 at step 2.
+    close(s.mpjpe_abs_mm, (5.0 + 42.0 * 12.0) / 84.0);
+    // Velocity: step 1 joint 5 moved (3,4,0) → 5; step 2 joint 5 moved (-3,-4,12) → 13, the
+    // other 41 moved 12.
+    close(s.mpjve_mm, (5.0 + 13.0 + 41.0 * 12.0) / 84.0);
+}
+
+#[test]
+fn sample_b_invalid_joints_wrist_and_last_observation_by_hand() {
+    let f = parse(&file(vec![sample_b()])).expect("valid");
+    assert!(!f.samples[0].gt_valid[0][41] && !f.samples[0].gt_valid[0][0] && f.samples[0].gt_valid[0][40]);
+    let s = score_file(&f).expect("score");
+    // k=1: left hand skipped (wrist invalid), right joints 1..=20 count (0 invalid): 10 over 20.
+    // k=2: all 42 count, joint 30 at 2 mm.
+    close(s.per_horizon_mm[0], 10.0 / 20.0);
+    close(s.per_horizon_mm[1], 2.0 / 42.0);
+    close(s.final_mm, 2.0 / 42.0);
+    close(s.mpjpe_mm, 12.0 / 62.0);
+    // Absolute k=1: 40 valid joints (not 0, 41): joint 1 at 10, joints 21..=40 at 1000.
+    close(s.mpjpe_abs_mm, (10.0 + 20.0 * 1000.0 + 2.0) / (40.0 + 42.0));
+    // Velocity k=1: joints valid at k=1 and in the last observation: 42 − {0, 41, 1, 2} = 38;
+    // joints 21..=40 moved 1000. k=2: joints valid at k=1 and k=2: 40; joint 30 moved
+    // (-1000, 0, 2), the other 19 left joints 1000, joint 1 moved back 10.
+    let k2 = 19.0 * 1000.0 + (1000.0f64 * 1000.0 + 4.0).sqrt() + 10.0;
+    close(s.mpjve_mm, (20.0 * 1000.0 + k2) / (38.0 + 40.0));
+}
+
+#[test]
+fn two_samples_pool_entries() {
+    let f = parse(&file(vec![sample_a(), sample_b()])).expect("valid");
+    let s = score_file(&f).expect("score");
+    assert_eq!(s.samples, 2);
+    close(s.mpjpe_mm, (5.0 + 12.0) / (84.0 + 62.0));
+    close(s.per_horizon_mm[0], (5.0 + 10.0) / (42.0 + 20.0));
+    let json = scores_json(&s);
+    let keys: Vec<&str> = json.as_object().expect("object").keys().map(String::as_str).collect();
+    let mut expected = vec!["samples", "mpjpe_mm", "mpjve_mm", "mpjpe_abs_mm", "final_mm", "per_horizon_mm"];
+    expected.sort_unstable();
+    assert_eq!(keys, expected);
+    assert_eq!(json["per_horizon_mm"].as_array().map(Vec::len), Some(H));
+    let table = format_scores_table("test", &s);
+    assert!(table.contains(&format!("| test | {:.2} |", 17.0 / 146.0)), "{table}");
+}
+
+#[test]
+fn write_then_read_round_trips_exactly() {
+    let mut f = parse(&file(vec![sample_a(), sample_b()])).expect("valid");
+    f.samples[0].pred[0][3] = [0.1, -1234.567, 1e-7];
+    let mut pv = vec![[0.5f32; NUM_JOINTS]; H];
+    pv[1][4] = 1.0;
+    f.samples[1].pred_valid = Some(pv);
+    let dir = tempfile::tempdir().expect("tempdir");
+    let path = dir.path().join("f.json");
+    let meta = json!({"method": "constant-pose"});
+    write_forecast_file(&path, H, Some(&meta), &f.samples).expect("write");
+    let back = read_forecast_file(&path).expect("read");
+    assert_eq!(back.samples, f.samples);
+    assert_eq!(back.meta, Some(meta.clone()));
+    // The in-memory serialiser produces the same document.
+    let text = serde_json::to_string(&ForecastFileSer { horizon: H, meta: Some(&meta), samples: &f.samples })
+        .expect("ser");
+    assert_eq!(parse_forecast_str(&text, "mem").expect("parse"), back);
+}
+
+#[test]
+fn writer_refuses_wrong_horizon_and_non_finite_values() {
+    let f = parse(&file(vec![sample_a()])).expect("valid");
+    let dir = tempfile::tempdir().expect("tempdir");
+    let path = dir.path().join("f.json");
+    let e = write_forecast_file(&path, 3, None, &f.samples).expect_err("horizon");
+    assert!(matches!(e, ForecastFileError::Shape { index: 0, .. }), "{e}");
+    let mut s = f.samples.clone();
+    s[0].gt[1][2][0] = f32::INFINITY;
+    assert!(write_forecast_file(&path, H, None, &s).is_err());
+    assert!(!path.exists());
+}
+
+// ----- malformed files: one test per case, each checking the index and the field named -----
+
+fn sample_error(v: &Value) -> (usize, String, String) {
+    match parse(v) {
+        Err(ForecastFileError::Sample { index, field, message, .. }) => (index, field, message),
+        other => panic!("expected a sample error, got {other:?}"),
+    }
+}
+
+fn header_error(v: &Value) -> (String, String) {
+    match parse(v) {
+        Err(ForecastFileError::Header { field, message, .. }) => (field, message),
+        other => panic!("expected a header error, got {other:?}"),
+    }
+}
+
+fn with_b(edit: impl FnOnce(&mut Value)) -> Value {
+    let mut b = sample_b();
+    edit(&mut b);
+    file(vec![sample_a(), b])
+}
+
+#[test]
+fn wrong_format_string() {
+    let mut f = file(vec![]);
+    f["format"] = json!("exo2ego-forecast");
+    assert_eq!(header_error(&f).0, "format");
+}
+
+#[test]
+fn unsupported_version() {
+    let mut f = file(vec![]);
+    f["version"] = json!(2);
+    let (field, msg) = header_error(&f);
+    assert_eq!(field, "version");
+    assert!(msg.contains("unsupported version 2"), "{msg}");
+}
+
+#[test]
+fn units_must_be_millimetres() {
+    let mut f = file(vec![]);
+    f["units"] = json!("m");
+    assert_eq!(header_error(&f).0, "units");
+}
+
+#[test]
+fn horizon_missing_or_not_positive() {
+    let mut f = file(vec![]);
+    f["horizon"] = json!(0);
+    assert_eq!(header_error(&f).0, "horizon");
+    f.as_object_mut().expect("object").remove("horizon");
+    assert_eq!(header_error(&f), ("horizon".to_string(), "missing".to_string()));
+}
+
+#[test]
+fn unknown_top_level_field() {
+    let mut f = file(vec![]);
+    f["sample"] = json!([]);
+    assert_eq!(header_error(&f).0, "sample");
+}
+
+#[test]
+fn missing_sample_field() {
+    let f = with_b(|b| {
+        b.as_object_mut().expect("object").remove("gt_valid");
+    });
+    let e = parse(&f).expect_err("missing");
+    assert_eq!(e.to_string(), "test.json: sample 1 (episode \"ep_b\"), field gt_valid: missing");
+}
+
+#[test]
+fn unknown_sample_field() {
+    let f = with_b(|b| b["gt_vaild"] = json!(1));
+    assert_eq!(sample_error(&f).1, "gt_vaild");
+}
+
+#[test]
+fn pred_length_differs_from_horizon() {
+    let f = with_b(|b| {
+        b["pred"].as_array_mut().expect("array").pop();
+    });
+    let (i, field, msg) = sample_error(&f);
+    assert_eq!((i, field.as_str()), (1, "pred"));
+    assert!(msg.contains("length 1, expected 2"), "{msg}");
+}
+
+#[test]
+fn gt_length_differs_from_horizon() {
+    let f = with_b(|b| b["gt"].as_array_mut().expect("array").push(json!(zeros())));
+    assert_eq!(sample_error(&f).1, "gt");
+}
+
+#[test]
+fn gt_valid_length_differs_from_horizon() {
+    let f = with_b(|b| {
+        b["gt_valid"].as_array_mut().expect("array").pop();
+    });
+    assert_eq!(sample_error(&f).1, "gt_valid");
+}
+
+#[test]
+fn wrong_joint_count() {
+    let f = with_b(|b| {
+        b["gt"][1].as_array_mut().expect("array").pop();
+    });
+    let (i, field, msg) = sample_error(&f);
+    assert_eq!((i, field.as_str()), (1, "gt[1]"));
+    assert!(msg.contains("length 41, expected 42"), "{msg}");
+    let f = with_b(|b| b["last_obs_valid"].as_array_mut().expect("array").push(json!(1)));
+    assert_eq!(sample_error(&f).1, "last_obs_valid");
+}
+
+#[test]
+fn wrong_coordinate_count() {
+    let f = with_b(|b| b["pred"][0][3] = json!([1.0, 2.0]));
+    assert_eq!(sample_error(&f).1, "pred[0][3]");
+}
+
+#[test]
+fn nan_token_names_the_element() {
+    let text = file(vec![sample_a(), sample_b()]).to_string();
+    // Put a bare NaN (as Python's json.dump writes it) into sample 1, pred[0][5][1].
+    let mut v: Value = serde_json::from_str(&text).expect("json");
+    v["samples"][1]["pred"][0][5][1] = json!("__NAN__");
+    let text = v.to_string().replace("\"__NAN__\"", "NaN");
+    assert!(serde_json::from_str::<Value>(&text).is_err(), "NaN is not JSON");
+    match parse_forecast_str(&text, "py.json") {
+        Err(ForecastFileError::Sample { index: 1, field, message, .. }) => {
+            assert_eq!(field, "pred[0][5][1]");
+            assert!(message.contains("NaN"), "{message}");
+        }
+        other => panic!("{other:?}"),
+    }
+    let text = v.to_string().replace("\"__NAN__\"", "-Infinity");
+    assert!(matches!(parse_forecast_str(&text, "py.json"), Err(ForecastFileError::Sample { index: 1, .. })));
+}
+
+#[test]
+fn nan_inside_a_string_is_not_a_number_token() {
+    let mut b = sample_b();
+    b["episode"] = json!("NaN Infinity");
+    let f = parse(&file(vec![b])).expect("valid");
+    assert_eq!(f.samples[0].episode, "NaN Infinity");
+}
+
+#[test]
+fn number_beyond_f32_range() {
+    let f = with_b(|b| b["last_obs"][7][2] = json!(1e39));
+    let (_, field, msg) = sample_error(&f);
+    assert_eq!(field, "last_obs[7][2]");
+    assert!(msg.contains("out of range"), "{msg}");
+}
+
+#[test]
+fn coordinate_not_a_number() {
+    let f = with_b(|b| b["gt"][0][0][0] = json!(null));
+    assert_eq!(sample_error(&f).1, "gt[0][0][0]");
+}
+
+#[test]
+fn validity_not_zero_one_or_boolean() {
+    let f = with_b(|b| b["gt_valid"][0][7] = json!(0.5));
+    let (_, field, msg) = sample_error(&f);
+    assert_eq!(field, "gt_valid[0][7]");
+    assert!(msg.contains("0/1 or a boolean"), "{msg}");
+    let f = with_b(|b| b["last_obs_valid"][3] = json!("yes"));
+    assert_eq!(sample_error(&f).1, "last_obs_valid[3]");
+}
+
+#[test]
+fn pred_valid_probability_outside_unit_interval() {
+    let f = with_b(|b| b["pred_valid"] = json!(vec![vec![1.5f32; NUM_JOINTS]; H]));
+    assert_eq!(sample_error(&f).1, "pred_valid[0][0]");
+    let f = with_b(|b| b["pred_valid"] = json!([vec![0.5f32; NUM_JOINTS]]));
+    assert_eq!(sample_error(&f).1, "pred_valid");
+}
+
+#[test]
+fn negative_or_fractional_t() {
+    let f = with_b(|b| b["t"] = json!(-1));
+    assert_eq!(sample_error(&f).1, "t");
+    let f = with_b(|b| b["t"] = json!(2.5));
+    assert_eq!(sample_error(&f).1, "t");
+}
+
+#[test]
+fn episode_not_a_string() {
+    let f = with_b(|b| b["episode"] = json!(7));
+    let (i, field, _) = sample_error(&f);
+    assert_eq!((i, field.as_str()), (1, "episode"));
+}
+
+#[test]
+fn sample_not_an_object_and_samples_not_an_array() {
+    let f = file(vec![sample_a(), json!([1, 2])]);
+    assert_eq!(sample_error(&f).0, 1);
+    let mut f = file(vec![]);
+    f["samples"] = json!({});
+    assert_eq!(header_error(&f).0, "samples");
+}
+
+#[test]
+fn truncated_file_is_a_syntax_error() {
+    let text = file(vec![sample_a()]).to_string();
+    let e = parse_forecast_str(&text[..text.len() / 2], "cut.json").expect_err("truncated");
+    assert!(matches!(e, ForecastFileError::Syntax { .. }), "{e}");
+    assert!(e.to_string().starts_with("cut.json: not valid JSON"), "{e}");
+}
+
+#[test]
+fn missing_file_is_an_io_error_naming_it() {
+    let e = read_forecast_file(Path::new("/nonexistent/forecast.json")).expect_err("missing");
+    assert!(e.to_string().contains("/nonexistent/forecast.json"), "{e}");
+}
