@@ -196,7 +196,7 @@ impl Backbone {
         let s = l * no;
         let device = obs.device();
         let key_pad = key_padding(step_mask, no);
-        let causal = Tensor::<2, Bool>::triu_mask([s, s], 1, &device).reshape([1, 1, s, s]);
+        let causal = Tensor::<2, Bool>::tril_mask([s, s], 0, &device).reshape([1, 1, s, s]);
         let mask = causal
             .expand([b, 1, s, s])
             .bool_or(key_pad.clone().reshape([b, 1, 1, s]).expand([b, 1, s, s]))
@@ -279,7 +279,7 @@ impl Backbone {
         let obs_valid = step.expand([b, l, no]);
         let q_valid = Tensor::<3>::zeros([b, l, nq], &device);
         let key_masked = Tensor::cat(vec![obs_valid, q_valid], 2).reshape([b, 1, 1, s]).lower_elem(0.5);
-        let causal = Tensor::<2, Bool>::triu_mask([s, s], 1, &device).reshape([1, 1, s, s]);
+        let causal = Tensor::<2, Bool>::tril_mask([s, s], 0, &device).reshape([1, 1, s, s]);
         let mask = causal.expand([b, self.n_head, s, s]).bool_or(key_masked.expand([b, self.n_head, s, s]));
         let mut x = self.embed(x);
         for block in &self.h {

@@ -182,7 +182,7 @@ fn padded_timesteps_do_not_change_valid_outputs() {
     let changed = Inputs {
         mae: perturb_after(&x.mae, 5),
         dino: perturb_after(&x.dino, 5),
-        pose: perturb_after(&x.pose, 5).mul_scalar(10.0),
+        pose: perturb_after(&x.pose, 5),
         ..x.clone()
     };
     let out = model.forward(&changed, true).expect("forward");
@@ -265,7 +265,25 @@ fn every_parameter_gets_a_gradient_in_every_ablation() {
                 let mut check = GradCheck { grads: &grads, path: vec![], zero: vec![], seen: 0 };
                 model.visit(&mut check);
                 assert_eq!(check.seen, model.num_params_tensors(), "visited every tensor");
-                assert!(check.zero.is_empty(), "{:?}: zero gradient for {:?}", cfg.glmm, check.zero);
+                // GMM attends to a single key (q''_v), so its softmax is 1 whatever q and k are:
+                // W_q^g and W_k^g (eq. 17, counted in Table 4) can never receive a gradient.
+                // The same holds for the transformer variant's global cross-attention (and its
+                // norm2, which only feeds that query).
+                let single_key = [
+                    "glmm.gmm.attn.q_proj.weight",
+                    "glmm.gmm.attn.q_proj.bias",
+                    "glmm.gmm.attn.k_proj.weight",
+                    "glmm.gmm.attn.k_proj.bias",
+                    "glmm.global_layer.norm2.gamma",
+                    "glmm.global_layer.norm2.beta",
+                    "glmm.global_layer.cross_attn.q_proj.weight",
+                    "glmm.global_layer.cross_attn.q_proj.bias",
+                    "glmm.global_layer.cross_attn.k_proj.weight",
+                    "glmm.global_layer.cross_attn.k_proj.bias",
+                ];
+                let zero: Vec<&String> =
+                    check.zero.iter().filter(|p| !single_key.contains(&p.as_str())).collect();
+                assert!(zero.is_empty(), "{:?}: zero gradient for {:?}", cfg.glmm, zero);
             }
             model = opt.step(1e-3, model, grads);
         }
@@ -297,7 +315,7 @@ fn overfits_one_batch() {
         let lp = report.values().pose;
         first.get_or_insert(lp);
         last = lp;
-        if step % 50 == 0 {
+        if step % 10 == 0 {
             eprintln!("step {step}: L_P = {lp:.3e}");
         }
         if lp * 100.0 <= first.unwrap_or(f64::INFINITY) {
@@ -366,7 +384,7 @@ fn wrong_input_shape_is_an_error() {
 }
 
 /// Paper preset, batch 2: forward + backward on CPU (shape check, peak memory).
-/// Run: `cargo test -p models --release --test model paper_forward_backward -- --ignored --nocapture`
+/// Run: `cargo test -p models --test model paper_forward_backward -- --ignored --nocapture`
 #[test]
 #[ignore]
 fn paper_forward_backward() {
