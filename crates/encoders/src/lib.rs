@@ -6,21 +6,23 @@
 //!
 //! See `docs/encoders.md` for the checkpoint names, the cache layout and the parity figures.
 
+pub mod cache;
 pub mod clip_text;
 pub mod dinov2;
 pub mod error;
 pub mod loader;
-pub mod cache;
 pub mod mae;
 pub mod preprocess;
 pub mod tokenizer;
 pub mod vit;
 
+pub use cache::{
+    CacheSpec, CacheWriter, CheckpointId, DatasetId, EncoderSpec, EpisodeFeatures, FeatureArray, FeatureCache,
+};
 pub use clip_text::{ClipTextConfig, ClipTextModel, ClipTextOutput, l2_normalize};
 pub use dinov2::{Dinov2Config, Dinov2Model, PosInterpolation};
 pub use error::{EncoderError, Result};
 pub use loader::{ModelKind, Naming, RawTensor, TensorSpec, Weights};
 pub use mae::{MaeConfig, MaeEncoder};
-pub use tokenizer::ClipTokenizer;
-pub use cache::{CacheSpec, CacheWriter, CheckpointId, DatasetId, EncoderSpec, EpisodeFeatures, FeatureArray, FeatureCache};
 pub use preprocess::{PreprocessConfig, Resample, RgbView};
+pub use tokenizer::ClipTokenizer;
