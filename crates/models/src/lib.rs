@@ -15,6 +15,7 @@ pub mod amu;
 pub mod backbone;
 pub mod batch;
 pub mod checkpoint;
+pub mod constant;
 pub mod derm;
 pub mod error;
 pub mod exo2egopose;

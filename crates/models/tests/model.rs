@@ -406,3 +406,16 @@ fn paper_forward_backward() {
         eprintln!("{line}");
     }
 }
+
+#[test]
+fn constant_pose_baseline_implements_the_trait() {
+    let dev = device(13);
+    let cfg = Exo2EgoPoseConfig::tiny();
+    let batch = Batch::random(&cfg, 1, &dev);
+    let method: &dyn Forecaster = &models::constant::ConstantPose { horizon: cfg.horizon };
+    let out = method.forward(&batch.inputs, false).expect("forward");
+    assert_eq!(out.pose.dims(), [1, 10, 10, 42, 3]);
+    assert_eq!(max_diff(&out.pose.clone().narrow(2, 3, 1).reshape([1, 10, 42, 3]), &batch.inputs.pose), 0.0);
+    let v = method.loss(&batch, &out).expect("loss").values();
+    assert!(v.pose > 0.0 && v.video == 0.0);
+}
