@@ -10,6 +10,7 @@ pub mod cache;
 pub mod clip_text;
 pub mod dinov2;
 pub mod error;
+pub mod extract;
 pub mod loader;
 pub mod mae;
 pub mod preprocess;
@@ -22,7 +23,11 @@ pub use cache::{
 pub use clip_text::{ClipTextConfig, ClipTextModel, ClipTextOutput, l2_normalize};
 pub use dinov2::{Dinov2Config, Dinov2Model, PosInterpolation};
 pub use error::{EncoderError, Result};
+pub use extract::{EncoderSet, EncoderSettings, EpisodeFrames, Frame, Preset, dataset_id, extract_episode};
 pub use loader::{ModelKind, Naming, RawTensor, TensorSpec, Weights};
 pub use mae::{MaeConfig, MaeEncoder};
 pub use preprocess::{PreprocessConfig, Resample, RgbView};
 pub use tokenizer::ClipTokenizer;
+
+/// The progress-bar crate, re-exported for the `extract` command.
+pub use indicatif;
