@@ -8,7 +8,11 @@
 //! ([`device`]). The training loop that ties a `models::Forecaster` to these pieces builds on them.
 
 pub mod atomic;
+pub mod checkpoint;
 pub mod config;
 pub mod forecast_file;
+pub mod metrics_log;
+pub mod rundir;
 pub mod schedule;
 pub mod seeds;
+pub mod tensorboard;

@@ -1,10 +1,40 @@
-//! Subcommand (filled in by its issue).
+//! `exo2egopose score FILE [--json]`: scores a forecast file (DESIGN.md §3) without a model.
+//!
+//! Prints the paper's table (MPJPE, MPJVE in mm) with absolute MPJPE, the final-step error and the
+//! per-horizon row, or with `--json` exactly `{"samples", "mpjpe_mm", "mpjve_mm", "mpjpe_abs_mm",
+//! "final_mm", "per_horizon_mm"}`. A malformed file is an error naming the sample and the field.
 
-/// Arguments.
+use anyhow::Context;
+use std::path::PathBuf;
+use train::forecast_file::{format_scores_table, read_forecast_file, score_file, scores_json};
+
+/// Arguments of `score`.
 #[derive(clap::Args, Debug)]
-pub struct Args {}
+pub struct Args {
+    /// Forecast file (JSON, `docs/forecast-format.md`), as written by `eval`.
+    pub file: PathBuf,
+    /// Print the scores as one JSON object instead of a table.
+    #[arg(long)]
+    pub json: bool,
+    /// Name of the method in the table (default: the file's `meta.method`, else its file name).
+    #[arg(long)]
+    pub name: Option<String>,
+}
 
-/// Runs the subcommand.
-pub fn run(_args: Args) -> anyhow::Result<()> {
-    anyhow::bail!("this subcommand is not built yet")
+/// Runs `score`.
+pub fn run(args: Args) -> anyhow::Result<()> {
+    let file = read_forecast_file(&args.file)?;
+    let scores = score_file(&file).with_context(|| format!("scoring {}", args.file.display()))?;
+    if args.json {
+        println!("{}", serde_json::to_string(&scores_json(&scores))?);
+        return Ok(());
+    }
+    let name = args
+        .name
+        .or_else(|| file.meta.as_ref().and_then(|m| m.get("method")).and_then(|m| m.as_str()).map(str::to_string))
+        .unwrap_or_else(|| args.file.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default());
+    println!("{} — {} samples, horizon {}", args.file.display(), scores.samples, file.horizon);
+    println!();
+    print!("{}", format_scores_table(&name, &scores));
+    Ok(())
 }
