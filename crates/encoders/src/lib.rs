@@ -31,3 +31,7 @@ pub use tokenizer::ClipTokenizer;
 
 /// The progress-bar crate, re-exported for the `extract` command.
 pub use indicatif;
+
+/// burn's run-time device type, re-exported so callers need no direct burn dependency
+/// (`Device::flex()` is the CPU backend).
+pub use burn::tensor::Device;

@@ -1,10 +1,145 @@
-//! Subcommand (filled in by its issue).
+//! `exo2egopose extract`: runs the frozen encoders (CLIP text, MAE, DINOv2; paper §3.2) over a
+//! benchmark directory and writes the feature cache (`encoders::cache`, `docs/encoders.md`).
+//! Batched, with a progress bar and a frames/s figure; an interrupted run resumes where it
+//! stopped; a cache written with other encoders, checkpoints, preprocessing or data is refused.
 
-/// Arguments.
+use std::path::{Path, PathBuf};
+
+use anyhow::Context;
+use encoders::indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
+use encoders::{CacheWriter, Device, EncoderSettings, EpisodeFrames, Frame, Preset, dataset_id, extract_episode};
+
+/// Arguments of `extract`.
 #[derive(clap::Args, Debug)]
-pub struct Args {}
+pub struct Args {
+    /// Benchmark directory (with `manifest.json`), e.g. the output of `synth`.
+    #[arg(long)]
+    pub data: PathBuf,
+    /// Cache directory (created; an existing cache of the same spec is resumed).
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Encoder sizes: `paper` (CLIP B/32, MAE B/16, DINOv2 B/14) or `tiny` (untrained
+    /// stand-ins). Default: `paper` when a checkpoint is given, else `tiny`.
+    #[arg(long)]
+    pub preset: Option<String>,
+    /// MAE checkpoint: HF safetensors (facebook/vit-mae-base) or `mae_pretrain_vit_base.pth`.
+    #[arg(long)]
+    pub mae: Option<PathBuf>,
+    /// DINOv2 checkpoint: HF safetensors (facebook/dinov2-base) or torch-hub `dinov2_vitb14_pretrain.pth`.
+    #[arg(long)]
+    pub dinov2: Option<PathBuf>,
+    /// CLIP checkpoint: HF safetensors (openai/clip-vit-base-patch32) or an OpenAI state dict.
+    #[arg(long)]
+    pub clip: Option<PathBuf>,
+    /// DINOv2 input side in pixels (a multiple of 14; 196 gives 196 patches). Default: the preset's.
+    #[arg(long)]
+    pub dinov2_size: Option<usize>,
+    /// Seed of the random stand-in weights (encoders without a checkpoint).
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Frames per forward pass.
+    #[arg(long, default_value_t = 32)]
+    pub batch: usize,
+    /// Only the episodes of this split (default: every episode of the manifest).
+    #[arg(long)]
+    pub split: Option<String>,
+}
 
-/// Runs the subcommand.
-pub fn run(_args: Args) -> anyhow::Result<()> {
-    anyhow::bail!("this subcommand is not built yet")
+fn decode(path: &Path) -> encoders::Result<Frame> {
+    let img = datasets::image::read_image(path).map_err(|e| encoders::EncoderError::Image {
+        path: path.to_path_buf(),
+        message: e.to_string(),
+    })?;
+    Ok(Frame { width: img.width as usize, height: img.height as usize, data: img.data })
+}
+
+/// Runs `extract`.
+pub fn run(args: Args) -> anyhow::Result<()> {
+    let any_ckpt = args.mae.is_some() || args.dinov2.is_some() || args.clip.is_some();
+    let preset: Preset = match &args.preset {
+        Some(p) => p.parse()?,
+        None if any_ckpt => Preset::Paper,
+        None => Preset::Tiny,
+    };
+    let bench = datasets::Benchmark::open(&args.data)
+        .with_context(|| format!("opening benchmark {}", args.data.display()))?;
+    let ids: Vec<String> = match &args.split {
+        Some(s) => bench.split(s).to_vec(),
+        None => bench.manifest.episodes.iter().map(|e| e.id.clone()).collect(),
+    };
+    if ids.is_empty() {
+        anyhow::bail!("{}: no episodes to extract", args.data.display());
+    }
+    let settings = EncoderSettings {
+        preset,
+        mae: args.mae.clone(),
+        dinov2: args.dinov2.clone(),
+        clip: args.clip.clone(),
+        seed: args.seed,
+        dinov2_input: args.dinov2_size,
+    };
+    let device = Device::flex();
+    let t_load = std::time::Instant::now();
+    let set = settings.load(&device).context("loading the encoders")?;
+    let spec = set.cache_spec(dataset_id(&args.data)?);
+    eprintln!(
+        "encoders ({preset:?}): MAE {} tokens × {}, DINOv2 {} tokens × {}, CLIP text {}; loaded in {:.1} s",
+        spec.mae.tokens,
+        spec.mae.dim,
+        spec.dinov2.tokens,
+        spec.dinov2.dim,
+        spec.clip.dim,
+        t_load.elapsed().as_secs_f64()
+    );
+    let mut writer = CacheWriter::create_or_resume(&args.out, spec)
+        .with_context(|| format!("feature cache {}", args.out.display()))?;
+
+    // Episodes still to do (resume skips complete ones).
+    let mut todo = Vec::new();
+    let mut skipped = 0usize;
+    for id in &ids {
+        if writer.has_episode(id) {
+            skipped += 1;
+            continue;
+        }
+        let ep = bench.load_episode(id).with_context(|| format!("episode {id}"))?;
+        let frames = EpisodeFrames {
+            id: id.clone(),
+            ego: (0..ep.num_frames()).map(|t| ep.ego_frame_path(t)).collect(),
+            exo: (0..ep.meta.exo.len())
+                .map(|v| (0..ep.meta.exo[v].num_frames).map(|t| ep.exo_frame_path(v, t)).collect())
+                .collect(),
+            instructions: ep.meta.instructions.iter().map(|i| i.text.clone()).collect(),
+        };
+        todo.push(frames);
+    }
+    let total: usize = todo.iter().map(EpisodeFrames::num_frames).sum();
+    let bar = ProgressBar::with_draw_target(Some(total as u64), ProgressDrawTarget::stderr());
+    if let Ok(style) = ProgressStyle::with_template("{bar:40} {pos}/{len} frames {per_sec} eta {eta} {msg}") {
+        bar.set_style(style);
+    }
+    let t0 = std::time::Instant::now();
+    let mut frames_done = 0usize;
+    for ep in &todo {
+        bar.set_message(ep.id.clone());
+        let feats = extract_episode(&set, ep, args.batch, &decode, &mut |n| {
+            frames_done += n;
+            bar.inc(n as u64);
+        })
+        .with_context(|| format!("extracting episode {}", ep.id))?;
+        writer.write_episode(&feats).with_context(|| format!("writing episode {}", ep.id))?;
+    }
+    bar.finish_and_clear();
+    let secs = t0.elapsed().as_secs_f64();
+    let fps = if secs > 0.0 { frames_done as f64 / secs } else { 0.0 };
+    println!(
+        "extracted {} episodes ({} already in the cache), {} frames in {:.1} s: {:.1} frames/s -> {}",
+        todo.len(),
+        skipped,
+        frames_done,
+        secs,
+        fps,
+        args.out.display()
+    );
+    Ok(())
 }
