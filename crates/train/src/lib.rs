@@ -10,8 +10,12 @@
 pub mod atomic;
 pub mod checkpoint;
 pub mod config;
+pub mod device;
 pub mod forecast_file;
+pub mod guard;
 pub mod metrics_log;
+pub mod plot;
+pub mod progress;
 pub mod rundir;
 pub mod schedule;
 pub mod seeds;

@@ -1,0 +1,103 @@
+//! `--device cpu|cuda:N|wgpu` (STYLE.md principle 13): parsed at run time into a burn `Device`.
+//! GPU backends are compiled in with the cargo features `cuda` and `wgpu`; asking for one that is
+//! not compiled in is an error saying which feature to enable.
+
+use burn::tensor::Device;
+
+/// A parsed device choice.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum DeviceSpec {
+    /// The flex CPU backend.
+    Cpu,
+    /// CUDA device N.
+    Cuda(usize),
+    /// The default wgpu adapter.
+    Wgpu,
+}
+
+/// Errors of device selection.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum DeviceError {
+    /// Not a device string.
+    #[error("unknown device {0:?} (expected cpu, cuda:N or wgpu)")]
+    Parse(String),
+    /// The backend is not compiled in.
+    #[error("device {device} needs a build with `--features {feature}`")]
+    NotCompiled {
+        /// The device asked for.
+        device: String,
+        /// The cargo feature.
+        feature: &'static str,
+    },
+}
+
+impl std::str::FromStr for DeviceSpec {
+    type Err = DeviceError;
+    fn from_str(s: &str) -> Result<Self, DeviceError> {
+        let t = s.trim().to_ascii_lowercase();
+        match t.as_str() {
+            "cpu" | "flex" => Ok(DeviceSpec::Cpu),
+            "wgpu" => Ok(DeviceSpec::Wgpu),
+            "cuda" => Ok(DeviceSpec::Cuda(0)),
+            _ => match t.strip_prefix("cuda:").map(str::parse::<usize>) {
+                Some(Ok(n)) => Ok(DeviceSpec::Cuda(n)),
+                _ => Err(DeviceError::Parse(s.to_string())),
+            },
+        }
+    }
+}
+
+impl std::fmt::Display for DeviceSpec {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            DeviceSpec::Cpu => write!(f, "cpu"),
+            DeviceSpec::Cuda(n) => write!(f, "cuda:{n}"),
+            DeviceSpec::Wgpu => write!(f, "wgpu"),
+        }
+    }
+}
+
+impl DeviceSpec {
+    /// The burn device (without autodiff; call `.autodiff()` for training).
+    pub fn device(&self) -> Result<Device, DeviceError> {
+        match *self {
+            DeviceSpec::Cpu => Ok(Device::flex()),
+            #[cfg(feature = "cuda")]
+            DeviceSpec::Cuda(n) => Ok(Device::cuda(n)),
+            #[cfg(not(feature = "cuda"))]
+            DeviceSpec::Cuda(_) => {
+                Err(DeviceError::NotCompiled { device: self.to_string(), feature: "cuda" })
+            }
+            #[cfg(feature = "wgpu")]
+            DeviceSpec::Wgpu => Ok(Device::wgpu(burn::tensor::DeviceKind::DefaultDevice)),
+            #[cfg(not(feature = "wgpu"))]
+            DeviceSpec::Wgpu => Err(DeviceError::NotCompiled { device: self.to_string(), feature: "wgpu" }),
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn parses_device_strings() {
+        assert_eq!("cpu".parse(), Ok(DeviceSpec::Cpu));
+        assert_eq!("CUDA:1".parse(), Ok(DeviceSpec::Cuda(1)));
+        assert_eq!("cuda".parse(), Ok(DeviceSpec::Cuda(0)));
+        assert_eq!("wgpu".parse(), Ok(DeviceSpec::Wgpu));
+        assert!(matches!("cuda:x".parse::<DeviceSpec>(), Err(DeviceError::Parse(_))));
+        assert!(matches!("tpu".parse::<DeviceSpec>(), Err(DeviceError::Parse(_))));
+        assert_eq!(DeviceSpec::Cuda(3).to_string(), "cuda:3");
+    }
+
+    #[test]
+    fn cpu_is_always_available() {
+        assert!(DeviceSpec::Cpu.device().is_ok());
+        #[cfg(not(feature = "cuda"))]
+        assert!(matches!(
+            DeviceSpec::Cuda(0).device(),
+            Err(DeviceError::NotCompiled { feature: "cuda", .. })
+        ));
+    }
+}
