@@ -60,7 +60,7 @@ impl ClipTextConfig {
     }
 
     fn validate(&self) -> crate::error::Result<()> {
-        if self.num_attention_heads == 0 || self.hidden_size % self.num_attention_heads != 0 {
+        if self.num_attention_heads == 0 || !self.hidden_size.is_multiple_of(self.num_attention_heads) {
             return Err(EncoderError::Config(format!(
                 "CLIP hidden_size {} is not divisible by num_attention_heads {}",
                 self.hidden_size, self.num_attention_heads

@@ -99,16 +99,16 @@ impl Dinov2Config {
 
     fn validate(&self) -> crate::error::Result<()> {
         if self.patch_size == 0
-            || self.input_size % self.patch_size != 0
+            || !self.input_size.is_multiple_of(self.patch_size)
             || self.input_size == 0
-            || self.image_size % self.patch_size != 0
+            || !self.image_size.is_multiple_of(self.patch_size)
         {
             return Err(EncoderError::Config(format!(
                 "DINOv2 input_size {} and image_size {} must be multiples of patch_size {}",
                 self.input_size, self.image_size, self.patch_size
             )));
         }
-        if self.num_attention_heads == 0 || self.hidden_size % self.num_attention_heads != 0 {
+        if self.num_attention_heads == 0 || !self.hidden_size.is_multiple_of(self.num_attention_heads) {
             return Err(EncoderError::Config(format!(
                 "DINOv2 hidden_size {} is not divisible by num_attention_heads {}",
                 self.hidden_size, self.num_attention_heads

@@ -79,15 +79,15 @@ impl MaeConfig {
     }
 
     fn validate(&self) -> crate::error::Result<()> {
-        if self.image_size % self.patch_size != 0 || self.image_size == 0 {
+        if !self.image_size.is_multiple_of(self.patch_size) || self.image_size == 0 {
             return Err(EncoderError::Config(format!(
                 "MAE image_size {} is not a multiple of patch_size {}",
                 self.image_size, self.patch_size
             )));
         }
         if self.num_attention_heads == 0
-            || self.hidden_size % self.num_attention_heads != 0
-            || self.hidden_size % 4 != 0
+            || !self.hidden_size.is_multiple_of(self.num_attention_heads)
+            || !self.hidden_size.is_multiple_of(4)
         {
             return Err(EncoderError::Config(format!(
                 "MAE hidden_size {} must be divisible by num_attention_heads {} and by 4",

@@ -201,3 +201,45 @@ pub fn preprocess(img: RgbView<'_>, cfg: &PreprocessConfig) -> crate::error::Res
     preprocess_into(img, cfg, &mut out)?;
     Ok(out)
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn constant_image_normalises_exactly() {
+        let data = vec![128u8; 50 * 40 * 3];
+        let cfg = PreprocessConfig::imagenet_eval(32);
+        let out = preprocess(RgbView { width: 50, height: 40, data: &data }, &cfg).expect("preprocess");
+        assert_eq!(out.len(), 3 * 32 * 32);
+        for ch in 0..3 {
+            let want = (128.0 / 255.0 - IMAGENET_MEAN[ch]) / IMAGENET_STD[ch];
+            for v in &out[ch * 1024..(ch + 1) * 1024] {
+                assert!((v - want).abs() < 1e-5, "{v} vs {want}");
+            }
+        }
+    }
+
+    #[test]
+    fn same_size_is_identity_and_crop_is_centered() {
+        // 6×4 image, resize shortest to 4 (no-op), crop 4 → columns 1..5.
+        let (w, h) = (6usize, 4usize);
+        let data: Vec<u8> = (0..w * h * 3).map(|i| ((i / 3) * 10) as u8).collect();
+        let cfg = PreprocessConfig::new(4, 4).with_mean([0.0; 3]).with_std([1.0 / 255.0; 3]);
+        let out = preprocess(RgbView { width: w, height: h, data: &data }, &cfg).expect("preprocess");
+        for y in 0..4 {
+            for x in 0..4 {
+                let want = ((y * w + x + 1) * 10) as f32;
+                assert!((out[y * 4 + x] - want).abs() < 1e-3, "({x},{y}) {} vs {want}", out[y * 4 + x]);
+            }
+        }
+    }
+
+    #[test]
+    fn bad_inputs_are_errors() {
+        let cfg = PreprocessConfig::new(8, 8);
+        assert!(preprocess(RgbView { width: 4, height: 4, data: &[0; 10] }, &cfg).is_err());
+        let cfg = PreprocessConfig::new(8, 9);
+        assert!(preprocess(RgbView { width: 4, height: 4, data: &[0; 48] }, &cfg).is_err());
+    }
+}

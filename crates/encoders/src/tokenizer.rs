@@ -66,3 +66,21 @@ impl ClipTokenizer {
         rows
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn known_ids_truncation_and_padding() {
+        let t = ClipTokenizer::new(77);
+        assert_eq!(t.encode("a photo of a cat"), vec![SOT, 320, 1125, 539, 320, 2368, EOT]);
+        let long = "hand ".repeat(200);
+        let ids = t.encode(&long);
+        assert_eq!(ids.len(), 77);
+        assert_eq!((ids[0], ids[76]), (SOT, EOT));
+        let b = t.encode_batch(&["a cat", "a photo of a cat"]);
+        assert_eq!(b[0], vec![SOT, 320, 2368, EOT, 0, 0, 0]);
+        assert_eq!(t.encode_padded("a cat").len(), 77);
+    }
+}

@@ -100,7 +100,7 @@ fn stale_cache_is_refused_with_reasons() {
     CacheWriter::create_or_resume(dir.path(), spec.clone()).expect("writer");
     // Other seed → other random weights.
     let other = EncoderSettings::new(Preset::Tiny, 4).cache_spec(dataset()).expect("spec");
-    let e = FeatureCache::open(dir.path(), &other).err().expect("stale cache opened");
+    let e = FeatureCache::open(dir.path(), &other).expect_err("stale cache opened");
     let msg = e.to_string();
     assert!(matches!(e, EncoderError::StaleCache { .. }), "{msg}");
     assert!(msg.contains("mae.checkpoint.seed") && msg.contains("clip.checkpoint.seed"), "{msg}");
@@ -109,10 +109,10 @@ fn stale_cache_is_refused_with_reasons() {
     // Other preprocessing / data.
     let mut moved = spec.clone();
     moved.dataset.fingerprint = "def".into();
-    let msg = FeatureCache::open(dir.path(), &moved).err().expect("stale").to_string();
+    let msg = FeatureCache::open(dir.path(), &moved).expect_err("stale").to_string();
     assert!(msg.contains("dataset.fingerprint"), "{msg}");
     let paper = EncoderSettings::new(Preset::Paper, 3).cache_spec(dataset()).expect("spec");
-    let msg = FeatureCache::open(dir.path(), &paper).err().expect("stale").to_string();
+    let msg = FeatureCache::open(dir.path(), &paper).expect_err("stale").to_string();
     assert!(msg.contains("mae.preprocess.crop") && msg.contains("mae.config.hidden_size"), "{msg}");
     // The same spec opens.
     assert!(FeatureCache::open(dir.path(), &spec).is_ok());
@@ -157,10 +157,7 @@ fn interrupted_extraction_resumes() {
     assert_eq!(m.episodes.len(), 1);
     // A damaged episode file is an error naming the file, not garbage.
     std::fs::write(dir.path().join("episodes/ep0.safetensors"), b"garbage").expect("write");
-    let e = FeatureCache::open(dir.path(), &spec)
-        .expect("open")
-        .load_episode("ep0")
-        .err()
-        .expect("garbage loaded");
+    let e =
+        FeatureCache::open(dir.path(), &spec).expect("open").load_episode("ep0").expect_err("garbage loaded");
     assert!(e.to_string().contains("ep0.safetensors"), "{e}");
 }

@@ -101,19 +101,18 @@ fn corrupted_and_absent_files_are_errors() {
     let bytes = std::fs::read(fixture("mae_tiny.safetensors")).expect("fixture");
     let cut = dir.path().join("truncated.safetensors");
     std::fs::write(&cut, &bytes[..bytes.len() / 2]).expect("write");
-    let e = mae_tiny_fixture_cfg().load(&cut, None, &Device::flex()).err().expect("truncated file loaded");
+    let e = mae_tiny_fixture_cfg().load(&cut, None, &Device::flex()).expect_err("truncated file loaded");
     assert!(matches!(e, EncoderError::CheckpointFormat { .. }), "{e}");
     assert!(e.to_string().contains("truncated.safetensors"));
 
     let junk = dir.path().join("junk.pth");
     std::fs::write(&junk, b"this is not a pytorch file").expect("write");
-    let e = mae_tiny_fixture_cfg().load(&junk, None, &Device::flex()).err().expect("junk loaded");
+    let e = mae_tiny_fixture_cfg().load(&junk, None, &Device::flex()).expect_err("junk loaded");
     assert!(matches!(e, EncoderError::CheckpointFormat { .. }), "{e}");
 
     let e = mae_tiny_fixture_cfg()
         .load(&dir.path().join("nope.safetensors"), None, &Device::flex())
-        .err()
-        .expect("absent file loaded");
+        .expect_err("absent file loaded");
     assert!(matches!(e, EncoderError::Io { .. }), "{e}");
 }
 
@@ -122,8 +121,7 @@ fn checkpoint_of_another_model_is_rejected() {
     // A DINOv2 file given as MAE: names and shapes do not fit.
     let e = mae_tiny_fixture_cfg()
         .load(&fixture("dinov2_tiny.safetensors"), None, &Device::flex())
-        .err()
-        .expect("loaded");
+        .expect_err("loaded");
     assert!(
         matches!(
             e,

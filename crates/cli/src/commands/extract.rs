@@ -7,7 +7,9 @@ use std::path::{Path, PathBuf};
 
 use anyhow::Context;
 use encoders::indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
-use encoders::{CacheWriter, Device, EncoderSettings, EpisodeFrames, Frame, Preset, dataset_id, extract_episode};
+use encoders::{
+    CacheWriter, Device, EncoderSettings, EpisodeFrames, Frame, Preset, dataset_id, extract_episode,
+};
 
 /// Arguments of `extract`.
 #[derive(clap::Args, Debug)]
@@ -46,10 +48,8 @@ pub struct Args {
 }
 
 fn decode(path: &Path) -> encoders::Result<Frame> {
-    let img = datasets::image::read_image(path).map_err(|e| encoders::EncoderError::Image {
-        path: path.to_path_buf(),
-        message: e.to_string(),
-    })?;
+    let img = datasets::image::read_image(path)
+        .map_err(|e| encoders::EncoderError::Image { path: path.to_path_buf(), message: e.to_string() })?;
     Ok(Frame { width: img.width as usize, height: img.height as usize, data: img.data })
 }
 
