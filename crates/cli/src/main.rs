@@ -31,6 +31,8 @@ enum Command {
     Score(commands::score::Args),
     /// Forecast the next poses of one episode at one time from a trained run.
     Forecast(commands::forecast::Args),
+    /// Draw an episode frame (ego + exo views) with its ground-truth joints projected on top.
+    Viz(commands::viz::Args),
     /// The main job: synthetic benchmark → features → train → evaluate → table and images.
     Demo(commands::demo::Args),
 }
@@ -46,5 +48,6 @@ fn main() -> anyhow::Result<()> {
         Command::Score(a) => commands::score::run(a),
         Command::Forecast(a) => commands::forecast::run(a),
         Command::Demo(a) => commands::demo::run(a),
+        Command::Viz(a) => commands::viz::run(a),
     }
 }

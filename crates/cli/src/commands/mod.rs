@@ -8,3 +8,4 @@ pub mod model_info;
 pub mod score;
 pub mod synth;
 pub mod train;
+pub mod viz;

@@ -1,0 +1,89 @@
+//! The one error type of the data layer: every error names the file, and where it applies the
+//! episode, the frame and the field.
+
+use std::fmt;
+use std::path::{Path, PathBuf};
+
+/// An error reading or writing benchmark data.
+#[derive(Debug, thiserror::Error)]
+pub struct DatasetError {
+    /// The file (or directory) concerned.
+    pub file: PathBuf,
+    /// The episode id, where known.
+    pub episode: Option<String>,
+    /// The frame index, where it applies.
+    pub frame: Option<usize>,
+    /// The field (JSON key, array name), where it applies.
+    pub field: Option<String>,
+    /// What is wrong.
+    pub message: String,
+}
+
+impl fmt::Display for DatasetError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        write!(f, "{}", self.file.display())?;
+        if let Some(e) = &self.episode {
+            write!(f, ": episode `{e}`")?;
+        }
+        if let Some(t) = self.frame {
+            write!(f, ": frame {t}")?;
+        }
+        if let Some(k) = &self.field {
+            write!(f, ": field `{k}`")?;
+        }
+        write!(f, ": {}", self.message)
+    }
+}
+
+impl DatasetError {
+    /// An error about a file as a whole.
+    pub fn new(file: impl AsRef<Path>, message: impl Into<String>) -> Self {
+        DatasetError {
+            file: file.as_ref().to_path_buf(),
+            episode: None,
+            frame: None,
+            field: None,
+            message: message.into(),
+        }
+    }
+
+    /// An I/O error on a file.
+    pub fn io(file: impl AsRef<Path>, err: std::io::Error) -> Self {
+        Self::new(file, err.to_string())
+    }
+
+    /// Names the episode.
+    pub fn episode(mut self, id: impl Into<String>) -> Self {
+        self.episode = Some(id.into());
+        self
+    }
+
+    /// Names the frame.
+    pub fn frame(mut self, t: usize) -> Self {
+        self.frame = Some(t);
+        self
+    }
+
+    /// Names the field.
+    pub fn field(mut self, name: impl Into<String>) -> Self {
+        self.field = Some(name.into());
+        self
+    }
+}
+
+/// Result alias of the data layer.
+pub type Result<T> = std::result::Result<T, DatasetError>;
+
+/// Writes `bytes` to `path` atomically: a temporary file in the same directory, then a rename, so
+/// a reader never sees a half-written file.
+pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
+    use std::io::Write;
+    let dir = path.parent().unwrap_or_else(|| Path::new("."));
+    let name = path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
+    let tmp = dir.join(format!(".{name}.{}.tmp", std::process::id()));
+    let mut f = std::fs::File::create(&tmp).map_err(|e| DatasetError::io(&tmp, e))?;
+    f.write_all(bytes).map_err(|e| DatasetError::io(&tmp, e))?;
+    f.sync_all().map_err(|e| DatasetError::io(&tmp, e))?;
+    drop(f);
+    std::fs::rename(&tmp, path).map_err(|e| DatasetError::io(path, e))
+}

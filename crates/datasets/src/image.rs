@@ -1,0 +1,69 @@
+//! RGB8 frames: reading PNG/JPEG frames from disk and writing PNG atomically.
+
+use crate::error::{DatasetError, Result, write_atomic};
+use std::path::Path;
+
+/// An 8-bit RGB image, row-major, `data.len() == width * height * 3`.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct RgbImage {
+    /// Width in pixels.
+    pub width: u32,
+    /// Height in pixels.
+    pub height: u32,
+    /// Pixels, `[height][width][rgb]`.
+    pub data: Vec<u8>,
+}
+
+impl RgbImage {
+    /// A `width × height` image filled with one colour.
+    pub fn filled(width: u32, height: u32, rgb: [u8; 3]) -> Self {
+        let data = rgb.iter().copied().cycle().take(width as usize * height as usize * 3).collect();
+        RgbImage { width, height, data }
+    }
+
+    /// The pixel at `(x, y)`.
+    ///
+    /// # Panics
+    /// If `(x, y)` is outside the image.
+    pub fn get(&self, x: u32, y: u32) -> [u8; 3] {
+        let i = (y as usize * self.width as usize + x as usize) * 3;
+        [self.data[i], self.data[i + 1], self.data[i + 2]]
+    }
+
+    /// Sets the pixel at `(x, y)`; ignored outside the image.
+    pub fn put(&mut self, x: i64, y: i64, rgb: [u8; 3]) {
+        if x >= 0 && y >= 0 && (x as u32) < self.width && (y as u32) < self.height {
+            let i = (y as usize * self.width as usize + x as usize) * 3;
+            self.data[i..i + 3].copy_from_slice(&rgb);
+        }
+    }
+}
+
+/// Reads a PNG or JPEG frame as RGB8.
+pub fn read_image(path: &Path) -> Result<RgbImage> {
+    let bytes = std::fs::read(path).map_err(|e| DatasetError::io(path, e))?;
+    let img = image::load_from_memory(&bytes)
+        .map_err(|e| DatasetError::new(path, format!("cannot decode image: {e}")))?
+        .to_rgb8();
+    Ok(RgbImage { width: img.width(), height: img.height(), data: img.into_raw() })
+}
+
+/// Encodes an image as PNG (deterministic bytes for the same pixels).
+pub fn encode_png(img: &RgbImage) -> Vec<u8> {
+    let mut out = Vec::new();
+    {
+        let mut enc = png::Encoder::new(&mut out, img.width, img.height);
+        enc.set_color(png::ColorType::Rgb);
+        enc.set_depth(png::BitDepth::Eight);
+        enc.set_compression(png::Compression::Fast);
+        // Writing into a Vec cannot fail for a consistent image; a mismatch is an internal bug.
+        let mut w = enc.write_header().expect("PNG header into memory");
+        w.write_image_data(&img.data).expect("PNG data length matches width × height × 3");
+    }
+    out
+}
+
+/// Writes an image as PNG, atomically.
+pub fn write_png(path: &Path, img: &RgbImage) -> Result<()> {
+    write_atomic(path, &encode_png(img))
+}

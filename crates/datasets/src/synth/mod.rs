@@ -1,0 +1,550 @@
+//! The synthetic ego-exo benchmark (DESIGN.md §6): procedurally generated, deterministic from a
+//! seed, written in the one episode format so every later stage runs the real pipeline.
+//!
+//! A table scene with 3–5 coloured objects; two articulated hands (21 joints each, anatomical bone
+//! lengths, finger flexion) driven by scripted actions from a small grammar that also yields the
+//! instruction; a head-mounted ego camera with a limited field of view that follows the active
+//! hand(s) with a lag, sways and shakes; one or two static exo cameras that see the whole table;
+//! frames rendered from every view by a small rasteriser (`render`).
+//!
+//! **Validity rule** (what an annotation pipeline would give): a joint is valid in a frame iff it
+//! lies in front of the ego camera, projects inside the ego image and is not hidden behind the
+//! table or an object (depth test with a 15 mm margin); a hand with fewer than 4 valid joints is
+//! absent (all 42/21 entries invalid); and each episode has 0–2 annotation gaps of 3–8 frames in
+//! which one hand is absent.
+//!
+//! **The premise**: the ego camera looks where the hands are, lagging behind them, so when an
+//! instruction starts its target object is often outside the ego view, while the exo view sees
+//! the whole table. [`Summary`] measures it.
+
+pub mod hand;
+pub mod render;
+pub mod rng;
+pub mod script;
+
+use crate::error::{DatasetError, Result};
+use crate::format::{
+    Alignment, EgoCamera, EpisodeEntry, EpisodeMeta, ExoCamera, Instruction, frame_path, make_manifest,
+    write_episode, write_manifest,
+};
+use crate::image::{RgbImage, write_png};
+use hand::{HandShape, joints};
+use hands::camera::{Vec3, add, axis_angle, mat_mul, mat_vec, scale};
+use hands::{Hand, Intrinsics, NUM_JOINTS, Pose, Rigid, Validity};
+use render::{Canvas, NEAR};
+use rng::{Rng, Smooth};
+use script::{Hands, Script, Shape, TABLE_X, TABLE_Y_FAR, TABLE_Y_NEAR};
+use std::path::{Path, PathBuf};
+
+/// Generator settings (`exo2egopose synth` flags).
+#[derive(Debug, Clone, PartialEq)]
+pub struct SynthConfig {
+    /// Number of episodes (split 70/15/15 into train/val/test, at least one each when ≥ 3).
+    pub episodes: usize,
+    /// Seed: the same seed gives byte-identical output.
+    pub seed: u64,
+    /// Width and height of every rendered frame, pixels.
+    pub image_size: u32,
+    /// Frames per second.
+    pub fps: f64,
+    /// Number of static exo cameras (1 or 2).
+    pub exo_views: usize,
+    /// Horizontal field of view of the ego camera, degrees.
+    pub ego_fov_deg: f64,
+}
+
+impl Default for SynthConfig {
+    fn default() -> Self {
+        SynthConfig { episodes: 48, seed: 0, image_size: 96, fps: 15.0, exo_views: 1, ego_fov_deg: 50.0 }
+    }
+}
+
+/// Visibility statistics of a generated benchmark: the measured premise.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct Summary {
+    /// Episodes per split `(name, episodes, frames)`.
+    pub splits: Vec<(String, usize, usize)>,
+    /// Instruction segments.
+    pub segments: usize,
+    /// Share of instruction starts whose target object is outside the ego view.
+    pub target_out_ego_at_start: f64,
+    /// The same for the (first) exo view.
+    pub target_out_exo_at_start: f64,
+    /// Share of instruction frames whose target object is outside the ego view.
+    pub target_out_ego: f64,
+    /// The same for the (first) exo view.
+    pub target_out_exo: f64,
+    /// Share of frames with the right hand absent from the ego annotation.
+    pub right_absent: f64,
+    /// Share of frames with the left hand absent.
+    pub left_absent: f64,
+    /// Share of invalid joints over all frames.
+    pub invalid_joints: f64,
+}
+
+impl std::fmt::Display for Summary {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        for (name, e, n) in &self.splits {
+            writeln!(f, "  {name:<5} {e:>4} episodes {n:>7} frames")?;
+        }
+        let pct = |x: f64| format!("{:5.1}%", 100.0 * x);
+        writeln!(f, "  instruction segments: {}", self.segments)?;
+        writeln!(f, "  target object outside the view        ego     exo")?;
+        writeln!(
+            f,
+            "    when the instruction starts       {}  {}",
+            pct(self.target_out_ego_at_start),
+            pct(self.target_out_exo_at_start)
+        )?;
+        writeln!(
+            f,
+            "    over instruction frames           {}  {}",
+            pct(self.target_out_ego),
+            pct(self.target_out_exo)
+        )?;
+        writeln!(f, "  right hand absent from the ego view   {}", pct(self.right_absent))?;
+        writeln!(f, "  left hand absent from the ego view    {}", pct(self.left_absent))?;
+        write!(f, "  invalid joints (ego annotation)       {}", pct(self.invalid_joints))
+    }
+}
+
+#[derive(Debug, Default, Clone, Copy)]
+struct Counts {
+    starts: usize,
+    start_out_ego: usize,
+    start_out_exo: usize,
+    seg_frames: usize,
+    out_ego: usize,
+    out_exo: usize,
+    frames: usize,
+    right_absent: usize,
+    left_absent: usize,
+    invalid: usize,
+}
+
+impl Counts {
+    fn add(&mut self, o: &Counts) {
+        self.starts += o.starts;
+        self.start_out_ego += o.start_out_ego;
+        self.start_out_exo += o.start_out_exo;
+        self.seg_frames += o.seg_frames;
+        self.out_ego += o.out_ego;
+        self.out_exo += o.out_exo;
+        self.frames += o.frames;
+        self.right_absent += o.right_absent;
+        self.left_absent += o.left_absent;
+        self.invalid += o.invalid;
+    }
+}
+
+/// Colours of the drawn joints (unshaded, so a joint's pixel is recognisable): right, left.
+pub const JOINT_RGB: [[u8; 3]; 2] = [[255, 64, 32], [32, 128, 255]];
+const BONE_RGB: [[u8; 3]; 2] = [[232, 182, 150], [208, 168, 140]];
+
+/// The static exo cameras: world→camera poses (they see the whole table and both hands).
+pub fn exo_poses(n: usize) -> Vec<Rigid> {
+    let up = [0.0, 0.0, 1.0];
+    let all = [
+        Rigid::look_at([60.0, 640.0, 680.0], [0.0, -40.0, 40.0], up),
+        Rigid::look_at([-800.0, 120.0, 620.0], [0.0, -40.0, 40.0], up),
+    ];
+    all.into_iter().take(n).collect()
+}
+
+/// The exo intrinsics for an image size.
+pub fn exo_intrinsics(size: u32) -> Intrinsics {
+    Intrinsics::from_fov(size, size, 72.0)
+}
+
+/// Draws the scene at time `t` into a canvas: table, objects, and (optionally) both hands.
+/// Returns the object-only depth buffer taken before the hands are drawn.
+fn draw_scene(c: &mut Canvas, script: &Script, t: f64, hands_world: &[[Vec3; 21]; 2]) -> Vec<f32> {
+    // Table: a tiled grid (texture gives the encoders ego-motion cues).
+    let (nx, ny) = (8, 6);
+    let (y0, y1) = (-TABLE_Y_NEAR, TABLE_Y_FAR);
+    for i in 0..nx {
+        for j in 0..ny {
+            let xa = -TABLE_X + 2.0 * TABLE_X * i as f64 / nx as f64;
+            let xb = -TABLE_X + 2.0 * TABLE_X * (i + 1) as f64 / nx as f64;
+            let ya = y0 + (y1 - y0) * j as f64 / ny as f64;
+            let yb = y0 + (y1 - y0) * (j + 1) as f64 / ny as f64;
+            let rgb = if (i + j) % 2 == 0 { [156, 116, 78] } else { [138, 100, 66] };
+            c.quad([xa, ya, 0.0], [xb, ya, 0.0], [xb, yb, 0.0], [xa, yb, 0.0], rgb);
+        }
+    }
+    for o in &script.objects {
+        let s = o.track.at(t);
+        draw_object(c, o.shape, o.colour.1, o.size, s.pos, s.yaw);
+    }
+    let depth = c.depth.clone();
+    for (h, joints) in hands_world.iter().enumerate() {
+        for j in 0..21 {
+            if let Some(p) = hands::joints::hand_parent(j) {
+                c.segment(joints[j], joints[p], 6.0, BONE_RGB[h]);
+            }
+        }
+        for p in joints {
+            // Joint markers sit in front of the hand's own bones (lifted 40 mm towards the camera).
+            c.disc(*p, 4.0, 40.0, JOINT_RGB[h]);
+        }
+    }
+    depth
+}
+
+fn draw_object(c: &mut Canvas, shape: Shape, rgb: [u8; 3], size: f64, pos: Vec3, yaw: f64) {
+    let r = axis_angle([0.0, 0.0, 1.0], yaw);
+    let at = |l: Vec3| add(pos, mat_vec(&r, l));
+    let h = size * 0.5;
+    match shape {
+        Shape::Cube => {
+            let v: Vec<Vec3> = (0..8)
+                .map(|i| {
+                    at([
+                        if i & 1 == 0 { -h } else { h },
+                        if i & 2 == 0 { -h } else { h },
+                        if i & 4 == 0 { -h } else { h },
+                    ])
+                })
+                .collect();
+            for f in [[0, 1, 3, 2], [4, 6, 7, 5], [0, 4, 5, 1], [2, 3, 7, 6], [0, 2, 6, 4], [1, 5, 7, 3]] {
+                c.quad(v[f[0]], v[f[1]], v[f[2]], v[f[3]], rgb);
+            }
+        }
+        Shape::Cylinder => {
+            let n = 12;
+            let ring = |z: f64| -> Vec<Vec3> {
+                (0..n)
+                    .map(|i| {
+                        let a = std::f64::consts::TAU * i as f64 / n as f64;
+                        at([h * a.cos(), h * a.sin(), z])
+                    })
+                    .collect()
+            };
+            let (lo, hi) = (ring(-h), ring(h));
+            for i in 0..n {
+                let k = (i + 1) % n;
+                c.quad(lo[i], lo[k], hi[k], hi[i], rgb);
+                c.triangle(at([0.0, 0.0, h]), hi[i], hi[k], rgb);
+            }
+        }
+        Shape::Ball => {
+            let (nl, nm) = (6, 10);
+            let p = |i: usize, j: usize| {
+                let th = std::f64::consts::PI * i as f64 / nl as f64;
+                let ph = std::f64::consts::TAU * j as f64 / nm as f64;
+                at([h * th.sin() * ph.cos(), h * th.sin() * ph.sin(), h * th.cos()])
+            };
+            for i in 0..nl {
+                for j in 0..nm {
+                    c.quad(p(i, j), p(i + 1, j), p(i + 1, j + 1), p(i, j + 1), rgb);
+                }
+            }
+        }
+    }
+}
+
+/// One generated episode before it is written.
+struct Generated {
+    meta: EpisodeMeta,
+    poses: Vec<Pose>,
+    valid: Vec<Validity>,
+    extrinsics: Vec<Rigid>,
+    ego_frames: Vec<RgbImage>,
+    exo_frames: Vec<Vec<RgbImage>>,
+    counts: Counts,
+}
+
+fn split_of(i: usize, n: usize) -> &'static str {
+    let (n_val, n_test) = if n >= 3 {
+        (((n as f64) * 0.15).round().max(1.0) as usize, ((n as f64) * 0.15).round().max(1.0) as usize)
+    } else {
+        (0, 0)
+    };
+    if i < n - n_val - n_test {
+        "train"
+    } else if i < n - n_test {
+        "val"
+    } else {
+        "test"
+    }
+}
+
+fn generate_episode(cfg: &SynthConfig, index: usize) -> Generated {
+    let mut rng = Rng::substream(cfg.seed, index as u64);
+    let script = script::make_script(&mut rng);
+    let id = format!("ep{index:04}");
+    let n = (script.duration * cfg.fps).ceil() as usize + 1;
+    let shape = HandShape { scale: rng.range(0.9, 1.1) };
+    let jitter: [[f64; 5]; 2] = std::array::from_fn(|_| std::array::from_fn(|_| rng.range(0.85, 1.15)));
+    let tremor: Vec<Smooth> = (0..6).map(|_| Smooth::new(&mut rng, 3, 0.5, 2.5)).collect();
+    let sway: Vec<Smooth> = (0..3).map(|_| Smooth::new(&mut rng, 3, 0.1, 0.6)).collect();
+    let shake: Vec<Smooth> = (0..3).map(|_| Smooth::new(&mut rng, 4, 2.0, 6.0)).collect();
+    let head0 = [rng.range(-25.0, 25.0), rng.range(-420.0, -380.0), rng.range(380.0, 430.0)];
+    let lag = rng.range(0.45, 0.8);
+    let ego_k = Intrinsics::from_fov(cfg.image_size, cfg.image_size, cfg.ego_fov_deg);
+    let exo_k = exo_intrinsics(cfg.image_size);
+    let exo = exo_poses(cfg.exo_views);
+    // Annotation gaps: (hand, first frame, length).
+    let gaps: Vec<(usize, usize, usize)> =
+        (0..rng.below(3)).map(|_| (rng.below(2), rng.below(n.max(1)), 3 + rng.below(6))).collect();
+
+    let dt = 1.0 / cfg.fps;
+    let mut gaze: Option<Vec3> = None;
+    let mut g = Generated {
+        meta: EpisodeMeta {
+            id: id.clone(),
+            fps: cfg.fps,
+            num_frames: n,
+            ego: EgoCamera { frames: "ego".into(), ext: "png".into(), intrinsics: ego_k },
+            exo: exo
+                .iter()
+                .enumerate()
+                .map(|(v, pose)| ExoCamera {
+                    name: format!("exo{v}"),
+                    frames: format!("exo{v}"),
+                    ext: "png".into(),
+                    num_frames: n,
+                    intrinsics: Some(exo_k),
+                    extrinsic: Some(pose.to_3x4()),
+                    alignment: Alignment::Identity,
+                })
+                .collect(),
+            instructions: Vec::new(),
+        },
+        poses: Vec::with_capacity(n),
+        valid: Vec::with_capacity(n),
+        extrinsics: Vec::with_capacity(n),
+        ego_frames: Vec::with_capacity(n),
+        exo_frames: vec![Vec::with_capacity(n); exo.len()],
+        counts: Counts::default(),
+    };
+    // Instruction frame ranges: a segment covers the frames whose time lies in [start, end].
+    let mut seg_frames = Vec::new();
+    for (i, s) in script.segments.iter().enumerate() {
+        let start = ((s.start * cfg.fps).ceil() as usize).min(n - 1);
+        let next = script.segments.get(i + 1).map(|x| ((x.start * cfg.fps).ceil() as usize).min(n));
+        let end = next.map(|x| x.saturating_sub(1)).unwrap_or(n - 1).max(start);
+        g.meta.instructions.push(Instruction { text: s.text.clone(), start, end });
+        seg_frames.push((start, end, s.target));
+    }
+    for f in 0..n {
+        let t = f as f64 * dt;
+        let hands_world: [[Vec3; 21]; 2] = std::array::from_fn(|h| {
+            let hand = if h == 0 { Hand::Right } else { Hand::Left };
+            let mut p = script.hands[h].at(t);
+            p.wrist = add(
+                p.wrist,
+                [3.0 * tremor[3 * h].at(t), 3.0 * tremor[3 * h + 1].at(t), 2.0 * tremor[3 * h + 2].at(t)],
+            );
+            joints(hand, &shape, &p, &jitter[h])
+        });
+        // Attention point: the grip point of the hands the current instruction uses.
+        let seg = script.segments.iter().rposition(|s| s.start <= t).unwrap_or(0);
+        let active: Vec<usize> = match script.segments[seg].hands {
+            Hands::One(Hand::Right) => vec![0],
+            Hands::One(Hand::Left) => vec![1],
+            Hands::Both => vec![0, 1],
+        };
+        let mut att = [0.0; 3];
+        for &h in &active {
+            let hand = if h == 0 { Hand::Right } else { Hand::Left };
+            att = add(
+                att,
+                scale(hand::to_world(hand, &script.hands[h].at(t), hand::GRIP), 1.0 / active.len() as f64),
+            );
+        }
+        let gz = match gaze {
+            None => att,
+            Some(prev) => add(prev, scale(hands::camera::sub(att, prev), 1.0 - (-dt / lag).exp())),
+        };
+        gaze = Some(gz);
+        let head =
+            add(head0, [15.0 * sway[0].at(t) + 0.08 * gz[0], 12.0 * sway[1].at(t), 10.0 * sway[2].at(t)]);
+        let look = Rigid::look_at(head, gz, [0.0, 0.0, 1.0]);
+        let deg = 1.0f64.to_radians();
+        let s = mat_mul(
+            &axis_angle([1.0, 0.0, 0.0], deg * shake[0].at(t)),
+            &mat_mul(
+                &axis_angle([0.0, 1.0, 0.0], deg * shake[1].at(t)),
+                &axis_angle([0.0, 0.0, 1.0], 0.6 * deg * shake[2].at(t)),
+            ),
+        );
+        let ego = Rigid { r: mat_mul(&s, &look.r), t: mat_vec(&s, look.t) };
+
+        let mut canvas = Canvas::new(ego_k, ego);
+        let scene_depth = draw_scene(&mut canvas, &script, t, &hands_world);
+        // Ego annotation with the validity rule.
+        let mut pose: Pose = [[0.0; 3]; NUM_JOINTS];
+        let mut valid: Validity = [false; NUM_JOINTS];
+        for h in 0..2 {
+            let mut count = 0;
+            for j in 0..21 {
+                let q = ego.apply(hands_world[h][j]);
+                let k = h * 21 + j;
+                pose[k] = q.map(|x| x as f32);
+                let visible = q[2] > NEAR && ego_k.sees(q) && {
+                    let [u, v] = ego_k.project(q).unwrap_or([-1.0, -1.0]);
+                    let i = (v.floor() as u32 * ego_k.width + u.floor() as u32) as usize;
+                    scene_depth[i] as f64 > q[2] - 15.0
+                };
+                valid[k] = visible;
+                count += visible as usize;
+            }
+            let gap = gaps.iter().any(|&(gh, s, l)| gh == h && f >= s && f < s + l);
+            if count < 4 || gap {
+                valid[h * 21..h * 21 + 21].iter_mut().for_each(|v| *v = false);
+            }
+        }
+        for (k, v) in valid.iter().enumerate() {
+            if !v {
+                pose[k] = [0.0; 3];
+            }
+        }
+        let c = &mut g.counts;
+        c.frames += 1;
+        c.right_absent += valid[..21].iter().all(|v| !v) as usize;
+        c.left_absent += valid[21..].iter().all(|v| !v) as usize;
+        c.invalid += valid.iter().filter(|v| !**v).count();
+        if let Some(&(start, _, target)) = seg_frames.iter().rev().find(|(s, e, _)| *s <= f && f <= *e) {
+            let centre = script.objects[target].track.at(t).pos;
+            let out_ego = !ego_k.sees(ego.apply(centre));
+            let out_exo = exo.first().is_some_and(|x| !exo_k.sees(x.apply(centre)));
+            c.seg_frames += 1;
+            c.out_ego += out_ego as usize;
+            c.out_exo += out_exo as usize;
+            if f == start {
+                c.starts += 1;
+                c.start_out_ego += out_ego as usize;
+                c.start_out_exo += out_exo as usize;
+            }
+        }
+        g.poses.push(pose);
+        g.valid.push(valid);
+        g.extrinsics.push(ego);
+        g.ego_frames.push(canvas.image);
+        for (v, pose) in exo.iter().enumerate() {
+            let mut canvas = Canvas::new(exo_k, *pose);
+            draw_scene(&mut canvas, &script, t, &hands_world);
+            g.exo_frames[v].push(canvas.image);
+        }
+    }
+    g
+}
+
+fn write_generated(dir: &Path, g: &Generated) -> Result<()> {
+    std::fs::create_dir_all(dir.join("ego")).map_err(|e| DatasetError::io(dir, e))?;
+    for (t, img) in g.ego_frames.iter().enumerate() {
+        write_png(&frame_path(dir, "ego", t, "png"), img)?;
+    }
+    for (v, frames) in g.exo_frames.iter().enumerate() {
+        let name = format!("exo{v}");
+        std::fs::create_dir_all(dir.join(&name)).map_err(|e| DatasetError::io(dir, e))?;
+        for (t, img) in frames.iter().enumerate() {
+            write_png(&frame_path(dir, &name, t, "png"), img)?;
+        }
+    }
+    write_episode(dir, &g.meta, &g.poses, &g.valid, &g.extrinsics)
+}
+
+/// Generates the benchmark into `out`, which must not exist or be empty. Output is built in a
+/// sibling `.partial` directory and renamed into place when complete, so an interrupted run
+/// leaves no half-written benchmark. `progress` is called after each episode with (done, total).
+pub fn generate(out: &Path, cfg: &SynthConfig, progress: &(dyn Fn(usize, usize) + Sync)) -> Result<Summary> {
+    if cfg.episodes == 0 {
+        return Err(DatasetError::new(out, "--episodes must be at least 1").field("episodes"));
+    }
+    if !(16..=1024).contains(&cfg.image_size) {
+        return Err(DatasetError::new(out, "--image-size must be within 16..=1024").field("image_size"));
+    }
+    if !(cfg.fps.is_finite() && cfg.fps >= 1.0 && cfg.fps <= 120.0) {
+        return Err(DatasetError::new(out, "--fps must be within 1..=120").field("fps"));
+    }
+    if !(1..=2).contains(&cfg.exo_views) {
+        return Err(DatasetError::new(out, "exo views must be 1 or 2").field("exo_views"));
+    }
+    if out.exists() && std::fs::read_dir(out).map_err(|e| DatasetError::io(out, e))?.next().is_some() {
+        return Err(DatasetError::new(out, "output directory exists and is not empty; choose another --out"));
+    }
+    let name = out.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_else(|| "synth".into());
+    let partial: PathBuf = out.with_file_name(format!(".{name}.partial"));
+    if partial.exists() {
+        std::fs::remove_dir_all(&partial).map_err(|e| DatasetError::io(&partial, e))?;
+    }
+    std::fs::create_dir_all(partial.join("episodes")).map_err(|e| DatasetError::io(&partial, e))?;
+
+    let workers = std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1).min(cfg.episodes);
+    let next = std::sync::atomic::AtomicUsize::new(0);
+    let done = std::sync::atomic::AtomicUsize::new(0);
+    let results: Vec<Result<Vec<(usize, usize, Counts)>>> = std::thread::scope(|s| {
+        let handles: Vec<_> = (0..workers)
+            .map(|_| {
+                s.spawn(|| {
+                    let mut mine = Vec::new();
+                    loop {
+                        let i = next.fetch_add(1, std::sync::atomic::Ordering::SeqCst);
+                        if i >= cfg.episodes {
+                            return Ok(mine);
+                        }
+                        let g = generate_episode(cfg, i);
+                        write_generated(&partial.join("episodes").join(&g.meta.id), &g)?;
+                        mine.push((i, g.meta.num_frames, g.counts));
+                        let d = done.fetch_add(1, std::sync::atomic::Ordering::SeqCst) + 1;
+                        progress(d, cfg.episodes);
+                    }
+                })
+            })
+            .collect();
+        handles.into_iter().map(|h| h.join().expect("synth worker panicked")).collect()
+    });
+    let mut per: Vec<(usize, usize, Counts)> = Vec::new();
+    for r in results {
+        per.extend(r?);
+    }
+    per.sort_by_key(|x| x.0);
+    let entries: Vec<EpisodeEntry> = per
+        .iter()
+        .map(|&(i, n, _)| EpisodeEntry {
+            id: format!("ep{i:04}"),
+            split: split_of(i, cfg.episodes).into(),
+            num_frames: n,
+        })
+        .collect();
+    let source = serde_json::json!({
+        "generator": "exo2egopose synth",
+        "generator_version": 1,
+        "seed": cfg.seed,
+        "episodes": cfg.episodes,
+        "image_size": cfg.image_size,
+        "exo_views": cfg.exo_views,
+        "ego_fov_deg": cfg.ego_fov_deg,
+    });
+    let manifest = make_manifest("synthetic", cfg.fps, entries, source);
+    write_manifest(&partial, &manifest)?;
+    if out.exists() {
+        std::fs::remove_dir(out).map_err(|e| DatasetError::io(out, e))?;
+    }
+    std::fs::rename(&partial, out).map_err(|e| DatasetError::io(out, e))?;
+
+    let mut total = Counts::default();
+    per.iter().for_each(|(_, _, c)| total.add(c));
+    let ratio = |a: usize, b: usize| if b == 0 { 0.0 } else { a as f64 / b as f64 };
+    Ok(Summary {
+        splits: manifest
+            .splits
+            .iter()
+            .map(|(k, ids)| {
+                let frames =
+                    manifest.episodes.iter().filter(|e| ids.contains(&e.id)).map(|e| e.num_frames).sum();
+                (k.clone(), ids.len(), frames)
+            })
+            .collect(),
+        segments: total.starts,
+        target_out_ego_at_start: ratio(total.start_out_ego, total.starts),
+        target_out_exo_at_start: ratio(total.start_out_exo, total.starts),
+        target_out_ego: ratio(total.out_ego, total.seg_frames),
+        target_out_exo: ratio(total.out_exo, total.seg_frames),
+        right_absent: ratio(total.right_absent, total.frames),
+        left_absent: ratio(total.left_absent, total.frames),
+        invalid_joints: ratio(total.invalid, total.frames * NUM_JOINTS),
+    })
+}
