@@ -340,7 +340,8 @@ pub fn resolve<T: Serialize + DeserializeOwned>(
             return Err(ConfigError::UnknownKey { key: key.clone(), origin: origin.clone() });
         }
     }
-    let toml = toml::to_string(&back).map_err(|e| ConfigError::Serialize(e.to_string()))?;
+    // Serialised from the struct, so keys keep the struct's field order.
+    let toml = toml::to_string(&config).map_err(|e| ConfigError::Serialize(e.to_string()))?;
     Ok(Resolved { config, toml, origins })
 }
 

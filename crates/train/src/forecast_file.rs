@@ -283,7 +283,7 @@ fn array<'a>(v: &'a Value, field: &str, len: usize, what: &str) -> Result<&'a [V
         (field.to_string(), format!("expected an array of {len} {what}, found {}", kind(v)))
     })?;
     if a.len() != len {
-        return Err((field.to_string(), format!("has length {}, expected {len} ({what})", a.len())));
+        return Err((field.to_string(), format!("has length {}, expected {len} {what}", a.len())));
     }
     Ok(a)
 }
@@ -310,7 +310,7 @@ fn pose(v: &Value, field: &str) -> Result<Pose, FieldErr> {
     let mut p = [[0f32; 3]; NUM_JOINTS];
     for (j, jv) in joints.iter().enumerate() {
         let f = format!("{field}[{j}]");
-        let xyz = array(jv, &f, 3, "coordinates x, y, z")?;
+        let xyz = array(jv, &f, 3, "coordinates (x, y, z)")?;
         for (c, cv) in xyz.iter().enumerate() {
             p[j][c] = number(cv, &format!("{f}[{c}]"))?;
         }
@@ -556,6 +556,22 @@ pub fn scores_json(scores: &Scores) -> Value {
         "final_mm": scores.final_mm,
         "per_horizon_mm": scores.per_horizon_mm,
     })
+}
+
+/// [`scores_json`] as one line with the keys in the documented order (`samples`, `mpjpe_mm`,
+/// `mpjve_mm`, `mpjpe_abs_mm`, `final_mm`, `per_horizon_mm`).
+pub fn scores_json_line(scores: &Scores) -> String {
+    let num = |x: Option<f64>| serde_json::to_string(&x).unwrap_or_else(|_| "null".into());
+    let per: Vec<String> = scores.per_horizon_mm.iter().map(|x| num(*x)).collect();
+    format!(
+        "{{\"samples\": {}, \"mpjpe_mm\": {}, \"mpjve_mm\": {}, \"mpjpe_abs_mm\": {}, \"final_mm\": {}, \"per_horizon_mm\": [{}]}}",
+        scores.samples,
+        num(scores.mpjpe_mm),
+        num(scores.mpjve_mm),
+        num(scores.mpjpe_abs_mm),
+        num(scores.final_mm),
+        per.join(", ")
+    )
 }
 
 fn fmt_mm(x: Option<f64>) -> String {

@@ -6,7 +6,7 @@
 
 use anyhow::Context;
 use std::path::PathBuf;
-use train::forecast_file::{format_scores_table, read_forecast_file, score_file, scores_json};
+use train::forecast_file::{format_scores_table, read_forecast_file, score_file, scores_json_line};
 
 /// Arguments of `score`.
 #[derive(clap::Args, Debug)]
@@ -26,7 +26,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let file = read_forecast_file(&args.file)?;
     let scores = score_file(&file).with_context(|| format!("scoring {}", args.file.display()))?;
     if args.json {
-        println!("{}", serde_json::to_string(&scores_json(&scores))?);
+        println!("{}", scores_json_line(&scores));
         return Ok(());
     }
     let name = args

@@ -106,6 +106,9 @@ fn two_samples_pool_entries() {
     expected.sort_unstable();
     assert_eq!(keys, expected);
     assert_eq!(json["per_horizon_mm"].as_array().map(Vec::len), Some(H));
+    let line = scores_json_line(&s);
+    assert!(line.starts_with("{\"samples\": 2, \"mpjpe_mm\": "), "{line}");
+    assert_eq!(serde_json::from_str::<Value>(&line).expect("json"), json);
     let table = format_scores_table("test", &s);
     assert!(table.contains(&format!("| test | {:.2} |", 17.0 / 146.0)), "{table}");
 }
