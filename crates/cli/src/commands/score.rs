@@ -31,8 +31,12 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     }
     let name = args
         .name
-        .or_else(|| file.meta.as_ref().and_then(|m| m.get("method")).and_then(|m| m.as_str()).map(str::to_string))
-        .unwrap_or_else(|| args.file.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default());
+        .or_else(|| {
+            file.meta.as_ref().and_then(|m| m.get("method")).and_then(|m| m.as_str()).map(str::to_string)
+        })
+        .unwrap_or_else(|| {
+            args.file.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default()
+        });
     println!("{} — {} samples, horizon {}", args.file.display(), scores.samples, file.horizon);
     println!();
     print!("{}", format_scores_table(&name, &scores));
