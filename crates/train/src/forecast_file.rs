@@ -483,7 +483,7 @@ pub fn write_forecast_file(
         }
         let head = serde_json::to_string(&Value::Object(head)).map_err(std::io::Error::other)?;
         // `{...,"horizon":10}` → `{...,"horizon":10,"samples":[` + lines + `]}`
-        w.write_all(head[..head.len() - 1].as_bytes())?;
+        w.write_all(&head.as_bytes()[..head.len() - 1])?;
         w.write_all(b",\"samples\":[\n")?;
         for (i, s) in samples.iter().enumerate() {
             if i > 0 {

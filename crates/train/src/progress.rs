@@ -101,7 +101,7 @@ impl Progress {
                 }
             }
             ProgressMode::Lines => {
-                if step % self.log_every == 0 || step == self.total {
+                if step.is_multiple_of(self.log_every) || step == self.total {
                     println!("step {step}/{} {msg} ETA {}", self.total, format_duration(eta));
                 }
             }

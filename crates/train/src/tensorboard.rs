@@ -15,7 +15,7 @@ use std::time::{SystemTime, UNIX_EPOCH};
 /// The masked CRC-32C of TFRecord framing.
 pub fn masked_crc32c(data: &[u8]) -> u32 {
     let c = crc32c::crc32c(data);
-    ((c >> 15) | (c << 17)).wrapping_add(0xa282_ead8)
+    c.rotate_right(15).wrapping_add(0xa282_ead8)
 }
 
 fn varint(out: &mut Vec<u8>, mut v: u64) {
@@ -282,8 +282,8 @@ mod tests {
     fn crc32c_and_mask_match_known_values() {
         // CRC-32C check value of "123456789" (RFC 3720).
         assert_eq!(crc32c::crc32c(b"123456789"), 0xE306_9283);
-        let c: u32 = 0xE306_9283;
-        assert_eq!(masked_crc32c(b"123456789"), ((c >> 15) | (c << 17)).wrapping_add(0xa282_ead8));
+        // ((c >> 15) | (c << 17)) + 0xa282ead8, computed independently for c = 0xE3069283.
+        assert_eq!(masked_crc32c(b"123456789"), 0xC78AB0E5);
     }
 
     #[test]

@@ -213,7 +213,7 @@ fn a_model_of_another_shape_is_rejected() {
     let other = Mlp::new(&s.device, 16);
     assert!(load_checkpoint(&s.dir.path().join("last"), other, optimizer(), &SafetensorsWeights).is_err());
     let table = param_table(&fresh(&s.device, 1));
-    let e = restore_param_ids(Mlp::new(&s.device, 16), &table, Path::new("x")).err().expect("mismatch");
+    let e = restore_param_ids(Mlp::new(&s.device, 16), &table, Path::new("x")).expect_err("mismatch");
     assert!(e.to_string().contains("shape [4, 16]"), "{e}");
 }
 
