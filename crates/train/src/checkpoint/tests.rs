@@ -10,6 +10,14 @@ use burn::optim::{AdamWConfig, GradientsParams};
 use burn::tensor::activation::relu;
 use burn::tensor::{Device, TensorData};
 
+/// burn's backend RNG (`Device::seed`) is process-wide: tests that train and compare weights bit for
+/// bit must not interleave their seeded draws with another test's, so they take this lock.
+static RNG_LOCK: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
+fn rng_lock() -> std::sync::MutexGuard<'static, ()> {
+    RNG_LOCK.lock().unwrap_or_else(|e| e.into_inner())
+}
+
 #[derive(Module, Debug)]
 struct Mlp {
     fc1: Linear,
@@ -140,6 +148,7 @@ fn finish(s: &Setup, model: Mlp, mut opt: ModuleOptimizer, mut p: TrainProgress)
 
 #[test]
 fn resume_mid_epoch_is_bit_exact() {
+    let _rng = rng_lock();
     let s = setup(5); // epoch 1, one batch in
     // Fresh objects, built from another seed: everything must come from the checkpoint.
     let loaded =
@@ -156,6 +165,7 @@ fn resume_mid_epoch_is_bit_exact() {
 
 #[test]
 fn resume_at_an_epoch_boundary_is_bit_exact() {
+    let _rng = rng_lock();
     let s = setup(4);
     let loaded =
         load_checkpoint(&s.dir.path().join("last"), fresh(&s.device, 1), optimizer(), &SafetensorsWeights)
@@ -171,6 +181,7 @@ fn resume_at_an_epoch_boundary_is_bit_exact() {
 /// The comparison above can fail: dropping the optimiser state changes the result.
 #[test]
 fn resume_without_optimizer_state_differs() {
+    let _rng = rng_lock();
     let s = setup(5);
     let loaded =
         load_checkpoint(&s.dir.path().join("last"), fresh(&s.device, 1), optimizer(), &SafetensorsWeights)
@@ -183,6 +194,7 @@ fn resume_without_optimizer_state_differs() {
 /// `ParamId`) silently does not apply to a model loaded from safetensors.
 #[test]
 fn resume_without_restoring_param_ids_differs() {
+    let _rng = rng_lock();
     let s = setup(5);
     let dir = s.dir.path().join("last");
     let state = read_checkpoint_state(&dir).expect("state");
@@ -195,6 +207,7 @@ fn resume_without_restoring_param_ids_differs() {
 
 #[test]
 fn a_corrupted_file_is_detected() {
+    let _rng = rng_lock();
     let s = setup(2);
     let dir = s.dir.path().join("last");
     let p = dir.join(OPTIM_FILE);
@@ -209,6 +222,7 @@ fn a_corrupted_file_is_detected() {
 
 #[test]
 fn a_model_of_another_shape_is_rejected() {
+    let _rng = rng_lock();
     let s = setup(2);
     let other = Mlp::new(&s.device, 16);
     assert!(load_checkpoint(&s.dir.path().join("last"), other, optimizer(), &SafetensorsWeights).is_err());
@@ -219,6 +233,7 @@ fn a_model_of_another_shape_is_rejected() {
 
 #[test]
 fn saving_again_replaces_and_an_interrupted_swap_recovers() {
+    let _rng = rng_lock();
     let s = setup(2);
     let last = s.dir.path().join("last");
     let mut p = TrainProgress::start(5);
@@ -244,6 +259,7 @@ fn saving_again_replaces_and_an_interrupted_swap_recovers() {
 
 #[test]
 fn missing_checkpoint_is_reported() {
+    let _rng = rng_lock();
     let dir = tempfile::tempdir().expect("tempdir");
     let e = read_checkpoint_state(&dir.path().join("last")).expect_err("missing");
     assert!(matches!(e, CheckpointError::Missing { .. }));
