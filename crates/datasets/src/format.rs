@@ -364,6 +364,11 @@ fn validate_manifest(path: &Path, m: &Manifest) -> Result<()> {
     Ok(())
 }
 
+/// Whether a 3×4 `[R | t]` is finite with `R` a rotation (`‖RᵀR − I‖∞ < 1e-4`, `det R ≈ 1`).
+fn is_rotation(m: &[[f64; 4]; 3]) -> bool {
+    m.iter().flatten().all(|v| v.is_finite()) && Rigid::from_3x4(m).orthonormality_error() < 1e-4
+}
+
 fn is_simple_name(s: &str) -> bool {
     !s.is_empty() && s != "." && s != ".." && !s.contains(['/', '\\'])
 }
@@ -462,11 +467,10 @@ pub fn read_episode(dir: &Path) -> Result<Episode> {
         if let Some(k) = &x.intrinsics {
             check_intrinsics(&meta_path, &id, &format!("exo[{v}].intrinsics"), k)?;
         }
-        if let Some(m) = &x.extrinsic {
-            let r = Rigid::from_3x4(m);
-            if !(r.orthonormality_error() < 1e-4) || m.iter().flatten().any(|v| !v.is_finite()) {
-                return Err(err(&format!("exo[{v}].extrinsic"), "rotation part is not a rotation".into()));
-            }
+        if let Some(m) = &x.extrinsic
+            && !is_rotation(m)
+        {
+            return Err(err(&format!("exo[{v}].extrinsic"), "rotation part is not a rotation".into()));
         }
         if let Alignment::Linear { scale, offset } = x.alignment
             && !(scale.is_finite() && offset.is_finite() && scale > 0.0)
@@ -542,14 +546,13 @@ pub fn read_episode(dir: &Path) -> Result<Episode> {
     let mut ego_extrinsics = Vec::with_capacity(n);
     for t in 0..n {
         let m: [[f64; 4]; 3] = std::array::from_fn(|i| std::array::from_fn(|k| ext[t * 12 + i * 4 + k]));
-        let r = Rigid::from_3x4(&m);
-        if !(r.orthonormality_error() < 1e-4) || m.iter().flatten().any(|v| !v.is_finite()) {
+        if !is_rotation(&m) {
             return Err(DatasetError::new(&arr_path, "rotation part is not a rotation")
                 .episode(&id)
                 .frame(t)
                 .field("ego_extrinsics"));
         }
-        ego_extrinsics.push(r);
+        ego_extrinsics.push(Rigid::from_3x4(&m));
     }
 
     let ep = Episode { dir: dir.to_path_buf(), meta, poses, valid, ego_extrinsics };

@@ -231,7 +231,7 @@ mod tests {
         let spec = WindowSpec::default();
         // 25 frames: t = 0..=14 have 10 future frames inside.
         let s = eval_samples(&[25, 10, 11], spec);
-        assert_eq!(s.len(), 15 + 0 + 1);
+        assert_eq!(s.len(), 15 + 1); // the 10-frame episode has none
         assert_eq!(s[14], EvalSample { episode: 0, t: 14 });
         assert_eq!(s[15], EvalSample { episode: 2, t: 0 });
         // History of t = 3 is frames 0..=3; of t = 14 the last 10 frames 5..=14.

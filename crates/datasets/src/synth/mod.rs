@@ -378,8 +378,8 @@ fn generate_episode(cfg: &SynthConfig, index: usize) -> Generated {
         let mut valid: Validity = [false; NUM_JOINTS];
         for h in 0..2 {
             let mut count = 0;
-            for j in 0..21 {
-                let q = ego.apply(hands_world[h][j]);
+            for (j, world) in hands_world[h].iter().enumerate() {
+                let q = ego.apply(*world);
                 let k = h * 21 + j;
                 pose[k] = q.map(|x| x as f32);
                 let visible = q[2] > NEAR && ego_k.sees(q) && {
