@@ -20,3 +20,8 @@ pub mod rundir;
 pub mod schedule;
 pub mod seeds;
 pub mod tensorboard;
+pub mod baselines;
+pub mod data;
+pub mod evaluate;
+pub mod trainer;
+pub mod forecast;

@@ -1,9 +1,14 @@
-//! `exo2egopose eval`: evaluates a trained run on a split with the fixed protocol of DESIGN.md §3
-//! and writes `RUN/eval/<split>.forecast.json` (the forecast file, `docs/forecast-format.md`) and
-//! its scores. The forecast file I/O and scoring are in `train::forecast_file` (`score` uses
-//! them today); the model-driven evaluation loop is not wired in yet.
+//! `exo2egopose eval --run RUN [--split val|test] [--json]`: the fixed protocol of DESIGN.md §3 on
+//! a trained run; writes `RUN/eval/<split>.json` (the scores, keys of `score --json`) and
+//! `RUN/eval/<split>.forecast.json` (the forecast file), prints the paper's table.
 
 use std::path::PathBuf;
+
+use anyhow::Context;
+use train::data::{Dims, FeatureSource, SplitData, open_benchmark};
+use train::evaluate::{forecast_split, format_comparison, score_samples, write_eval_files};
+use train::forecast_file::scores_json;
+use train::trainer::{Which, load_run_model};
 
 /// Arguments of `eval`.
 #[derive(clap::Args, Debug)]
@@ -14,24 +19,58 @@ pub struct Args {
     /// Split to evaluate.
     #[arg(long, default_value = "test")]
     pub split: String,
-    /// Checkpoint to use: `best` or `last`.
-    #[arg(long, default_value = "best")]
-    pub checkpoint: String,
-    /// Device (`cpu`, `cuda:N`, `wgpu`).
-    #[arg(long, default_value = "cpu")]
-    pub device: String,
+    /// Print the scores as one JSON object (the `score --json` keys).
+    #[arg(long)]
+    pub json: bool,
+    /// Use `checkpoints/last` instead of `checkpoints/best`.
+    #[arg(long)]
+    pub last: bool,
+    /// Benchmark directory (default: the run's `data.benchmark`).
+    #[arg(long)]
+    pub data: Option<PathBuf>,
+    /// Windows per forward pass.
+    #[arg(long, default_value_t = 64)]
+    pub batch: usize,
 }
 
 /// Runs `eval`.
 pub fn run(args: Args) -> anyhow::Result<()> {
-    args.device.parse::<train::device::DeviceSpec>()?;
-    anyhow::ensure!(
-        matches!(args.checkpoint.as_str(), "best" | "last"),
-        "--checkpoint must be `best` or `last`, not {:?}",
-        args.checkpoint
+    let device = train::device::DeviceSpec::Cpu.device()?;
+    let which = if args.last { Which::Last } else { Which::Best };
+    let rm = load_run_model(&args.run, which, &device)
+        .with_context(|| format!("loading run {}", args.run.display()))?;
+    let cfg = &rm.config;
+    let bench_dir = args.data.clone().unwrap_or_else(|| PathBuf::from(&cfg.data.benchmark));
+    let bench = open_benchmark(&bench_dir)?;
+    let source = FeatureSource::from_config(&cfg.data.features, &bench_dir);
+    let data = SplitData::load(&bench, &args.split, &source, Dims::of(&cfg.model))?;
+    let samples = forecast_split(&rm.model, &data, &device, args.batch, cfg.data.workers)?;
+    let scores = score_samples(cfg.data.horizon, &samples);
+    let meta = serde_json::json!({"run": args.run.display().to_string(), "checkpoint": rm.checkpoint.display().to_string(), "step": rm.step});
+    let (sp, fp) = write_eval_files(
+        &rm.run.eval_dir(),
+        &args.split,
+        "Exo2EgoPose",
+        cfg.data.horizon,
+        &samples,
+        &scores,
+        meta,
+    )?;
+    if args.json {
+        println!("{}", serde_json::to_string(&scores_json(&scores))?);
+        return Ok(());
+    }
+    println!(
+        "{} on split `{}` ({} samples, checkpoint {} at step {}):",
+        args.run.display(),
+        args.split,
+        scores.samples,
+        rm.checkpoint.display(),
+        rm.step
     );
-    anyhow::bail!(
-        "model evaluation is not built yet (needs the training loop of issue 5); \
-         to score an existing forecast file use `exo2egopose score FILE`"
-    )
+    println!();
+    print!("{}", format_comparison(&[("Exo2EgoPose".to_string(), scores)]));
+    println!();
+    println!("wrote {} and {}", sp.display(), fp.display());
+    Ok(())
 }

@@ -1,8 +1,14 @@
-//! `exo2egopose forecast`: forecasts the next poses of one episode at one time from a trained run
-//! and prints or writes them as a one-sample forecast file (`docs/forecast-format.md`). The model
-//! wiring is not built yet.
+//! `exo2egopose forecast --run RUN --episode DIR --t T [--png OUT] [--json]`: the next T̄ poses of
+//! one episode from the history ending at frame T (`train::forecast::forecast_at`). Prints the
+//! instruction, the last observation and the forecast (mm, ego camera of each future frame);
+//! `--png` draws the forecast and the ground truth over the ego frames t+k and the exo view.
 
 use std::path::PathBuf;
+
+use anyhow::Context;
+use train::data::{Dims, FeatureSource, SplitData};
+use train::forecast::{forecast_at, overlay_figure};
+use train::trainer::{Which, load_run_model};
 
 /// Arguments of `forecast`.
 #[derive(clap::Args, Debug)]
@@ -10,22 +16,100 @@ pub struct Args {
     /// Run directory (from `train`).
     #[arg(long)]
     pub run: PathBuf,
-    /// Episode id.
+    /// Episode directory (`<benchmark>/episodes/<id>`; its features come from the run's cache).
     #[arg(long)]
-    pub episode: String,
-    /// Index of the last observed frame.
+    pub episode: PathBuf,
+    /// The last observed frame.
     #[arg(long)]
     pub t: usize,
-    /// Write the forecast file here instead of printing it.
+    /// Write the overlay figure here (PNG).
     #[arg(long)]
-    pub out: Option<PathBuf>,
-    /// Device (`cpu`, `cuda:N`, `wgpu`).
-    #[arg(long, default_value = "cpu")]
-    pub device: String,
+    pub png: Option<PathBuf>,
+    /// Print the forecast as JSON (`pred`, `pred_valid`, `gt`, mm) instead of text.
+    #[arg(long)]
+    pub json: bool,
+    /// Upscaling of the frames in the figure.
+    #[arg(long, default_value_t = 4)]
+    pub scale: u32,
+}
+
+fn fmt_joint(p: [f32; 3]) -> String {
+    format!("({:7.1}, {:7.1}, {:7.1})", p[0], p[1], p[2])
 }
 
 /// Runs `forecast`.
 pub fn run(args: Args) -> anyhow::Result<()> {
-    args.device.parse::<train::device::DeviceSpec>()?;
-    anyhow::bail!("forecasting from a run is not built yet (needs the trained-model wiring of issue 5)")
+    let device = train::device::DeviceSpec::Cpu.device()?;
+    let rm = load_run_model(&args.run, Which::Best, &device)
+        .with_context(|| format!("loading run {}", args.run.display()))?;
+    let cfg = &rm.config;
+    let ep = datasets::format::read_episode(&args.episode)
+        .with_context(|| format!("reading episode {}", args.episode.display()))?;
+    // The benchmark is the episode directory's grandparent (`<bench>/episodes/<id>`), else the run's.
+    let bench = args
+        .episode
+        .parent()
+        .and_then(|p| p.parent())
+        .filter(|b| b.join("manifest.json").is_file())
+        .map(PathBuf::from)
+        .unwrap_or_else(|| PathBuf::from(&cfg.data.benchmark));
+    let source = FeatureSource::from_config(&cfg.data.features, &PathBuf::from(&cfg.data.benchmark));
+    let data = SplitData::from_episodes("forecast", vec![ep], &source, &bench, Dims::of(&cfg.model))?;
+    let f = forecast_at(&rm.model, &data, 0, args.t, &device)?;
+    if args.json {
+        let pose = |p: &hands::Pose| p.iter().map(|j| j.to_vec()).collect::<Vec<_>>();
+        let v = serde_json::json!({
+            "episode": f.episode, "t": f.t, "history": f.history, "instruction": f.instruction,
+            "units": "mm",
+            "pred": f.pred.iter().map(pose).collect::<Vec<_>>(),
+            "pred_valid": f.pred_valid.iter().map(|v| v.to_vec()).collect::<Vec<_>>(),
+            "gt": f.gt.iter().map(|(p, _)| pose(p)).collect::<Vec<_>>(),
+            "gt_valid": f.gt.iter().map(|(_, v)| v.to_vec()).collect::<Vec<_>>(),
+            "last_obs": pose(&f.last_obs.0), "last_obs_valid": f.last_obs.1.to_vec(),
+        });
+        println!("{}", serde_json::to_string(&v)?);
+    } else {
+        println!(
+            "episode {} t {} (history {} frames), instruction: {}",
+            f.episode,
+            f.t,
+            f.history,
+            f.instruction.as_deref().unwrap_or("(none)")
+        );
+        let w = [20usize, 41];
+        println!(
+            "last observation: right wrist {} left wrist {}",
+            fmt_joint(f.last_obs.0[w[0]]),
+            fmt_joint(f.last_obs.0[w[1]])
+        );
+        println!("forecast (mm, ego camera of each frame):");
+        for (k, p) in f.pred.iter().enumerate() {
+            let gt = f.gt.get(k).map_or_else(String::new, |(g, v)| {
+                let e = |j: usize| {
+                    if v[j] {
+                        format!(
+                            "{:.1}",
+                            hands::camera::norm(std::array::from_fn(|c| f64::from(p[j][c] - g[j][c])))
+                        )
+                    } else {
+                        "—".into()
+                    }
+                };
+                format!("   |wrist error| R {} L {}", e(20), e(41))
+            });
+            println!("  t+{:<2} right wrist {} left wrist {}{gt}", k + 1, fmt_joint(p[20]), fmt_joint(p[41]));
+        }
+    }
+    if let Some(png) = &args.png {
+        let h = f.pred.len();
+        let img = overlay_figure(&data, 0, &f, &[1, h.div_ceil(2), h], args.scale.max(1))?;
+        anyhow::ensure!(img.width > 0, "no future frame of t = {} inside the episode to draw on", args.t);
+        datasets::image::write_png(png, &img)?;
+        eprintln!(
+            "wrote {} (rows: t+1, t+{}, t+{h}; forecast red/blue, ground truth green/yellow)",
+            png.display(),
+            h.div_ceil(2)
+        );
+    }
+    Ok(())
 }

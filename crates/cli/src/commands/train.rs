@@ -1,100 +1,130 @@
-//! `exo2egopose train`: resolves the experiment config (preset → `--config` files → `--set`),
-//! prints it, and prepares the run directory (`config.toml`, `meta.json`) — see
-//! `docs/training.md`.
-//!
-//! The training loop itself (model + feature cache + the `train` crate's schedule, seeds,
-//! checkpoints and logs) is not wired in yet; `--dry-run` checks a config without a run.
+//! `exo2egopose train --config FILE --data DIR --out RUN [--device cpu|cuda:N|wgpu] [--resume]`:
+//! trains Exo2EgoPose into a run directory (`train::trainer`, DESIGN.md §4 recipe). The config is
+//! the preset (`--preset`, else the file's `preset` key, else `paper`) merged with the files and
+//! `--set key=value` overrides; unknown keys are errors naming the key and the file.
+
+use std::path::PathBuf;
 
 use anyhow::Context;
-use std::path::PathBuf;
-use train::config::{ExperimentConfig, Layer, resolve};
-use train::device::DeviceSpec;
+use train::config::Layer;
+use train::progress::ProgressMode;
+use train::trainer::{TrainOptions, resolve_experiment, train};
 
 /// Arguments of `train`.
 #[derive(clap::Args, Debug)]
 pub struct Args {
-    /// Preset: `paper` or `tiny`, optionally with a model-ablation suffix (`tiny-no-gmm`,
-    /// `paper-glmm-transformer`, ... see `model-info --help`).
-    #[arg(long, default_value = "paper")]
-    pub preset: String,
-    /// TOML experiment file(s), merged over the preset in order.
-    #[arg(long = "config", value_name = "FILE")]
-    pub configs: Vec<PathBuf>,
-    /// Override one key, e.g. `--set optim.lr=3e-4 --set train.device=cuda:0` (repeatable,
-    /// dotted keys, values as TOML literals; a value that is not one is taken as a string).
-    #[arg(long = "set", value_name = "KEY=VALUE")]
-    pub sets: Vec<String>,
-    /// Shorthand for `--set train.device=...` (`cpu`, `cuda:N`, `wgpu`).
+    /// Config file(s) (TOML), merged in order over the preset.
+    #[arg(long)]
+    pub config: Vec<PathBuf>,
+    /// Benchmark directory (overrides `data.benchmark`).
+    #[arg(long)]
+    pub data: Option<PathBuf>,
+    /// Feature cache directory (overrides `data.features`; `on-the-fly` runs the tiny encoders).
+    #[arg(long)]
+    pub features: Option<String>,
+    /// Run directory (created; with `--resume` an existing run).
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Preset: `paper`, `tiny` or `<size>-<Table 2 row>` (default: the first config file's
+    /// `preset` key, else `paper`).
+    #[arg(long)]
+    pub preset: Option<String>,
+    /// Device (overrides `train.device`).
     #[arg(long)]
     pub device: Option<String>,
-    /// Shorthand for `--set seed=...`.
-    #[arg(long)]
-    pub seed: Option<u64>,
-    /// Run directory (default `runs/<preset>`).
-    #[arg(long)]
-    pub run: Option<PathBuf>,
-    /// Continue the run in `--run` from its last checkpoint.
+    /// `key=value` overrides (TOML literals), applied after the files.
+    #[arg(long = "set")]
+    pub set: Vec<String>,
+    /// Continue the run in `--out` from its last checkpoint.
     #[arg(long)]
     pub resume: bool,
-    /// Print the resolved config and exit.
-    #[arg(long)]
-    pub dry_run: bool,
+    /// Stop after this many steps (writing a checkpoint); resume later with `--resume`.
+    #[arg(long, hide = true)]
+    pub stop_after_steps: Option<usize>,
 }
 
-/// The full experiment config type of the binary: the training sections plus the Exo2EgoPose
-/// model config as `[model]`.
-pub type Experiment = ExperimentConfig<models::Exo2EgoPoseConfig>;
+impl Args {
+    /// The override layers of these flags, in merge order.
+    pub fn layers(&self) -> Vec<Layer> {
+        let mut layers: Vec<Layer> = self.config.iter().cloned().map(Layer::File).collect();
+        if let Some(d) = &self.data {
+            layers.push(Layer::Set(format!("data.benchmark={}", toml_string(&d.display().to_string()))));
+        }
+        if let Some(f) = &self.features {
+            layers.push(Layer::Set(format!("data.features={}", toml_string(f))));
+        }
+        if let Some(d) = &self.device {
+            layers.push(Layer::Set(format!("train.device={}", toml_string(d))));
+        }
+        layers.extend(self.set.iter().cloned().map(Layer::Set));
+        layers
+    }
 
-/// Builds the preset `name` (`paper`, `tiny`, or either with a model-ablation suffix).
-pub fn preset(name: &str) -> anyhow::Result<Experiment> {
-    let base = name.split('-').next().unwrap_or(name);
-    let model = models::Exo2EgoPoseConfig::preset(name).with_context(|| format!("preset `{name}`"))?;
-    let mut c = ExperimentConfig::preset(base, model)?;
-    c.preset = name.to_string();
-    Ok(c)
+    /// The preset: `--preset`, else the first config file's `preset`, else `paper`.
+    pub fn preset(&self) -> anyhow::Result<String> {
+        if let Some(p) = &self.preset {
+            return Ok(p.clone());
+        }
+        if let Some(f) = self.config.first() {
+            let t = train::config::read_toml_file(f)?;
+            if let Some(p) = t.get("preset") {
+                return p
+                    .as_str()
+                    .map(str::to_string)
+                    .with_context(|| format!("{}: `preset` must be a string", f.display()));
+            }
+        }
+        Ok("paper".into())
+    }
 }
 
-/// Resolves the config of `args` (preset → files → `--set`, then the shorthands).
-pub fn resolve_args(args: &Args) -> anyhow::Result<train::config::Resolved<Experiment>> {
-    let base = preset(&args.preset)?;
-    let mut layers: Vec<Layer> = args.configs.iter().cloned().map(Layer::File).collect();
-    layers.extend(args.sets.iter().cloned().map(Layer::Set));
-    if let Some(d) = &args.device {
-        layers.push(Layer::Set(format!("train.device=\"{d}\"")));
+/// A string as a TOML literal.
+pub fn toml_string(s: &str) -> String {
+    toml_quote(s)
+}
+
+fn toml_quote(s: &str) -> String {
+    let mut o = String::from("\"");
+    for c in s.chars() {
+        match c {
+            '"' => o.push_str("\\\""),
+            '\\' => o.push_str("\\\\"),
+            c => o.push(c),
+        }
     }
-    if let Some(s) = args.seed {
-        layers.push(Layer::Set(format!("seed={s}")));
-    }
-    let resolved = resolve(&base, &layers)?;
-    resolved.config.validate()?;
-    resolved.config.train.device.parse::<DeviceSpec>()?;
-    anyhow::ensure!(
-        resolved.config.data.horizon == resolved.config.model.horizon
-            && resolved.config.data.window == resolved.config.model.seq_len,
-        "data.horizon/data.window ({}/{}) must equal model.horizon/model.seq_len ({}/{})",
-        resolved.config.data.horizon,
-        resolved.config.data.window,
-        resolved.config.model.horizon,
-        resolved.config.model.seq_len
-    );
-    Ok(resolved)
+    o.push('"');
+    o
 }
 
 /// Runs `train`.
 pub fn run(args: Args) -> anyhow::Result<()> {
-    let resolved = resolve_args(&args)?;
-    println!("# resolved config (preset `{}`)", args.preset);
-    for (key, origin) in &resolved.origins {
-        println!("#   {key} from {origin}");
-    }
-    print!("{}", resolved.toml);
-    if args.dry_run {
-        return Ok(());
-    }
-    let run_dir = args.run.clone().unwrap_or_else(|| PathBuf::from("runs").join(&args.preset));
-    anyhow::bail!(
-        "the training loop is not built yet (the model and feature-cache wiring of issue 5 is pending); \
-         the config above is valid and would train into {} — use --dry-run to only check a config",
-        run_dir.display()
-    )
+    let resolved = if args.resume
+        && args.config.is_empty()
+        && args.set.is_empty()
+        && args.data.is_none()
+        && args.device.is_none()
+        && args.features.is_none()
+    {
+        None
+    } else {
+        Some(resolve_experiment(&args.preset()?, &args.layers())?)
+    };
+    let out = train(&TrainOptions {
+        run: args.out.clone(),
+        config: resolved,
+        resume: args.resume,
+        progress: ProgressMode::auto(),
+        stop_after_steps: args.stop_after_steps,
+    })
+    .with_context(|| format!("training run {}", args.out.display()))?;
+    let best = out.best_val_mpjpe_mm.map_or_else(|| "—".into(), |b| format!("{b:.2} mm"));
+    println!(
+        "{} after {} steps in {:.1} s ({}); best val MPJPE {best}; run {}",
+        if out.finished { "finished" } else { "stopped" },
+        out.global_step,
+        out.seconds,
+        if out.finished { "schedule complete" } else { "resume with --resume" },
+        out.run.root().display()
+    );
+    Ok(())
 }
