@@ -228,8 +228,8 @@ const TERMS: [&str; 6] = ["loss", "loss_pose", "loss_validity", "loss_video", "l
 /// Trains (or resumes) a run. See the module docs.
 pub fn train(opts: &TrainOptions) -> Result<TrainOutcome, TrainError> {
     let t0 = Instant::now();
-    // Run directory and config.
-    let (rd, cfg, cfg_text) = if opts.resume {
+    // Config (and, for a resume, the run directory).
+    let (existing, cfg, cfg_text) = if opts.resume {
         let rd = RunDir::open_existing(&opts.run)?;
         let text = rd.read_config()?;
         if let Some(r) = &opts.config {
@@ -244,34 +244,37 @@ pub fn train(opts: &TrainOptions) -> Result<TrainOutcome, TrainError> {
             }
         }
         let cfg = parse_experiment(&text, &rd.config_path())?;
-        (rd, cfg, text)
+        (Some(rd), cfg, text)
     } else {
         let r = opts.config.clone().ok_or_else(|| ConfigError::Invalid {
             key: "config".into(),
             message: "a new run needs a config".into(),
         })?;
-        let rd = RunDir::create(&opts.run)?;
-        // Check the data before writing anything that makes the directory a run.
-        open_benchmark(Path::new(&r.config.data.benchmark))?;
-        rd.write_config(&r.toml)?;
-        rd.write_meta(&RunMeta::collect(
-            r.config.seed,
-            &r.config.train.device,
-            Path::new(&r.config.data.benchmark),
-        ))?;
-        (rd, r.config, r.toml)
+        if RunDir::at(&opts.run).config_path().exists() {
+            return Err(RunDirError::Exists { path: opts.run.clone() }.into());
+        }
+        (None, r.config, r.toml)
     };
     let spec: DeviceSpec = cfg.train.device.parse()?;
     let base_device = spec.device()?;
     let device = base_device.clone().autodiff();
 
-    // Data.
+    // Data (checked before a new run directory is made, so a bad start leaves nothing behind).
     let bench_dir = PathBuf::from(&cfg.data.benchmark);
     let bench = open_benchmark(&bench_dir)?;
     let source = FeatureSource::from_config(&cfg.data.features, &bench_dir);
     let dims = Dims::of(&cfg.model);
     let train_data = SplitData::load(&bench, &cfg.data.train_split, &source, dims)?;
     let val_data = SplitData::load(&bench, &cfg.data.val_split, &source, dims)?;
+    let rd = match existing {
+        Some(rd) => rd,
+        None => {
+            let rd = RunDir::create(&opts.run)?;
+            rd.write_config(&cfg_text)?;
+            rd.write_meta(&RunMeta::collect(cfg.seed, &cfg.train.device, &bench_dir))?;
+            rd
+        }
+    };
     let windows = train_data.training_windows();
     let plan = SeedPlan::new(cfg.seed);
     let bs = cfg.data.batch_size;

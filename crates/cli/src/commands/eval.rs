@@ -22,9 +22,12 @@ pub struct Args {
     /// Print the scores as one JSON object (the `score --json` keys).
     #[arg(long)]
     pub json: bool,
-    /// Use `checkpoints/last` instead of `checkpoints/best`.
-    #[arg(long)]
-    pub last: bool,
+    /// Checkpoint to use: `best` (falls back to `last` when the run has none) or `last`.
+    #[arg(long, default_value = "best")]
+    pub checkpoint: String,
+    /// Device (`cpu`, `cuda:N`, `wgpu`).
+    #[arg(long, default_value = "cpu")]
+    pub device: String,
     /// Benchmark directory (default: the run's `data.benchmark`).
     #[arg(long)]
     pub data: Option<PathBuf>,
@@ -35,8 +38,12 @@ pub struct Args {
 
 /// Runs `eval`.
 pub fn run(args: Args) -> anyhow::Result<()> {
-    let device = train::device::DeviceSpec::Cpu.device()?;
-    let which = if args.last { Which::Last } else { Which::Best };
+    let device = args.device.parse::<train::device::DeviceSpec>()?.device()?;
+    let which = match args.checkpoint.as_str() {
+        "best" => Which::Best,
+        "last" => Which::Last,
+        other => anyhow::bail!("--checkpoint must be `best` or `last`, not {other:?}"),
+    };
     let rm = load_run_model(&args.run, which, &device)
         .with_context(|| format!("loading run {}", args.run.display()))?;
     let cfg = &rm.config;

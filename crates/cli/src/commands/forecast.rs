@@ -16,7 +16,8 @@ pub struct Args {
     /// Run directory (from `train`).
     #[arg(long)]
     pub run: PathBuf,
-    /// Episode directory (`<benchmark>/episodes/<id>`; its features come from the run's cache).
+    /// Episode directory (`<benchmark>/episodes/<id>`), or an episode id of the run's benchmark;
+    /// its features come from the run's feature cache.
     #[arg(long)]
     pub episode: PathBuf,
     /// The last observed frame.
@@ -28,6 +29,13 @@ pub struct Args {
     /// Print the forecast as JSON (`pred`, `pred_valid`, `gt`, mm) instead of text.
     #[arg(long)]
     pub json: bool,
+    /// Also write the forecast as a one-sample forecast file (`docs/forecast-format.md`; needs
+    /// the T̄ future frames inside the episode).
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// Device (`cpu`, `cuda:N`, `wgpu`).
+    #[arg(long, default_value = "cpu")]
+    pub device: String,
     /// Upscaling of the frames in the figure.
     #[arg(long, default_value_t = 4)]
     pub scale: u32,
@@ -39,15 +47,19 @@ fn fmt_joint(p: [f32; 3]) -> String {
 
 /// Runs `forecast`.
 pub fn run(args: Args) -> anyhow::Result<()> {
-    let device = train::device::DeviceSpec::Cpu.device()?;
+    let device = args.device.parse::<train::device::DeviceSpec>()?.device()?;
     let rm = load_run_model(&args.run, Which::Best, &device)
         .with_context(|| format!("loading run {}", args.run.display()))?;
     let cfg = &rm.config;
-    let ep = datasets::format::read_episode(&args.episode)
+    let ep_dir = if args.episode.is_dir() {
+        args.episode.clone()
+    } else {
+        PathBuf::from(&cfg.data.benchmark).join("episodes").join(&args.episode)
+    };
+    let ep = datasets::format::read_episode(&ep_dir)
         .with_context(|| format!("reading episode {}", args.episode.display()))?;
     // The benchmark is the episode directory's grandparent (`<bench>/episodes/<id>`), else the run's.
-    let bench = args
-        .episode
+    let bench = ep_dir
         .parent()
         .and_then(|p| p.parent())
         .filter(|b| b.join("manifest.json").is_file())
@@ -99,6 +111,27 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             });
             println!("  t+{:<2} right wrist {} left wrist {}{gt}", k + 1, fmt_joint(p[20]), fmt_joint(p[41]));
         }
+    }
+    if let Some(out) = &args.out {
+        anyhow::ensure!(
+            f.gt.len() == f.pred.len(),
+            "--out needs {} future frames after t = {} inside the episode",
+            f.pred.len(),
+            f.t
+        );
+        let sample = hands::metrics::ForecastSample {
+            episode: f.episode.clone(),
+            t: f.t,
+            pred: f.pred.clone(),
+            pred_valid: Some(f.pred_valid.clone()),
+            gt: f.gt.iter().map(|(p, _)| *p).collect(),
+            gt_valid: f.gt.iter().map(|(_, v)| *v).collect(),
+            last_obs: f.last_obs.0,
+            last_obs_valid: f.last_obs.1,
+        };
+        let meta = serde_json::json!({"method": "Exo2EgoPose", "run": args.run.display().to_string()});
+        train::forecast_file::write_forecast_file(out, f.pred.len(), Some(&meta), &[sample])?;
+        eprintln!("wrote {}", out.display());
     }
     if let Some(png) = &args.png {
         let h = f.pred.len();

@@ -23,7 +23,7 @@ pub struct Args {
     #[arg(long)]
     pub features: Option<String>,
     /// Run directory (created; with `--resume` an existing run).
-    #[arg(long)]
+    #[arg(long, visible_alias = "run")]
     pub out: PathBuf,
     /// Preset: `paper`, `tiny` or `<size>-<Table 2 row>` (default: the first config file's
     /// `preset` key, else `paper`).
@@ -38,6 +38,12 @@ pub struct Args {
     /// Continue the run in `--out` from its last checkpoint.
     #[arg(long)]
     pub resume: bool,
+    /// Shorthand for `--set seed=...`.
+    #[arg(long)]
+    pub seed: Option<u64>,
+    /// Print the resolved config and exit.
+    #[arg(long)]
+    pub dry_run: bool,
     /// Stop after this many steps (writing a checkpoint); resume later with `--resume`.
     #[arg(long, hide = true)]
     pub stop_after_steps: Option<usize>,
@@ -55,6 +61,9 @@ impl Args {
         }
         if let Some(d) = &self.device {
             layers.push(Layer::Set(format!("train.device={}", toml_string(d))));
+        }
+        if let Some(s) = self.seed {
+            layers.push(Layer::Set(format!("seed={s}")));
         }
         layers.extend(self.set.iter().cloned().map(Layer::Set));
         layers
@@ -104,11 +113,23 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         && args.data.is_none()
         && args.device.is_none()
         && args.features.is_none()
+        && args.seed.is_none()
+        && !args.dry_run
     {
         None
     } else {
         Some(resolve_experiment(&args.preset()?, &args.layers())?)
     };
+    if let Some(r) = &resolved {
+        if args.dry_run {
+            println!("# resolved config (preset `{}`)", args.preset()?);
+            for (key, origin) in &r.origins {
+                println!("#   {key} from {origin}");
+            }
+            print!("{}", r.toml);
+            return Ok(());
+        }
+    }
     let out = train(&TrainOptions {
         run: args.out.clone(),
         config: resolved,

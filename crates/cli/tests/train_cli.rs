@@ -1,0 +1,271 @@
+//! End-to-end tests of `train`, `eval` and `forecast` through the binary, on a small synthetic
+//! benchmark: resume after `kill -9` reaches bit-identical weights, and bad config keys, a missing
+//! data directory, a stale feature cache and a NaN loss are clear errors.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+use std::sync::OnceLock;
+
+fn bin() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_exo2egopose"))
+}
+
+fn ok(out: Output, what: &str) -> String {
+    let text = format!("{}{}", String::from_utf8_lossy(&out.stdout), String::from_utf8_lossy(&out.stderr));
+    assert!(out.status.success(), "{what} failed:\n{text}");
+    text
+}
+
+fn err(out: Output, what: &str) -> String {
+    let text = String::from_utf8_lossy(&out.stderr).into_owned();
+    assert!(!out.status.success(), "{what} should fail");
+    text
+}
+
+/// A 6-episode 32 px benchmark with its tiny feature cache, made once per test binary.
+fn fixture() -> &'static Path {
+    static DIR: OnceLock<PathBuf> = OnceLock::new();
+    DIR.get_or_init(|| {
+        let dir =
+            PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join(format!("train-cli-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(&dir).expect("mkdir");
+        let data = dir.join("data");
+        ok(
+            bin()
+                .args(["synth", "--episodes", "6", "--seed", "3", "--image-size", "32", "--out"])
+                .arg(&data)
+                .output()
+                .expect("synth"),
+            "synth",
+        );
+        ok(
+            bin()
+                .args(["extract", "--preset", "tiny", "--data"])
+                .arg(&data)
+                .arg("--out")
+                .arg(dir.join("features"))
+                .output()
+                .expect("extract"),
+            "extract",
+        );
+        dir
+    })
+}
+
+/// Train args of a short run: 8 steps of batch 2, a checkpoint after every step.
+fn train_cmd(run: &Path) -> Command {
+    let f = fixture();
+    let mut c = bin();
+    c.args(["train", "--preset", "tiny", "--data"])
+        .arg(f.join("data"))
+        .arg("--features")
+        .arg(f.join("features"))
+        .arg("--out")
+        .arg(run)
+        .args([
+            "--set",
+            "train.max_steps=8",
+            "--set",
+            "data.batch_size=2",
+            "--set",
+            "train.checkpoint_every_steps=1",
+        ])
+        .args(["--set", "train.eval_every=0", "--set", "train.log_every=1", "--set", "data.workers=2"]);
+    c
+}
+
+/// The tensors of `checkpoints/last/model.safetensors` by name, as raw bytes (the file's metadata
+/// map is written in hash order, so whole files are not compared).
+fn weights(run: &Path) -> std::collections::BTreeMap<String, Vec<u8>> {
+    let b = std::fs::read(run.join("checkpoints/last/model.safetensors")).expect("weights");
+    let n = u64::from_le_bytes(b[..8].try_into().expect("header length")) as usize;
+    let header: serde_json::Map<String, serde_json::Value> =
+        serde_json::from_slice(&b[8..8 + n]).expect("header");
+    let data = &b[8 + n..];
+    header
+        .into_iter()
+        .filter(|(k, _)| k != "__metadata__")
+        .map(|(k, v)| {
+            let o = &v["data_offsets"];
+            let (s, e) = (o[0].as_u64().expect("offset") as usize, o[1].as_u64().expect("offset") as usize);
+            (k, data[s..e].to_vec())
+        })
+        .collect()
+}
+
+fn step_of(run: &Path) -> usize {
+    let Ok(text) = std::fs::read_to_string(run.join("checkpoints/last/state.json")) else { return 0 };
+    let v: serde_json::Value = serde_json::from_str(&text).unwrap_or_default();
+    v["progress"]["global_step"].as_u64().unwrap_or(0) as usize
+}
+
+#[test]
+fn resume_after_kill_reaches_the_same_weights() {
+    let dir = fixture().join("resume");
+    let full = dir.join("full");
+    ok(train_cmd(&full).output().expect("train"), "uninterrupted train");
+    assert_eq!(step_of(&full), 8);
+
+    // Stopped cleanly after 3 steps, then resumed.
+    let stopped = dir.join("stopped");
+    ok(
+        train_cmd(&stopped).args(["--stop-after-steps", "3"]).output().expect("train"),
+        "train --stop-after-steps",
+    );
+    assert_eq!(step_of(&stopped), 3);
+    assert_ne!(weights(&stopped), weights(&full));
+    ok(train_cmd(&stopped).arg("--resume").output().expect("resume"), "resume");
+    assert_eq!(step_of(&stopped), 8);
+    assert!(weights(&stopped) == weights(&full), "resumed weights differ from the uninterrupted run");
+
+    // Killed with SIGKILL at some point after the second checkpoint, then resumed.
+    let killed = dir.join("killed");
+    let mut child = train_cmd(&killed)
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .expect("spawn");
+    loop {
+        if step_of(&killed) >= 2 {
+            break;
+        }
+        if let Ok(Some(_)) = child.try_wait() {
+            break; // finished before we could kill it: still a valid (degenerate) resume test
+        }
+        std::thread::sleep(std::time::Duration::from_millis(20));
+    }
+    let _ = child.kill(); // SIGKILL on Unix
+    let _ = child.wait();
+    let out = ok(train_cmd(&killed).arg("--resume").output().expect("resume"), "resume after kill");
+    assert_eq!(step_of(&killed), 8, "{out}");
+    assert!(
+        weights(&killed) == weights(&full),
+        "weights after kill + resume differ from the uninterrupted run"
+    );
+    // metrics.jsonl holds each step once.
+    let lines = std::fs::read_to_string(killed.join("metrics.jsonl")).expect("metrics");
+    let steps: Vec<u64> = lines
+        .lines()
+        .filter_map(|l| serde_json::from_str::<serde_json::Value>(l).ok())
+        .filter(|v| v["split"] == "train")
+        .filter_map(|v| v["step"].as_u64())
+        .collect();
+    assert_eq!(steps, (1..=8).collect::<Vec<u64>>(), "{lines}");
+
+    // eval and forecast on the finished run.
+    let text =
+        ok(bin().args(["eval", "--split", "test", "--run"]).arg(&full).output().expect("eval"), "eval");
+    assert!(text.contains("| Exo2EgoPose |"), "{text}");
+    let scores: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(full.join("eval/test.json")).expect("scores"))
+            .expect("json");
+    let json = ok(
+        bin().args(["score", "--json"]).arg(full.join("eval/test.forecast.json")).output().expect("score"),
+        "score",
+    );
+    let rescored: serde_json::Value = serde_json::from_str(json.trim()).expect("score json");
+    assert_eq!(scores, rescored, "eval's scores and score's differ");
+    let ep = fixture().join("data/episodes");
+    let first = std::fs::read_dir(&ep)
+        .expect("episodes")
+        .filter_map(Result::ok)
+        .map(|e| e.path())
+        .min()
+        .expect("an episode");
+    let png = dir.join("forecast.png");
+    let text = ok(
+        bin()
+            .args(["forecast", "--t", "12", "--run"])
+            .arg(&full)
+            .arg("--episode")
+            .arg(&first)
+            .arg("--png")
+            .arg(&png)
+            .output()
+            .expect("forecast"),
+        "forecast",
+    );
+    assert!(text.contains("t+10"), "{text}");
+    assert!(png.is_file());
+}
+
+#[test]
+fn bad_config_key_is_an_error_naming_it() {
+    let dir = fixture().join("badkey");
+    let cfg = fixture().join("bad.toml");
+    std::fs::write(&cfg, "[optim]\nlr_max = 1e-3\n").expect("write");
+    let e = err(train_cmd(&dir).arg("--config").arg(&cfg).output().expect("train"), "bad key");
+    assert!(e.contains("unknown key `optim.lr_max`") && e.contains("bad.toml"), "{e}");
+    let e = err(train_cmd(&dir).args(["--set", "model.widht=3"]).output().expect("train"), "bad key");
+    assert!(e.contains("unknown key `model.widht` (from --set)"), "{e}");
+    assert!(!dir.join("config.toml").exists());
+}
+
+#[test]
+fn missing_data_dir_is_an_error() {
+    let dir = fixture().join("nodata");
+    let e = err(
+        bin()
+            .args(["train", "--preset", "tiny", "--data", "/nonexistent/bench", "--out"])
+            .arg(&dir)
+            .output()
+            .expect("train"),
+        "missing data",
+    );
+    assert!(e.contains("/nonexistent/bench") && e.contains("no such directory"), "{e}");
+    assert!(!dir.join("config.toml").exists(), "a failed start must not leave a run behind");
+}
+
+#[test]
+fn stale_feature_cache_is_an_error() {
+    // Another benchmark (other seed) with the fixture's cache.
+    let f = fixture();
+    let other = f.join("other-data");
+    if !other.join("manifest.json").exists() {
+        ok(
+            bin()
+                .args(["synth", "--episodes", "3", "--seed", "9", "--image-size", "32", "--out"])
+                .arg(&other)
+                .output()
+                .expect("synth"),
+            "synth",
+        );
+    }
+    let run = f.join("stale");
+    let e = err(
+        bin()
+            .args(["train", "--preset", "tiny", "--data"])
+            .arg(&other)
+            .arg("--features")
+            .arg(f.join("features"))
+            .arg("--out")
+            .arg(&run)
+            .output()
+            .expect("train"),
+        "stale cache",
+    );
+    assert!(e.contains("stale feature cache") && e.contains("re-run `exo2egopose extract"), "{e}");
+    // And no cache at all.
+    let e = err(
+        bin()
+            .args(["train", "--preset", "tiny", "--data"])
+            .arg(&other)
+            .arg("--out")
+            .arg(f.join("nocache"))
+            .output()
+            .expect("train"),
+        "no cache",
+    );
+    assert!(e.contains("no feature cache") && e.contains("exo2egopose extract"), "{e}");
+}
+
+#[test]
+fn nan_loss_stops_with_an_error_naming_the_batch() {
+    let dir = fixture().join("nan");
+    let e = err(train_cmd(&dir).args(["--set", "model.loss.pose=nan"]).output().expect("train"), "nan");
+    assert!(
+        e.contains("non-finite loss `loss` = NaN at epoch 0 batch 0 (step 0)") && e.contains("windows ["),
+        "{e}"
+    );
+}
