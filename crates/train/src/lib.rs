@@ -8,9 +8,13 @@
 //! ([`device`]). The training loop that ties a `models::Forecaster` to these pieces builds on them.
 
 pub mod atomic;
+pub mod baselines;
 pub mod checkpoint;
 pub mod config;
+pub mod data;
 pub mod device;
+pub mod evaluate;
+pub mod forecast;
 pub mod forecast_file;
 pub mod guard;
 pub mod metrics_log;
@@ -20,8 +24,4 @@ pub mod rundir;
 pub mod schedule;
 pub mod seeds;
 pub mod tensorboard;
-pub mod baselines;
-pub mod data;
-pub mod evaluate;
 pub mod trainer;
-pub mod forecast;

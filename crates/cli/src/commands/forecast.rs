@@ -89,11 +89,10 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             f.instruction.as_deref().unwrap_or("(none)")
         );
         let w = [20usize, 41];
-        println!(
-            "last observation: right wrist {} left wrist {}",
-            fmt_joint(f.last_obs.0[w[0]]),
-            fmt_joint(f.last_obs.0[w[1]])
-        );
+        let obs_joint = |j: usize| {
+            if f.last_obs.1[j] { fmt_joint(f.last_obs.0[j]) } else { "(not observed)".to_string() }
+        };
+        println!("last observation: right wrist {} left wrist {}", obs_joint(w[0]), obs_joint(w[1]));
         println!("forecast (mm, ego camera of each frame):");
         for (k, p) in f.pred.iter().enumerate() {
             let gt = f.gt.get(k).map_or_else(String::new, |(g, v)| {

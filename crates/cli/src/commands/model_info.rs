@@ -27,7 +27,8 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         .with_context(|| format!("--preset {} (known: {PRESETS:?})", args.preset))?;
     if let Some(path) = &args.config {
         let text = std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
-        cfg = Exo2EgoPoseConfig::merge_toml(&cfg, &text).with_context(|| format!("config {}", path.display()))?;
+        cfg = Exo2EgoPoseConfig::merge_toml(&cfg, &text)
+            .with_context(|| format!("config {}", path.display()))?;
     }
     let counts = models::exo2egopose::count_params(&cfg)?;
     if args.json {

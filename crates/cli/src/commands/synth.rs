@@ -55,7 +55,8 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             eprintln!("  generated {done}/{total} episodes");
         }
     };
-    let summary = generate(&args.out, &cfg, &progress).with_context(|| format!("synth into {}", args.out.display()))?;
+    let summary =
+        generate(&args.out, &cfg, &progress).with_context(|| format!("synth into {}", args.out.display()))?;
     if tty {
         eprintln!();
     }

@@ -30,13 +30,25 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let bench = Benchmark::open(&args.data)?;
     let id = match &args.episode {
         Some(id) => id.clone(),
-        None => bench.manifest.episodes.first().map(|e| e.id.clone()).context("the benchmark has no episodes")?,
+        None => {
+            bench.manifest.episodes.first().map(|e| e.id.clone()).context("the benchmark has no episodes")?
+        }
     };
     let ep = bench.load_episode(&id)?;
-    anyhow::ensure!(args.t < ep.num_frames(), "--t {} is past the last frame {} of episode {id}", args.t, ep.num_frames() - 1);
+    anyhow::ensure!(
+        args.t < ep.num_frames(),
+        "--t {} is past the last frame {} of episode {id}",
+        args.t,
+        ep.num_frames() - 1
+    );
     anyhow::ensure!(!args.out.exists(), "{} exists; choose another --out", args.out.display());
     let gt = datasets::synth::JOINT_RGB.map(|c| c.map(|x| x / 2 + 127));
-    let img = datasets::draw::overlay(&ep, args.t, args.scale.max(1), &[(&ep.poses[args.t], &ep.valid[args.t], gt)])?;
+    let img = datasets::draw::overlay(
+        &ep,
+        args.t,
+        args.scale.max(1),
+        &[(&ep.poses[args.t], &ep.valid[args.t], gt)],
+    )?;
     datasets::image::write_png(&args.out, &img)?;
     let text = ep.instruction_at(args.t).map(|s| s.text.as_str()).unwrap_or("(no instruction)");
     let valid = ep.valid[args.t].iter().filter(|v| **v).count();
