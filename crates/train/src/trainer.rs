@@ -362,7 +362,7 @@ pub fn train(opts: &TrainOptions) -> Result<TrainOutcome, TrainError> {
             progress.global_step += 1;
             progress.step_in_epoch += 1;
             steps_here += 1;
-            bar.step(progress.global_step as u64, epoch, cfg.train.epochs, hb.batch, lr, &named[..3]);
+            bar.step(progress.global_step as u64, epoch, cfg.train.epochs, hb.batch, lr, &named);
             if progress.global_step % cfg.train.log_every.max(1) == 0 || progress.global_step == total_steps {
                 let secs = window_labels_time.elapsed().as_secs_f64().max(1e-9);
                 window_labels_time = Instant::now();
