@@ -13,28 +13,11 @@
 use std::sync::Mutex;
 
 use burn::tensor::{Tensor, TensorData};
-use models::constant::ConstantPose;
+use models::constant::{ConstantPose, check_pose, observed_validity_logits};
 use models::{AuxOutput, Batch, ForecastOutput, Forecaster, Inputs, JOINTS, LossReport, ModelError};
 
 use crate::data::SplitData;
 use crate::seeds::SplitMix64;
-
-fn check_pose(inputs: &Inputs) -> Result<[usize; 4], ModelError> {
-    let [b, l, j, c] = inputs.pose.dims();
-    if j != JOINTS || c != 3 {
-        return Err(ModelError::Shape {
-            name: "pose",
-            got: vec![b, l, j, c],
-            expected: vec![b, l, JOINTS, 3],
-        });
-    }
-    Ok([b, l, j, c])
-}
-
-fn validity_from_obs(inputs: &Inputs, h: usize) -> Tensor<4> {
-    let [b, l, j] = inputs.pose_valid.dims();
-    inputs.pose_valid.clone().mul_scalar(20.0).sub_scalar(10.0).reshape([b, l, 1, j]).expand([b, l, h, j])
-}
 
 /// Constant velocity: `pred_k = s_t + k · (s_t − s_{t−1})` per joint, constant pose where a
 /// displacement is not available.
@@ -72,7 +55,7 @@ impl Forecaster for ConstantVelocity {
         let pred = pose.reshape([b, l, 1, j, 3]) + vel.reshape([b, l, 1, j, 3]) * k;
         Ok(ForecastOutput {
             pose: pred,
-            validity_logits: validity_from_obs(inputs, h),
+            validity_logits: observed_validity_logits(inputs, h),
             aux: AuxOutput::default(),
         })
     }
