@@ -6,6 +6,7 @@ pub mod draw;
 pub mod error;
 pub mod format;
 pub mod image;
+pub mod rng;
 pub mod synth;
 pub mod window;
 

@@ -4,8 +4,10 @@
 //! `backbone.h.0.attn.c_attn.weight`, `perceiver_mae.layers.2.ff.fc1.weight`,
 //! `glmm.gmm.amu.linear.bias`. Saved in PyTorch convention (burn-store's
 //! `BurnToPyTorchAdapter`): Linear weights `[out, in]` (nn.Linear; transpose for HF GPT-2
-//! `Conv1D`), LayerNorm `weight`/`bias`. The config (JSON) is stored in the metadata under
-//! `exo2egopose.config`. docs/model.md lists every name for the `paper` preset.
+//! `Conv1D`), LayerNorm `weight`/`bias`. The method's name and config (JSON) are stored in the
+//! metadata under `exo2egopose.method` and `exo2egopose.config`. Any [`Method`] is saved the same
+//! way (a parameterless baseline writes a file with no tensors). docs/model.md lists every name
+//! of Exo2EgoPose for the `paper` preset.
 
 use std::path::Path;
 
@@ -13,10 +15,12 @@ use burn::module::Module;
 use burn::store::{BurnToPyTorchAdapter, ModuleSnapshot, PyTorchToBurnAdapter, SafetensorsStore};
 
 use crate::error::ModelError;
-use crate::exo2egopose::Exo2EgoPose;
+use crate::{Method, MethodConfig};
 
 /// Metadata key holding the model config (JSON).
 pub const CONFIG_KEY: &str = "exo2egopose.config";
+/// Metadata key holding the method name.
+pub const METHOD_KEY: &str = "exo2egopose.method";
 
 fn ck_err(path: &Path, message: impl std::fmt::Display) -> ModelError {
     ModelError::Checkpoint { path: path.display().to_string(), message: message.to_string() }
@@ -24,10 +28,11 @@ fn ck_err(path: &Path, message: impl std::fmt::Display) -> ModelError {
 
 /// Writes the model's weights (overwriting `path`; write to a temporary name and rename for
 /// atomicity, as the trainer does).
-pub fn save(model: &Exo2EgoPose, path: &Path) -> Result<(), ModelError> {
+pub fn save<M: Method>(model: &M, path: &Path) -> Result<(), ModelError> {
     let cfg = serde_json::to_string(model.config()).map_err(|e| ck_err(path, e))?;
     let mut store = SafetensorsStore::from_file(path)
         .with_to_adapter(BurnToPyTorchAdapter)
+        .metadata(METHOD_KEY, <M::Config as MethodConfig>::NAME)
         .metadata(CONFIG_KEY, cfg)
         .overwrite(true);
     model.save_into(&mut store).map_err(|e| ck_err(path, e))
@@ -35,7 +40,7 @@ pub fn save(model: &Exo2EgoPose, path: &Path) -> Result<(), ModelError> {
 
 /// Loads weights into `model` (built from the same config). Every tensor of the model must be
 /// in the file and every tensor of the file must belong to the model.
-pub fn load(model: Exo2EgoPose, path: &Path) -> Result<Exo2EgoPose, ModelError> {
+pub fn load<M: Method>(model: M, path: &Path) -> Result<M, ModelError> {
     let mut model = model;
     let mut store = SafetensorsStore::from_file(path).with_from_adapter(PyTorchToBurnAdapter);
     let res = model.load_from(&mut store).map_err(|e| ck_err(path, e))?;

@@ -6,9 +6,9 @@ pub enum ModelError {
     /// The configuration is inconsistent (the message names the fields).
     #[error("invalid model config: {0}")]
     InvalidConfig(String),
-    /// A user config file could not be parsed or has unknown keys.
-    #[error("config file: {0}")]
-    ConfigFile(String),
+    /// A tensor could not be read back to the host.
+    #[error("reading tensor {0}")]
+    Tensor(String),
     /// An input tensor has the wrong shape for the config.
     #[error("tensor `{name}` has shape {got:?}, expected {expected:?}")]
     Shape {

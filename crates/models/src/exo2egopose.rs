@@ -333,18 +333,6 @@ impl Exo2EgoPoseConfig {
         Ok(())
     }
 
-    /// Parses a user TOML file merged over `base` (keys absent from the file keep the preset's
-    /// value; unknown keys are errors), then validates.
-    pub fn merge_toml(base: &Self, text: &str) -> Result<Self, ModelError> {
-        let user: toml::Value = toml::from_str(text).map_err(|e| ModelError::ConfigFile(e.to_string()))?;
-        let user = serde_json::to_value(user).map_err(|e| ModelError::ConfigFile(e.to_string()))?;
-        let mut merged = serde_json::to_value(base).map_err(|e| ModelError::ConfigFile(e.to_string()))?;
-        merge_json(&mut merged, &user, "")?;
-        let cfg: Self = serde_json::from_value(merged).map_err(|e| ModelError::ConfigFile(e.to_string()))?;
-        cfg.validate()?;
-        Ok(cfg)
-    }
-
     /// Builds the model (after [`Exo2EgoPoseConfig::validate`]).
     pub fn init(&self, device: &Device) -> Result<Exo2EgoPose, ModelError> {
         self.validate()?;
@@ -413,26 +401,6 @@ impl Exo2EgoPoseConfig {
             pose_head: PoseHeadConfig::new().with_d_input(c).with_hidden(self.head_hidden).init(device),
             config: self.clone(),
         })
-    }
-}
-
-fn merge_json(base: &mut serde_json::Value, user: &serde_json::Value, path: &str) -> Result<(), ModelError> {
-    match (base, user) {
-        (serde_json::Value::Object(b), serde_json::Value::Object(u)) => {
-            for (k, v) in u {
-                let p = if path.is_empty() { k.clone() } else { format!("{path}.{k}") };
-                match b.get_mut(k) {
-                    Some(slot) if slot.is_object() => merge_json(slot, v, &p)?,
-                    Some(slot) => *slot = v.clone(),
-                    None => return Err(ModelError::ConfigFile(format!("unknown key `{p}`"))),
-                }
-            }
-            Ok(())
-        }
-        (b, u) => {
-            *b = u.clone();
-            Ok(())
-        }
     }
 }
 
@@ -773,6 +741,41 @@ impl Forecaster for Exo2EgoPose {
             + pose.clone().mul_scalar(w.pose)
             + validity.clone().mul_scalar(w.validity);
         Ok(LossReport { total, pose, validity, video, frame, ego })
+    }
+}
+
+impl crate::MethodConfig for Exo2EgoPoseConfig {
+    type Method = Exo2EgoPose;
+    const NAME: &'static str = "exo2egopose";
+    fn preset(name: &str) -> Result<Self, ModelError> {
+        Exo2EgoPoseConfig::preset(name)
+    }
+    fn validate(&self) -> Result<(), ModelError> {
+        Exo2EgoPoseConfig::validate(self)
+    }
+    fn init(&self, device: &Device) -> Result<Exo2EgoPose, ModelError> {
+        Exo2EgoPoseConfig::init(self, device)
+    }
+    fn data_needs(&self) -> crate::DataNeeds {
+        crate::DataNeeds {
+            seq_len: self.seq_len,
+            horizon: self.horizon,
+            features: Some(crate::FeatureDims {
+                text_dim: self.text_dim,
+                vision_dim: self.vision_dim,
+                mae_tokens: 1 + self.mae_patches,
+                dino_tokens: 1 + self.dino_patches,
+                ego_grid: self.ego_grid,
+                ego_patch: self.ego_patch_size,
+            }),
+        }
+    }
+}
+
+impl crate::Method for Exo2EgoPose {
+    type Config = Exo2EgoPoseConfig;
+    fn config(&self) -> &Exo2EgoPoseConfig {
+        &self.config
     }
 }
 

@@ -15,7 +15,6 @@ pub mod amu;
 pub mod backbone;
 pub mod batch;
 pub mod checkpoint;
-pub mod constant;
 pub mod derm;
 pub mod error;
 pub mod exo2egopose;
@@ -23,6 +22,7 @@ pub mod forecaster;
 pub mod glmm;
 pub mod layers;
 pub mod losses;
+pub mod methods;
 pub mod perceiver;
 pub mod pose_encoder;
 pub mod pose_head;
@@ -31,6 +31,7 @@ pub use error::ModelError;
 pub use exo2egopose::{Exo2EgoPose, Exo2EgoPoseConfig, GlmmKind, ParamCounts};
 pub use forecaster::{AuxOutput, Batch, ForecastOutput, Forecaster, Inputs, Targets};
 pub use losses::{LossReport, LossValues};
+pub use methods::{DataNeeds, FeatureDims, Method, MethodConfig, TrainStats};
 
 /// Number of hand joints (right 0–20, left 21–41; DESIGN.md §2).
 pub const JOINTS: usize = 42;

@@ -1,7 +1,7 @@
 //! Behavioural tests of the Exo2EgoPose model (CPU, `tiny` preset unless noted).
 
 use burn::module::{Module, ModuleVisitor, Param};
-use burn::optim::{AdamWConfig, GradientsParams, Optimizer as _};
+use burn::optim::{AdamWConfig, GradientsParams};
 use burn::tensor::{Device, Distribution, Tensor};
 use models::exo2egopose::count_params;
 use models::glmm::{GlmmConfig, Guidance};
@@ -357,20 +357,6 @@ fn checkpoint_round_trip_with_pytorch_names() {
 }
 
 #[test]
-fn user_config_merges_over_preset() {
-    let base = Exo2EgoPoseConfig::tiny();
-    let cfg =
-        Exo2EgoPoseConfig::merge_toml(&base, "gmm = false\nlmm = false\n[loss]\npose = 10\n").expect("merge");
-    assert!(!cfg.gmm && !cfg.lmm && cfg.ver && cfg.hidden == 64);
-    assert_eq!(cfg.loss.pose, 10.0);
-    assert_eq!(cfg.loss.frame, 0.1);
-    let t = Exo2EgoPoseConfig::merge_toml(&base, "glmm = \"transformer\"").expect("merge");
-    assert_eq!(t.glmm, models::GlmmKind::Transformer);
-    assert!(Exo2EgoPoseConfig::merge_toml(&base, "hiden = 3").is_err(), "unknown key");
-    assert!(Exo2EgoPoseConfig::merge_toml(&base, "ver = false").is_err(), "gmm needs ver");
-}
-
-#[test]
 fn wrong_input_shape_is_an_error() {
     let dev = device(11);
     let cfg = Exo2EgoPoseConfig::tiny();
@@ -412,7 +398,7 @@ fn constant_pose_baseline_implements_the_trait() {
     let dev = device(13);
     let cfg = Exo2EgoPoseConfig::tiny();
     let batch = Batch::random(&cfg, 1, &dev);
-    let method: &dyn Forecaster = &models::constant::ConstantPose { horizon: cfg.horizon };
+    let method: &dyn Forecaster = &models::methods::ConstantPose::new(cfg.horizon);
     let out = method.forward(&batch.inputs, false).expect("forward");
     assert_eq!(out.pose.dims(), [1, 10, 10, 42, 3]);
     assert_eq!(max_diff(&out.pose.clone().narrow(2, 3, 1).reshape([1, 10, 42, 3]), &batch.inputs.pose), 0.0);

@@ -28,11 +28,19 @@ use toml::Value;
 /// The preset names [`ExperimentConfig::preset`] knows.
 pub const PRESETS: [&str; 2] = ["paper", "tiny"];
 
+fn default_method() -> String {
+    "exo2egopose".into()
+}
+
 /// A whole experiment: what to train on, how, and the model.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct ExperimentConfig<M = Value> {
     /// Preset this config started from (informational; written to `config.toml`).
     pub preset: String,
+    /// The method of the `[model]` section (`models::MethodConfig::NAME`: `exo2egopose`,
+    /// `constant-pose`, …); a run's `config.toml` without it is an Exo2EgoPose run.
+    #[serde(default = "default_method")]
+    pub method: String,
     /// The one seed everything is derived from (data order per epoch, dropout, initialisation:
     /// see `seeds`). At the top level, not under `[data]`, because it drives more than data.
     pub seed: u64,
@@ -118,6 +126,7 @@ impl<M> ExperimentConfig<M> {
     pub fn paper(model: M) -> Self {
         ExperimentConfig {
             preset: "paper".into(),
+            method: default_method(),
             seed: 0,
             data: DataConfig {
                 benchmark: "data/synthetic".into(),

@@ -153,14 +153,17 @@ pub fn forecast_split(
     Ok(out)
 }
 
-/// Scores forecasts with the fixed metrics (`hands::metrics`).
-pub fn score_samples(horizon: usize, samples: &[ForecastSample]) -> Scores {
+/// Scores forecasts with the fixed metrics (`hands::metrics`); a sample whose horizon is not
+/// `horizon` is an error naming it.
+pub fn score_samples(horizon: usize, samples: &[ForecastSample]) -> Result<Scores, EvalError> {
     let mut acc = MetricsAccumulator::new(horizon);
-    for s in samples {
-        // Samples built by `forecast_split` always have `horizon` steps.
-        let _ = acc.add_sample(s);
+    for (i, s) in samples.iter().enumerate() {
+        acc.add_sample(s).map_err(|e| EvalError::Output {
+            method: format!("sample {i} (episode {} t {})", s.episode, s.t),
+            message: e.to_string(),
+        })?;
     }
-    acc.finish()
+    Ok(acc.finish())
 }
 
 /// Writes `DIR/<split>.json` (the `score --json` object, plus `method`) and

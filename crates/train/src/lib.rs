@@ -8,7 +8,6 @@
 //! ([`device`]). The training loop that ties a `models::Forecaster` to these pieces builds on them.
 
 pub mod atomic;
-pub mod baselines;
 pub mod checkpoint;
 pub mod config;
 pub mod data;

@@ -3,7 +3,7 @@
 //! 1. `synth`: the synthetic ego-exo benchmark → `DIR/data` (48 episodes, 64 px);
 //! 2. `extract`: tiny frozen encoders → `DIR/features`;
 //! 3. `train`: Exo2EgoPose `tiny` → `DIR/runs/exo2egopose` (resumed if it exists);
-//! 4. evaluation on `test` with the fixed protocol of DESIGN.md §3 → `DIR/runs/exo2egopose/eval/`,
+//! 4. evaluation on `test` with the fixed protocol of docs/design.md §3 → `DIR/runs/exo2egopose/eval/`,
 //!    and the random, constant-pose and constant-velocity baselines → `DIR/baselines/<name>/`;
 //! 5. the table (Exo2EgoPose against the baselines) → stdout and `DIR/table.md`;
 //! 6. overlay figures of test forecasts → `DIR/overlays/*.png`.
@@ -14,9 +14,8 @@ use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use anyhow::Context;
-use models::Forecaster;
-use models::constant::ConstantPose;
-use train::baselines::{ConstantVelocity, RandomUniform};
+use models::methods::{ConstantPose, ConstantVelocity, Lengths, RandomUniformConfig};
+use models::{Exo2EgoPoseConfig, Forecaster, Method, MethodConfig};
 use train::config::Layer;
 use train::data::{Dims, FeatureSource, SplitData, open_benchmark};
 use train::evaluate::{forecast_split, format_comparison, score_samples, write_eval_files};
@@ -109,7 +108,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         Layer::Set(format!("seed={}", args.seed)),
     ];
     layers.extend(args.set.iter().cloned().map(Layer::Set));
-    let resolved = resolve_experiment("tiny", &layers)?;
+    let resolved = resolve_experiment::<Exo2EgoPoseConfig>("tiny", &layers)?;
     let resume = run_dir.join("config.toml").is_file();
     let out = train(&TrainOptions {
         run: run_dir.clone(),
@@ -126,17 +125,19 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     // 4. Evaluate on test: Exo2EgoPose and the baselines.
     let t = Instant::now();
     let device = train::device::DeviceSpec::Cpu.device()?;
-    let rm = load_run_model(&run_dir, Which::Best, &device)?;
+    let rm = load_run_model::<Exo2EgoPoseConfig>(&run_dir, Which::Best, &device)?;
     let cfg = &rm.config;
     let bench = open_benchmark(&data)?;
     let source = FeatureSource::Cache(features.clone());
-    let dims = Dims::of(&cfg.model);
-    let test = SplitData::load(&bench, "test", &source, dims)?;
-    let train_split = SplitData::load(&bench, &cfg.data.train_split, &source, dims)?;
+    let test = SplitData::load(&bench, "test", &source, Dims::of(cfg.model.data_needs()))?;
+    // The random baseline's range: the poses of the training split (no features needed).
+    let lengths = Lengths { seq_len: cfg.data.window, horizon: cfg.data.horizon };
+    let random_cfg = RandomUniformConfig { lengths, seed: args.seed };
+    let train_poses = SplitData::load(&bench, &cfg.data.train_split, &source, Dims::of(random_cfg.data_needs()))?;
     let h = cfg.data.horizon;
-    let random = RandomUniform::fit(&train_split, args.seed);
-    let constant = ConstantPose { horizon: h };
-    let velocity = ConstantVelocity { horizon: h };
+    let random = random_cfg.init(&device)?.fit(&train_poses.train_stats());
+    let constant = ConstantPose::new(h);
+    let velocity = ConstantVelocity::new(h);
     let methods: Vec<(&str, &dyn Forecaster, PathBuf)> = vec![
         ("Random", &random, dir.join("baselines").join("random")),
         ("Constant pose", &constant, dir.join("baselines").join("constant-pose")),
@@ -144,16 +145,12 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         ("Exo2EgoPose (tiny)", &rm.model, rm.run.eval_dir()),
     ];
     let mut rows = Vec::new();
-    let mut model_samples = Vec::new();
     for (name, m, out_dir) in &methods {
         let samples = forecast_split(*m, &test, &device, 64, cfg.data.workers)?;
-        let scores = score_samples(h, &samples);
+        let scores = score_samples(h, &samples)?;
         let meta = serde_json::json!({"demo": dir.display().to_string()});
         write_eval_files(out_dir, "test", name, h, &samples, &scores, meta)?;
         rows.push((name.to_string(), scores));
-        if m.name() == "exo2egopose" {
-            model_samples = samples;
-        }
     }
     stage("eval", t);
     times.push(("eval", t.elapsed().as_secs_f64()));
@@ -209,7 +206,6 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     for p in &written {
         println!("[demo] overlay: {}", p.display());
     }
-    let _ = model_samples;
     check_margin(&rows, dir)?;
     Ok(())
 }

@@ -5,10 +5,13 @@
 use std::path::PathBuf;
 
 use anyhow::Context;
+use models::MethodConfig;
 use train::data::{Dims, FeatureSource, SplitData, open_benchmark};
 use train::evaluate::{forecast_split, format_comparison, score_samples, write_eval_files};
 use train::forecast_file::scores_json;
-use train::trainer::{Which, load_run_model};
+use train::trainer::{Which, load_run_model, run_method};
+
+use super::with_method;
 
 /// Arguments of `eval`.
 #[derive(clap::Args, Debug)]
@@ -36,28 +39,34 @@ pub struct Args {
     pub batch: usize,
 }
 
-/// Runs `eval`.
+/// Runs `eval` with the method of the run's config.
 pub fn run(args: Args) -> anyhow::Result<()> {
+    let method = run_method(&args.run)?;
+    with_method!(method.as_str(), run_with(args))
+}
+
+fn run_with<C: MethodConfig>(args: Args) -> anyhow::Result<()> {
     let device = args.device.parse::<train::device::DeviceSpec>()?.device()?;
     let which = match args.checkpoint.as_str() {
         "best" => Which::Best,
         "last" => Which::Last,
         other => anyhow::bail!("--checkpoint must be `best` or `last`, not {other:?}"),
     };
-    let rm = load_run_model(&args.run, which, &device)
+    let rm = load_run_model::<C>(&args.run, which, &device)
         .with_context(|| format!("loading run {}", args.run.display()))?;
     let cfg = &rm.config;
     let bench_dir = args.data.clone().unwrap_or_else(|| PathBuf::from(&cfg.data.benchmark));
     let bench = open_benchmark(&bench_dir)?;
     let source = FeatureSource::from_config(&cfg.data.features, &bench_dir);
-    let data = SplitData::load(&bench, &args.split, &source, Dims::of(&cfg.model))?;
+    let data = SplitData::load(&bench, &args.split, &source, Dims::of(cfg.model.data_needs()))?;
     let samples = forecast_split(&rm.model, &data, &device, args.batch, cfg.data.workers)?;
-    let scores = score_samples(cfg.data.horizon, &samples);
+    let scores = score_samples(cfg.data.horizon, &samples)?;
+    let label = models::methods::label(C::NAME);
     let meta = serde_json::json!({"run": args.run.display().to_string(), "checkpoint": rm.checkpoint.display().to_string(), "step": rm.step});
     let (sp, fp) = write_eval_files(
         &rm.run.eval_dir(),
         &args.split,
-        "Exo2EgoPose",
+        label,
         cfg.data.horizon,
         &samples,
         &scores,
@@ -76,7 +85,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         rm.step
     );
     println!();
-    print!("{}", format_comparison(&[("Exo2EgoPose".to_string(), scores)]));
+    print!("{}", format_comparison(&[(label.to_string(), scores)]));
     println!();
     println!("wrote {} and {}", sp.display(), fp.display());
     Ok(())

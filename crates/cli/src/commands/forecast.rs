@@ -6,9 +6,12 @@
 use std::path::PathBuf;
 
 use anyhow::Context;
+use models::MethodConfig;
 use train::data::{Dims, FeatureSource, SplitData};
 use train::forecast::{forecast_at, overlay_figure};
-use train::trainer::{Which, load_run_model};
+use train::trainer::{Which, load_run_model, run_method};
+
+use super::with_method;
 
 /// Arguments of `forecast`.
 #[derive(clap::Args, Debug)]
@@ -45,10 +48,15 @@ fn fmt_joint(p: [f32; 3]) -> String {
     format!("({:7.1}, {:7.1}, {:7.1})", p[0], p[1], p[2])
 }
 
-/// Runs `forecast`.
+/// Runs `forecast` with the method of the run's config.
 pub fn run(args: Args) -> anyhow::Result<()> {
+    let method = run_method(&args.run)?;
+    with_method!(method.as_str(), run_with(args))
+}
+
+fn run_with<C: MethodConfig>(args: Args) -> anyhow::Result<()> {
     let device = args.device.parse::<train::device::DeviceSpec>()?.device()?;
-    let rm = load_run_model(&args.run, Which::Best, &device)
+    let rm = load_run_model::<C>(&args.run, Which::Best, &device)
         .with_context(|| format!("loading run {}", args.run.display()))?;
     let cfg = &rm.config;
     let ep_dir = if args.episode.is_dir() {
@@ -66,7 +74,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         .map(PathBuf::from)
         .unwrap_or_else(|| PathBuf::from(&cfg.data.benchmark));
     let source = FeatureSource::from_config(&cfg.data.features, &PathBuf::from(&cfg.data.benchmark));
-    let data = SplitData::from_episodes("forecast", vec![ep], &source, &bench, Dims::of(&cfg.model))?;
+    let data = SplitData::from_episodes("forecast", vec![ep], &source, &bench, Dims::of(cfg.model.data_needs()))?;
     let f = forecast_at(&rm.model, &data, 0, args.t, &device)?;
     if args.json {
         let pose = |p: &hands::Pose| p.iter().map(|j| j.to_vec()).collect::<Vec<_>>();
@@ -128,7 +136,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             last_obs: f.last_obs.0,
             last_obs_valid: f.last_obs.1,
         };
-        let meta = serde_json::json!({"method": "Exo2EgoPose", "run": args.run.display().to_string()});
+        let meta = serde_json::json!({"method": models::methods::label(C::NAME), "run": args.run.display().to_string()});
         train::forecast_file::write_forecast_file(out, f.pred.len(), Some(&meta), &[sample])?;
         eprintln!("wrote {}", out.display());
     }

@@ -1,21 +1,29 @@
-//! `exo2egopose model-info`: parameter count per component and tokens per timestep of a model
-//! config (a preset, optionally with a TOML file merged over it).
+//! `exo2egopose model-info`: parameter count per component and tokens per timestep of an
+//! Exo2EgoPose config: a preset, optionally with experiment files (the `[model]` section of the
+//! file `train --config` reads) and `--set model.key=value` merged over it — the same merge as
+//! `train`.
 
 use std::path::PathBuf;
 
 use anyhow::Context;
 use models::exo2egopose::PRESETS;
 use models::{Exo2EgoPoseConfig, ParamCounts};
+use train::config::Layer;
+use train::trainer::resolve_experiment;
 
 /// Arguments.
 #[derive(clap::Args, Debug)]
 pub struct Args {
-    /// Preset (`paper`, `tiny`, or a Table 2 row such as `paper-no-gmm`, `tiny-glmm-transformer`).
-    #[arg(long, default_value = "paper")]
-    pub preset: String,
-    /// TOML file with model config keys, merged over the preset.
+    /// Preset (`paper`, `tiny`, or a Table 2 row such as `paper-no-gmm`, `tiny-glmm-transformer`;
+    /// default: the first config file's `preset` key, else `paper`).
     #[arg(long)]
-    pub config: Option<PathBuf>,
+    pub preset: Option<String>,
+    /// Experiment config file(s) as `train --config` reads them; the `[model]` section counts.
+    #[arg(long)]
+    pub config: Vec<PathBuf>,
+    /// `key=value` overrides (e.g. `model.hidden=128`), applied after the files.
+    #[arg(long = "set")]
+    pub set: Vec<String>,
     /// Print one JSON object with the per-component counts (integers) only.
     #[arg(long)]
     pub json: bool,
@@ -23,19 +31,24 @@ pub struct Args {
 
 /// Runs the subcommand.
 pub fn run(args: Args) -> anyhow::Result<()> {
-    let mut cfg = Exo2EgoPoseConfig::preset(&args.preset)
-        .with_context(|| format!("--preset {} (known: {PRESETS:?})", args.preset))?;
-    if let Some(path) = &args.config {
-        let text = std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
-        cfg = Exo2EgoPoseConfig::merge_toml(&cfg, &text)
-            .with_context(|| format!("config {}", path.display()))?;
-    }
+    let targs = super::train::Args {
+        config: args.config.clone(),
+        preset: args.preset.clone(),
+        ..super::train::Args::empty()
+    };
+    let preset = targs.preset()?;
+    let mut layers: Vec<Layer> = args.config.iter().cloned().map(Layer::File).collect();
+    layers.extend(args.set.iter().cloned().map(Layer::Set));
+    let cfg = resolve_experiment::<Exo2EgoPoseConfig>(&preset, &layers)
+        .with_context(|| format!("--preset {preset} (known: {PRESETS:?})"))?
+        .config
+        .model;
     let counts = models::exo2egopose::count_params(&cfg)?;
     if args.json {
         println!("{}", serde_json::to_string(&counts)?);
         return Ok(());
     }
-    print_table(&args.preset, &cfg, &counts);
+    print_table(&preset, &cfg, &counts);
     Ok(())
 }
 

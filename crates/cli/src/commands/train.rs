@@ -1,14 +1,19 @@
-//! `exo2egopose train --config FILE --data DIR --out RUN [--device cpu|cuda:N|wgpu] [--resume]`:
-//! trains Exo2EgoPose into a run directory (`train::trainer`, DESIGN.md §4 recipe). The config is
-//! the preset (`--preset`, else the file's `preset` key, else `paper`) merged with the files and
-//! `--set key=value` overrides; unknown keys are errors naming the key and the file.
+//! `exo2egopose train --config FILE --data DIR --out RUN [--method M] [--device cpu|cuda:N|wgpu]
+//! [--resume]`: trains a method (default Exo2EgoPose) into a run directory (`train::trainer`,
+//! docs/design.md §4 recipe). The config is the method's preset (`--preset`, else the file's
+//! `preset` key, else `paper`) merged with the files and `--set key=value` overrides; unknown keys
+//! are errors naming the key and the file. The method is `--method`, else the first file's
+//! `method` key, else `exo2egopose`; a resume takes the run's.
 
 use std::path::PathBuf;
 
 use anyhow::Context;
+use models::MethodConfig;
 use train::config::Layer;
 use train::progress::ProgressMode;
-use train::trainer::{TrainOptions, resolve_experiment, train};
+use train::trainer::{TrainOptions, resolve_experiment, run_method, train};
+
+use super::with_method;
 
 /// Arguments of `train`.
 #[derive(clap::Args, Debug)]
@@ -29,6 +34,10 @@ pub struct Args {
     /// `preset` key, else `paper`).
     #[arg(long)]
     pub preset: Option<String>,
+    /// Method (`exo2egopose`, `constant-pose`, `constant-velocity`, `random`; default: the first
+    /// config file's `method` key, else `exo2egopose`).
+    #[arg(long)]
+    pub method: Option<String>,
     /// Device (overrides `train.device`).
     #[arg(long)]
     pub device: Option<String>,
@@ -50,6 +59,24 @@ pub struct Args {
 }
 
 impl Args {
+    /// No flags set (a base for other commands that share the config flags).
+    pub fn empty() -> Self {
+        Args {
+            config: vec![],
+            data: None,
+            features: None,
+            out: PathBuf::new(),
+            preset: None,
+            method: None,
+            device: None,
+            set: vec![],
+            resume: false,
+            seed: None,
+            dry_run: false,
+            stop_after_steps: None,
+        }
+    }
+
     /// The override layers of these flags, in merge order.
     pub fn layers(&self) -> Vec<Layer> {
         let mut layers: Vec<Layer> = self.config.iter().cloned().map(Layer::File).collect();
@@ -71,19 +98,32 @@ impl Args {
 
     /// The preset: `--preset`, else the first config file's `preset`, else `paper`.
     pub fn preset(&self) -> anyhow::Result<String> {
-        if let Some(p) = &self.preset {
-            return Ok(p.clone());
+        self.flag_or_file_key(self.preset.as_deref(), "preset", "paper")
+    }
+
+    /// The method: `--method`, else the run's (with `--resume`), else the first config file's
+    /// `method`, else `exo2egopose`.
+    pub fn method(&self) -> anyhow::Result<String> {
+        if self.method.is_none() && self.resume && self.out.join("config.toml").is_file() {
+            return Ok(run_method(&self.out)?);
+        }
+        self.flag_or_file_key(self.method.as_deref(), "method", "exo2egopose")
+    }
+
+    fn flag_or_file_key(&self, flag: Option<&str>, key: &str, default: &str) -> anyhow::Result<String> {
+        if let Some(p) = flag {
+            return Ok(p.to_string());
         }
         if let Some(f) = self.config.first() {
             let t = train::config::read_toml_file(f)?;
-            if let Some(p) = t.get("preset") {
+            if let Some(p) = t.get(key) {
                 return p
                     .as_str()
                     .map(str::to_string)
-                    .with_context(|| format!("{}: `preset` must be a string", f.display()));
+                    .with_context(|| format!("{}: `{key}` must be a string", f.display()));
             }
         }
-        Ok("paper".into())
+        Ok(default.to_string())
     }
 }
 
@@ -105,8 +145,13 @@ fn toml_quote(s: &str) -> String {
     o
 }
 
-/// Runs `train`.
+/// Runs `train` with the method of [`Args::method`].
 pub fn run(args: Args) -> anyhow::Result<()> {
+    let method = args.method()?;
+    with_method!(method.as_str(), run_with(args))
+}
+
+fn run_with<C: MethodConfig>(args: Args) -> anyhow::Result<()> {
     let resolved = if args.resume
         && args.config.is_empty()
         && args.set.is_empty()
@@ -118,11 +163,11 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     {
         None
     } else {
-        Some(resolve_experiment(&args.preset()?, &args.layers())?)
+        Some(resolve_experiment::<C>(&args.preset()?, &args.layers())?)
     };
     if let Some(r) = &resolved {
         if args.dry_run {
-            println!("# resolved config (preset `{}`)", args.preset()?);
+            println!("# resolved config (method `{}`, preset `{}`)", C::NAME, args.preset()?);
             for (key, origin) in &r.origins {
                 println!("#   {key} from {origin}");
             }

@@ -1,0 +1,214 @@
+//! Every forecasting method, one file each, behind one interface (docs/design.md §5).
+//!
+//! - [`Exo2EgoPose`](crate::Exo2EgoPose) (`exo2egopose.rs`): the paper's model;
+//! - [`constant_pose`], [`constant_velocity`], [`random`]: the parameterless sanity baselines and
+//!   random forecasting of Table 1.
+//!
+//! A method is a burn [`Module`] that implements [`Forecaster`] (forward and its own loss) and
+//! [`Method`] (its config type and, optionally, statistics it fits from the training split before
+//! the first step). A [`MethodConfig`] builds the method and says what the data loader must
+//! provide ([`DataNeeds`]). The trainer and the evaluator in `train` are generic over
+//! [`MethodConfig`]: burn's optimiser step takes the module by value and returns it
+//! (`ModuleOptimizer::step<M: Module>`), and `Module` is `Clone` and not object-safe, so a training
+//! loop over `dyn Forecaster` is not possible; evaluation, which only calls `forward`, takes a
+//! `&dyn Forecaster`.
+
+pub mod constant_pose;
+pub mod constant_velocity;
+pub mod random;
+
+use burn::module::Module;
+use burn::tensor::{Device, Tensor};
+use serde::Serialize;
+use serde::de::DeserializeOwned;
+
+use crate::error::ModelError;
+use crate::{Forecaster, Inputs, JOINTS};
+
+pub use constant_pose::{ConstantPose, ConstantPoseConfig};
+pub use constant_velocity::{ConstantVelocity, ConstantVelocityConfig};
+pub use random::{RandomUniform, RandomUniformConfig};
+
+/// The method names [`MethodConfig::NAME`] takes, in the order tables list them.
+pub const METHODS: [&str; 4] = ["random", "constant-pose", "constant-velocity", "exo2egopose"];
+
+/// The frozen-feature sizes a method reads (the feature cache must match them).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct FeatureDims {
+    /// CLIP text embedding width.
+    pub text_dim: usize,
+    /// Visual feature width (MAE and DINOv2).
+    pub vision_dim: usize,
+    /// MAE tokens per frame (CLS + patches).
+    pub mae_tokens: usize,
+    /// DINOv2 tokens per frame (CLS + patches).
+    pub dino_tokens: usize,
+    /// Ego-frame patches per side (the L_E target).
+    pub ego_grid: usize,
+    /// Ego-frame patch size, pixels.
+    pub ego_patch: usize,
+}
+
+/// What the data loader must provide for a method.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct DataNeeds {
+    /// Window length L (docs/design.md §3).
+    pub seq_len: usize,
+    /// Forecast horizon T̄.
+    pub horizon: usize,
+    /// Frozen features and ego pixels, or `None` for methods that read poses only (the loader
+    /// then needs no feature cache and fills the feature inputs with one zero per entry).
+    pub features: Option<FeatureDims>,
+}
+
+/// Statistics of the training split a method may fit before training (`Method::fit`).
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct TrainStats {
+    /// Per-axis minimum of every valid joint of the split, metres (0 when there is none).
+    pub joints_min_m: [f32; 3],
+    /// Per-axis maximum of every valid joint of the split, metres (0 when there is none).
+    pub joints_max_m: [f32; 3],
+    /// Number of valid joints the range is taken over.
+    pub valid_joints: u64,
+}
+
+impl TrainStats {
+    /// The statistics of poses in millimetres (`(pose, validity)` per frame).
+    pub fn from_poses<'a>(frames: impl IntoIterator<Item = (&'a [[f32; 3]; JOINTS], &'a [bool; JOINTS])>) -> Self {
+        let mut lo = [f32::INFINITY; 3];
+        let mut hi = [f32::NEG_INFINITY; 3];
+        let mut n = 0u64;
+        for (p, v) in frames {
+            for j in 0..JOINTS {
+                if v[j] {
+                    n += 1;
+                    for c in 0..3 {
+                        lo[c] = lo[c].min(p[j][c] / 1000.0);
+                        hi[c] = hi[c].max(p[j][c] / 1000.0);
+                    }
+                }
+            }
+        }
+        if n == 0 {
+            (lo, hi) = ([0.0; 3], [0.0; 3]);
+        }
+        TrainStats { joints_min_m: lo, joints_max_m: hi, valid_joints: n }
+    }
+}
+
+/// The config of a method: serialised as the `[model]` section of an experiment config.
+pub trait MethodConfig:
+    Serialize + DeserializeOwned + Clone + std::fmt::Debug + PartialEq + Send + Sync + 'static
+{
+    /// The method it builds.
+    type Method: Method<Config = Self>;
+    /// The method's name (logs, run metadata, forecast files; one of [`METHODS`]).
+    const NAME: &'static str;
+    /// The config of a preset (`paper`, `tiny`, and method-specific rows such as `tiny-no-gmm`).
+    fn preset(name: &str) -> Result<Self, ModelError>;
+    /// Checks the cross-field constraints.
+    fn validate(&self) -> Result<(), ModelError>;
+    /// Builds the method with fresh parameters on `device` (seed the device first for a
+    /// reproducible initialisation).
+    fn init(&self, device: &Device) -> Result<Self::Method, ModelError>;
+    /// What the data loader must provide.
+    fn data_needs(&self) -> DataNeeds;
+}
+
+/// A trainable (or fittable) forecasting method.
+pub trait Method: Forecaster + Module + Sized {
+    /// Its config.
+    type Config: MethodConfig<Method = Self>;
+    /// The config it was built from.
+    fn config(&self) -> &Self::Config;
+    /// Fits statistics of the training split, once, before the first step of a new run
+    /// (default: nothing). Fitted values are part of the module, so checkpoints keep them.
+    fn fit(self, _stats: &TrainStats) -> Self {
+        self
+    }
+}
+
+/// The dims `[batch, time, 42, 3]` of `inputs.pose`, or a shape error (shared by the
+/// parameterless baselines).
+pub fn check_pose(inputs: &Inputs) -> Result<[usize; 4], ModelError> {
+    let [b, l, j, c] = inputs.pose.dims();
+    if j != JOINTS || c != 3 {
+        return Err(ModelError::Shape { name: "pose", got: vec![b, l, j, c], expected: vec![b, l, JOINTS, 3] });
+    }
+    Ok([b, l, j, c])
+}
+
+/// Validity logits ±10 from the observed validity, repeated over `horizon` steps.
+///
+/// # Shapes
+/// - inputs.pose_valid `[batch, time, 42]` → `[batch, time, horizon, 42]`
+pub fn observed_validity_logits(inputs: &Inputs, horizon: usize) -> Tensor<4> {
+    let [b, l, j] = inputs.pose_valid.dims();
+    inputs.pose_valid.clone().mul_scalar(20.0).sub_scalar(10.0).reshape([b, l, 1, j]).expand([b, l, horizon, j])
+}
+
+/// The `paper` / `tiny` preset names every baseline accepts (both: window 10, horizon 10).
+pub(crate) fn baseline_preset(name: &str, method: &str) -> Result<(), ModelError> {
+    match name {
+        "paper" | "tiny" => Ok(()),
+        _ => Err(ModelError::InvalidConfig(format!("{method} has the presets `paper` and `tiny`, not `{name}`"))),
+    }
+}
+
+/// Checks window and horizon of a baseline config.
+pub(crate) fn check_lengths(seq_len: usize, horizon: usize) -> Result<(), ModelError> {
+    if seq_len == 0 || horizon == 0 {
+        return Err(ModelError::InvalidConfig("seq_len and horizon must be > 0".into()));
+    }
+    Ok(())
+}
+
+/// The loss of the parameterless baselines: L_P (SmoothL1, β = 1 m, over valid joints of real
+/// timesteps) plus L_va (BCE over every existing future step), each weight 1; it has no gradient
+/// and is logged so that their rows compare with the trained methods' loss curves.
+pub fn baseline_loss(batch: &crate::Batch, out: &crate::ForecastOutput) -> Result<crate::LossReport, ModelError> {
+    use crate::losses::{bce_with_logits, masked_mean, smooth_l1};
+    let (x, y) = (&batch.inputs, &batch.targets);
+    let [b, l, h, j] = y.future_valid.dims();
+    let step = x.step_mask.clone();
+    let joint_mask = (y.future_valid.clone() * step.clone().reshape([b, l, 1, 1])).reshape([b, l, h, j, 1]);
+    let pose = masked_mean(smooth_l1(out.pose.clone(), y.future_pose.clone(), 1.0), joint_mask);
+    let m = (y.future_mask.clone() * step.reshape([b, l, 1])).reshape([b, l, h, 1]);
+    let validity = masked_mean(bce_with_logits(out.validity_logits.clone(), y.future_valid.clone()), m);
+    let zero = pose.zeros_like();
+    Ok(crate::LossReport {
+        total: pose.clone() + validity.clone(),
+        pose,
+        validity,
+        video: zero.clone(),
+        frame: zero.clone(),
+        ego: zero,
+    })
+}
+
+/// Window length and horizon of a baseline (`[model]` of its experiment config).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+pub struct Lengths {
+    /// Window length L.
+    pub seq_len: usize,
+    /// Forecast horizon T̄.
+    pub horizon: usize,
+}
+
+impl Default for Lengths {
+    /// The paper's L = T̄ = 10.
+    fn default() -> Self {
+        Lengths { seq_len: 10, horizon: 10 }
+    }
+}
+
+/// The name tables print for method `name` (one of [`METHODS`]; other names print as given).
+pub fn label(name: &str) -> &str {
+    match name {
+        "random" => "Random",
+        "constant-pose" => "Constant pose",
+        "constant-velocity" => "Constant velocity",
+        "exo2egopose" => "Exo2EgoPose",
+        other => other,
+    }
+}

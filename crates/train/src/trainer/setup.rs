@@ -1,0 +1,293 @@
+//! Setting a run up: the experiment config, a new run directory or a resume from
+//! `checkpoints/last`, the data, the model, the optimiser and the loggers ([`Session::open`]).
+
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+
+use burn::module::Module;
+use burn::optim::grad_clipping::GradientClippingConfig;
+use burn::optim::{AdamWConfig, ModuleOptimizer};
+use burn::tensor::Device;
+use datasets::window::Window;
+use models::{Method, MethodConfig};
+
+use crate::checkpoint::{TrainProgress, WeightsIo, load_checkpoint, read_checkpoint_state, save_checkpoint};
+use crate::config::{ConfigError, ExperimentConfig, Layer, Resolved, resolve};
+use crate::data::{Dims, FeatureSource, SplitData, open_benchmark};
+use crate::device::DeviceSpec;
+use crate::rundir::{ResumeEntry, RunDir, RunDirError, RunMeta, git_commit, utc_now};
+use crate::schedule::LrSchedule;
+use crate::seeds::{EpochOrder, SeedPlan};
+
+use super::{Experiment, Loggers, TrainError, TrainOptions};
+
+/// The base config of a preset name: `paper`, `tiny`, or a method preset with a row
+/// (`tiny-no-gmm`: the `tiny` training recipe with the `tiny-no-gmm` model).
+pub fn base_experiment<C: MethodConfig>(preset: &str) -> Result<Experiment<C>, TrainError> {
+    let size = preset.split_once('-').map_or(preset, |(s, _)| s);
+    let model = C::preset(preset)?;
+    let mut e = ExperimentConfig::preset(size, model)?;
+    e.preset = preset.to_string();
+    e.method = C::NAME.to_string();
+    Ok(e)
+}
+
+/// Checks an experiment beyond the per-section checks: model validity and that the data window
+/// and horizon are the model's.
+pub fn validate_experiment<C: MethodConfig>(e: &Experiment<C>) -> Result<(), TrainError> {
+    e.validate()?;
+    if e.method != C::NAME {
+        return Err(ConfigError::Invalid {
+            key: "method".into(),
+            message: format!("`{}` given where a `{}` config is read", e.method, C::NAME),
+        }
+        .into());
+    }
+    e.model.validate()?;
+    let needs = e.model.data_needs();
+    if e.data.window != needs.seq_len || e.data.horizon != needs.horizon {
+        return Err(ConfigError::Invalid {
+            key: "data.window".into(),
+            message: format!(
+                "data.window = {} and data.horizon = {} must equal model.seq_len = {} and model.horizon = {}",
+                e.data.window, e.data.horizon, needs.seq_len, needs.horizon
+            ),
+        }
+        .into());
+    }
+    Ok(())
+}
+
+/// Preset → layers (files, `--set`) → validated experiment.
+pub fn resolve_experiment<C: MethodConfig>(
+    preset: &str,
+    layers: &[Layer],
+) -> Result<Resolved<Experiment<C>>, TrainError> {
+    let base = base_experiment::<C>(preset)?;
+    let r = resolve(&base, layers)?;
+    validate_experiment(&r.config)?;
+    Ok(r)
+}
+
+/// Parses a run's `config.toml`.
+pub fn parse_experiment<C: MethodConfig>(text: &str, origin: &Path) -> Result<Experiment<C>, TrainError> {
+    let e: Experiment<C> = toml::from_str(text).map_err(|e| ConfigError::Deserialize {
+        message: format!("{}: {}", origin.display(), e.message()),
+    })?;
+    validate_experiment(&e)?;
+    Ok(e)
+}
+
+/// Weights of any method through `models::checkpoint` (PyTorch-style names, method name and
+/// config in the metadata).
+#[derive(Debug, Clone, Copy, Default)]
+pub struct MethodWeights;
+
+impl<M: Method> WeightsIo<M> for MethodWeights {
+    fn save(&self, model: &M, path: &Path) -> Result<(), String> {
+        models::checkpoint::save(model, path).map_err(|e| e.to_string())
+    }
+    fn load(&self, model: M, path: &Path) -> Result<M, String> {
+        models::checkpoint::load(model, path).map_err(|e| e.to_string())
+    }
+}
+
+/// AdamW of the config (docs/design.md §4: weight decay 1e-4; clipping optional). burn's norm
+/// clipping applies per parameter tensor.
+pub fn optimizer<C>(e: &Experiment<C>) -> ModuleOptimizer {
+    let o = &e.optim;
+    AdamWConfig::new()
+        .with_beta_1(o.beta1 as f32)
+        .with_beta_2(o.beta2 as f32)
+        .with_epsilon(o.eps as f32)
+        .with_weight_decay(o.weight_decay as f32)
+        .with_grad_clipping((o.grad_clip_norm > 0.0).then_some(GradientClippingConfig::Norm(o.grad_clip_norm as f32)))
+        .init()
+}
+
+/// A run in progress: everything the steps, the validation and the checkpoints share.
+pub struct Session<C: MethodConfig> {
+    /// The experiment.
+    pub cfg: Experiment<C>,
+    /// Its resolved TOML (stored in every checkpoint).
+    pub cfg_text: String,
+    /// The run directory.
+    pub run: RunDir,
+    /// The device without autodiff (validation).
+    pub base_device: Device,
+    /// The autodiff device (training).
+    pub device: Device,
+    /// The training split.
+    pub train_data: Arc<SplitData>,
+    /// The validation split.
+    pub val_data: SplitData,
+    /// Every training window.
+    pub windows: Vec<Window>,
+    /// The named sub-seeds.
+    pub plan: SeedPlan,
+    /// The learning-rate schedule.
+    pub sched: LrSchedule,
+    /// Steps per epoch.
+    pub steps_per_epoch: usize,
+    /// Steps of the whole run (`train.max_steps` if smaller than the schedule).
+    pub total_steps: usize,
+    /// The model (taken out during a step: always `Some` between steps).
+    pub(crate) model: Option<C::Method>,
+    /// The optimiser.
+    pub opt: ModuleOptimizer,
+    /// Where training stands.
+    pub progress: TrainProgress,
+    /// metrics.jsonl, TensorBoard, progress display.
+    pub loggers: Loggers,
+    /// `checkpoints/last`.
+    last_dir: PathBuf,
+    /// When the last training line was logged (samples/s).
+    pub(crate) log_clock: std::time::Instant,
+}
+
+impl<C: MethodConfig> Session<C> {
+    /// Sets the run up: config (a resume reads the run's `config.toml` and refuses a different
+    /// one), data (checked before a new run directory is made, so a bad start leaves nothing
+    /// behind), the run directory, model and optimiser (fresh, fitted to the training split's
+    /// statistics, or from `checkpoints/last`), loggers.
+    pub fn open(opts: &TrainOptions<C>) -> Result<Self, TrainError> {
+        let (existing, cfg, cfg_text) = Self::config(opts)?;
+        let spec: DeviceSpec = cfg.train.device.parse()?;
+        let base_device = spec.device()?;
+        let device = base_device.clone().autodiff();
+
+        let bench_dir = PathBuf::from(&cfg.data.benchmark);
+        let bench = open_benchmark(&bench_dir)?;
+        let source = FeatureSource::from_config(&cfg.data.features, &bench_dir);
+        let dims = Dims::of(cfg.model.data_needs());
+        let train_data = SplitData::load(&bench, &cfg.data.train_split, &source, dims)?;
+        let val_data = SplitData::load(&bench, &cfg.data.val_split, &source, dims)?;
+        let run = match existing {
+            Some(rd) => rd,
+            None => {
+                let rd = RunDir::create(&opts.run)?;
+                rd.write_config(&cfg_text)?;
+                rd.write_meta(&RunMeta::collect(cfg.seed, &cfg.train.device, &bench_dir))?;
+                rd
+            }
+        };
+        let windows = train_data.training_windows();
+        let plan = SeedPlan::new(cfg.seed);
+        let steps_per_epoch = EpochOrder::new(&plan, 0, windows.len(), cfg.data.batch_size, false).num_batches();
+        let sched = LrSchedule::from_config(&cfg, steps_per_epoch);
+        let total_steps =
+            if cfg.train.max_steps > 0 { sched.total_steps.min(cfg.train.max_steps) } else { sched.total_steps };
+
+        let last_dir = run.last_checkpoint();
+        let fresh = |d: &Device| -> Result<C::Method, TrainError> {
+            d.seed(plan.init());
+            Ok(cfg.model.init(d)?)
+        };
+        let have_ckpt = opts.resume && read_checkpoint_state(&last_dir).is_ok();
+        let (model, opt, progress) = if have_ckpt {
+            let l = load_checkpoint(&last_dir, fresh(&device)?, optimizer(&cfg), &MethodWeights)?;
+            let mut meta = run.read_meta()?;
+            meta.resumes.push(ResumeEntry {
+                at_utc: utc_now(),
+                from_step: l.progress.global_step as u64,
+                git_commit: git_commit(),
+            });
+            run.write_meta(&meta)?;
+            (l.model, l.optimizer, l.progress)
+        } else {
+            let model = fresh(&device)?.fit(&train_data.train_stats());
+            (model, optimizer(&cfg), TrainProgress::start(cfg.seed))
+        };
+        let loggers = Loggers::open(
+            &run.metrics_path(),
+            &run.tb_dir(),
+            opts.progress,
+            &progress,
+            total_steps,
+            cfg.train.log_every,
+        )?;
+        loggers.println(&format!(
+            "{}: {} train windows, {} steps/epoch, {} epochs, {} steps{}; {} parameters",
+            run.root().display(),
+            windows.len(),
+            steps_per_epoch,
+            cfg.train.epochs,
+            total_steps,
+            if have_ckpt { format!(", resuming at step {}", progress.global_step) } else { String::new() },
+            model.num_params()
+        ));
+        Ok(Session {
+            cfg,
+            cfg_text,
+            run,
+            base_device,
+            device,
+            train_data: Arc::new(train_data),
+            val_data,
+            windows,
+            plan,
+            sched,
+            steps_per_epoch,
+            total_steps,
+            model: Some(model),
+            opt,
+            progress,
+            loggers,
+            last_dir,
+            log_clock: std::time::Instant::now(),
+        })
+    }
+
+    /// The config of a new run, or of the run to resume (with its directory).
+    #[allow(clippy::type_complexity)]
+    fn config(opts: &TrainOptions<C>) -> Result<(Option<RunDir>, Experiment<C>, String), TrainError> {
+        if opts.resume {
+            let rd = RunDir::open_existing(&opts.run)?;
+            let text = rd.read_config()?;
+            if let Some(r) = &opts.config {
+                if r.toml != text {
+                    let key = r
+                        .toml
+                        .lines()
+                        .zip(text.lines())
+                        .find(|(a, b)| a != b)
+                        .map_or_else(|| "length".to_string(), |(a, b)| format!("given `{a}`, run has `{b}`"));
+                    return Err(TrainError::ConfigChanged { run: opts.run.clone(), key });
+                }
+            }
+            let cfg = parse_experiment(&text, &rd.config_path())?;
+            return Ok((Some(rd), cfg, text));
+        }
+        let r = opts.config.clone().ok_or_else(|| ConfigError::Invalid {
+            key: "config".into(),
+            message: "a new run needs a config".into(),
+        })?;
+        if RunDir::at(&opts.run).config_path().exists() {
+            return Err(RunDirError::Exists { path: opts.run.clone() }.into());
+        }
+        Ok((None, r.config, r.toml))
+    }
+
+    /// Whether the run reached its last step.
+    pub fn finished(&self) -> bool {
+        self.progress.global_step >= self.total_steps
+    }
+
+    /// The model between steps.
+    pub fn model(&self) -> &C::Method {
+        self.model.as_ref().unwrap_or_else(|| unreachable!("the model is put back after every step"))
+    }
+
+    /// Writes `checkpoints/last` (model, optimiser, progress, config).
+    pub fn save_last(&self) -> Result<(), TrainError> {
+        save_checkpoint(&self.last_dir, self.model(), &self.opt, &MethodWeights, &self.progress, &self.cfg_text)?;
+        Ok(())
+    }
+
+    /// Writes `checkpoints/best`.
+    pub fn save_best(&self) -> Result<(), TrainError> {
+        let dir = self.run.best_checkpoint();
+        save_checkpoint(&dir, self.model(), &self.opt, &MethodWeights, &self.progress, &self.cfg_text)?;
+        Ok(())
+    }
+}

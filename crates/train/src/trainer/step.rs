@@ -1,0 +1,77 @@
+//! One optimiser step of a [`Session`].
+
+use std::time::Instant;
+
+use burn::optim::GradientsParams;
+use models::{Forecaster, MethodConfig};
+
+use crate::data::{DataError, HostBatch};
+use crate::guard::{BatchId, check_losses};
+
+use super::{Session, TERMS, TrainError};
+
+/// Why the batch loop ended early.
+pub enum Halt {
+    /// An error.
+    Error(TrainError),
+    /// The step budget of this call or of the run is spent.
+    Stop,
+}
+
+impl From<TrainError> for Halt {
+    fn from(e: TrainError) -> Self {
+        Halt::Error(e)
+    }
+}
+
+impl From<DataError> for Halt {
+    fn from(e: DataError) -> Self {
+        Halt::Error(e.into())
+    }
+}
+
+impl<C: MethodConfig> Session<C> {
+    /// One step on the host batch `hb` of `epoch`: forward, loss, non-finite check, backward and
+    /// AdamW (skipped for a method whose loss has no gradient), progress, logs and the
+    /// step-interval checkpoint.
+    pub fn step(&mut self, epoch: usize, hb: &HostBatch) -> Result<(), TrainError> {
+        let step = self.progress.global_step;
+        self.device.seed(self.plan.dropout(step));
+        let batch = hb.to_batch(&self.device);
+        let Some(model) = self.model.take() else { unreachable!("the model is put back after every step") };
+        let out = model.forward(&batch.inputs, true)?;
+        let rep = model.loss(&batch, &out)?;
+        let v = rep.values();
+        let named: Vec<(&str, f64)> = TERMS.iter().copied().zip([v.total, v.pose, v.validity, v.video, v.frame, v.ego]).collect();
+        let id = BatchId { epoch, batch: self.progress.step_in_epoch, step, windows: hb.labels.clone() };
+        if let Err(e) = check_losses(&named, &id) {
+            self.model = Some(model);
+            return Err(e.into());
+        }
+        let lr = self.sched.lr(step);
+        self.model = Some(if rep.total.is_tracked() {
+            let grads = GradientsParams::from_grads(rep.total.backward(), &model);
+            self.opt.step(lr, model, grads)
+        } else {
+            model
+        });
+        self.progress.global_step += 1;
+        self.progress.step_in_epoch += 1;
+        let done = self.progress.global_step;
+        self.loggers.progress.step(done as u64, epoch, self.cfg.train.epochs, hb.batch, lr, &named);
+        let every = self.cfg.train.log_every.max(1);
+        if done % every == 0 || done == self.total_steps {
+            let secs = self.log_clock.elapsed().as_secs_f64().max(1e-9);
+            self.log_clock = Instant::now();
+            let mut vals = named.clone();
+            vals.push(("lr", lr));
+            vals.push(("samples_per_s", (every * self.cfg.data.batch_size) as f64 / secs));
+            self.loggers.record(&mut self.progress, epoch, "train", &vals)?;
+        }
+        let ck = self.cfg.train.checkpoint_every_steps;
+        if ck > 0 && done % ck == 0 {
+            self.save_last()?;
+        }
+        Ok(())
+    }
+}
