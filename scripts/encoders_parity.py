@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""Parity fixtures for the `encoders` crate (issue 3). Run by hand, never by CI.
+"""Parity fixtures for the `encoders` crate. Run by hand, never by CI.
 
 Builds the CLIP text tower, the MAE encoder and DINOv2 with random weights using the reference
 implementations from PyPI (transformers for the Hugging Face layout; OpenAI's own `clip/model.py`

@@ -10,7 +10,7 @@
 //! DIR/episodes/<id>/<exo[v].frames>/000000.png …        frames of exo view v
 //! ```
 //!
-//! Poses are in the ego camera coordinates of their own frame, millimetres (DESIGN.md §2). Invalid
+//! Poses are in the ego camera coordinates of their own frame, millimetres (docs/design.md §2). Invalid
 //! joints are stored as zeros and are zeroed again on load, whatever the file holds.
 
 use crate::error::{DatasetError, Result, write_atomic};

@@ -1,5 +1,5 @@
 //! Benchmark data for exo2egopose: the one on-disk episode format (`format`), frames (`image`),
-//! the synthetic ego-exo benchmark (`synth`), and the training/evaluation windowing of DESIGN.md §3
+//! the synthetic ego-exo benchmark (`synth`), and the training/evaluation windowing of docs/design.md §3
 //! (`window`). No tensor library: everything here builds and tests in seconds.
 
 pub mod draw;

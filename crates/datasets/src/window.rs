@@ -1,4 +1,4 @@
-//! Training windows and evaluation samples (DESIGN.md §3).
+//! Training windows and evaluation samples (docs/design.md §3).
 //!
 //! A training sample is a **window of L consecutive timesteps** of one episode (GR-1 style). At
 //! window position i the model sees positions 0..=i (through causal attention) and forecasts the

@@ -1,4 +1,4 @@
-//! The feature cache (issue 3, item 7): what `exo2egopose extract` writes and the training data
+//! The feature cache: what `exo2egopose extract` writes and the training data
 //! loader reads. Layout (also in `docs/encoders.md`):
 //!
 //! ```text

@@ -3,7 +3,7 @@
 //! 37×37 grid resampled to the input grid, pre-LN blocks with LayerScale after attention and
 //! after the MLP, final LayerNorm. No register tokens (facebook/dinov2-base has none).
 //!
-//! Position interpolation convention (`shared/reference/encoders.md` §1.3): Hugging Face's
+//! Position interpolation convention (`docs/encoders.md`): Hugging Face's
 //! size-based bicubic (`F.interpolate(size=(h/14, w/14), mode="bicubic", align_corners=False)`),
 //! computed once when the model is built, because the input size is a config value. torch-hub's
 //! `+0.1` offset is available as [`PosInterpolation::TorchHub`].

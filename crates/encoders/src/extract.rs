@@ -1,4 +1,4 @@
-//! Running the three frozen encoders over episodes (issue 3, item 7): the encoder settings
+//! Running the three frozen encoders over episodes — the encoder settings
 //! (preset, checkpoints, seed), the loaded [`EncoderSet`] with batched per-frame and per-text
 //! encoding, and [`extract_episode`], which turns one episode's frame files and instructions into
 //! [`EpisodeFeatures`] for the cache. Reading the episode directory is the caller's business

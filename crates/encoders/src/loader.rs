@@ -1,4 +1,4 @@
-//! Checkpoint loading (issue 3, item 4): reading safetensors and PyTorch files into raw f32
+//! Checkpoint loading: reading safetensors and PyTorch files into raw f32
 //! tensors, the one remap table per model from the original checkpoints' names to the Hugging
 //! Face names (splitting fused qkv and transposing OpenAI CLIP's `text_projection`), and the
 //! strict check of names and shapes.
@@ -9,7 +9,7 @@
 //! parameter count. Tensors of the file that are neither needed nor on the model's list of known
 //! extras (decoder, vision tower, `position_ids` buffers, ...) are an error.
 //!
-//! Remap tables: `../../docs/encoders.md` and `shared/reference/encoders.md` §1.4.
+//! Remap tables: `docs/encoders.md`.
 
 use std::collections::BTreeMap;
 use std::path::Path;

@@ -2,7 +2,7 @@
 //! §4.1.3: CLS + 196 patch tokens of 768 at 224×224). Hugging Face `ViTMAEModel` layout:
 //! patch embedding, the stored fixed sin-cos position table, pre-LN blocks with exact GELU, final
 //! LayerNorm. **No random masking**: every patch, in order (HF shuffles tokens even at
-//! `mask_ratio = 0`; see `shared/reference/encoders.md` §1.2).
+//! `mask_ratio = 0`; see `docs/encoders.md`).
 
 use burn::config::Config;
 use burn::module::{Module, Param};

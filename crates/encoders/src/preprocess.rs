@@ -1,5 +1,4 @@
-//! Image preprocessing for the frame encoders (issue 3, item 6; `shared/reference/encoders.md`
-//! §2): resize the shortest side, center crop, scale to [0, 1], normalise with the ImageNet
+//! Image preprocessing for the frame encoders (`docs/encoders.md`): resize the shortest side, center crop, scale to [0, 1], normalise with the ImageNet
 //! mean/std (MAE and DINOv2), channel-first output.
 //!
 //! Resampling is separable with PIL's filter definitions (bicubic a = −0.5 or triangle, support

@@ -1,7 +1,7 @@
 //! Pinhole cameras and rigid transforms (OpenCV convention: x right, y down, z forward).
 //!
 //! Extrinsics are world→camera, `x_cam = R · x_world + t`, stored as a 3×4 matrix `[R | t]`, as in
-//! AssemblyHands and Ego-Exo4D (reference/datasets.md §1.6, §3.3).
+//! AssemblyHands and Ego-Exo4D (docs/design.md §2).
 
 use serde::{Deserialize, Serialize};
 

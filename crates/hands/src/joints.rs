@@ -1,9 +1,9 @@
-//! The 42-joint two-hand protocol (DESIGN.md §2).
+//! The 42-joint two-hand protocol (docs/design.md §2).
 //!
 //! Right hand 0–20, left hand 21–41; each hand in the InterHand2.6M / AssemblyHands order: per
 //! finger tip→base (thumb 0–3, index 4–7, middle 8–11, ring 12–15, pinky 16–19), wrist 20 last.
 //! The Ego-Exo4D processed files use the wrist-first (OpenPose / MediaPipe) order; the
-//! permutations below map between the two (reference/datasets.md §3.6, §5).
+//! permutations below map between the two (docs/design.md §2; the Ego-Exo4D `annotation/ego_pose/hand` JSON keys).
 
 /// Joints per hand.
 pub const NUM_HAND_JOINTS: usize = 21;
@@ -103,10 +103,10 @@ pub fn bones() -> Vec<(usize, usize)> {
     (0..NUM_JOINTS).filter_map(|j| parent(j).map(|p| (j, p))).collect()
 }
 
-/// `egoexo[k] = interhand[EE_FROM_IH[k]]` for one hand (reference/datasets.md §3.6).
+/// `egoexo[k] = interhand[EE_FROM_IH[k]]` for one hand (docs/design.md §2).
 pub const EE_FROM_IH: [usize; NUM_HAND_JOINTS] =
     [20, 3, 2, 1, 0, 7, 6, 5, 4, 11, 10, 9, 8, 15, 14, 13, 12, 19, 18, 17, 16];
-/// `interhand[i] = egoexo[IH_FROM_EE[i]]` for one hand (reference/datasets.md §3.6).
+/// `interhand[i] = egoexo[IH_FROM_EE[i]]` for one hand (docs/design.md §2).
 pub const IH_FROM_EE: [usize; NUM_HAND_JOINTS] =
     [4, 3, 2, 1, 8, 7, 6, 5, 12, 11, 10, 9, 16, 15, 14, 13, 20, 19, 18, 17, 0];
 
@@ -128,7 +128,7 @@ pub fn to_egoexo_order<T: Copy>(interhand: &[T; NUM_JOINTS]) -> [T; NUM_JOINTS] 
 }
 
 /// Index in the protocol order of a raw Ego-Exo4D joint key such as `right_index_2` or
-/// `left_wrist` (reference/datasets.md §3.6); `None` for an unknown key.
+/// `left_wrist` (docs/design.md §2); `None` for an unknown key.
 pub fn index_of_egoexo_key(key: &str) -> Option<usize> {
     let (side, rest) = key.split_once('_')?;
     let base = match side {

@@ -1,5 +1,5 @@
-//! Hand geometry for exo2egopose: the 42-joint two-hand protocol (DESIGN.md §2), pinhole cameras
-//! and rigid transforms, and the forecasting metrics of DESIGN.md §3.
+//! Hand geometry for exo2egopose: the 42-joint two-hand protocol (docs/design.md §2), pinhole cameras
+//! and rigid transforms, and the forecasting metrics of docs/design.md §3.
 //!
 //! This crate has no tensor library: geometry, metrics and readers build and test in seconds.
 

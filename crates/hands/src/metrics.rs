@@ -1,4 +1,4 @@
-//! Forecasting metrics (DESIGN.md §3), all validity-aware and in millimetres.
+//! Forecasting metrics (docs/design.md §3), all validity-aware and in millimetres.
 //!
 //! Every figure is a **pooled mean**: the sum of per-joint errors over all counted
 //! (sample, step, joint) entries divided by their number.
@@ -16,7 +16,7 @@
 use crate::joints::{Hand, NUM_JOINTS, Pose, Validity};
 use serde::{Deserialize, Serialize};
 
-/// One forecast with its ground truth, with the fields of a forecast-file sample (DESIGN.md §3).
+/// One forecast with its ground truth, with the fields of a forecast-file sample (docs/design.md §3).
 /// (The file reader/writer lives in the `train` crate; it validates every field.)
 #[derive(Debug, Clone, PartialEq)]
 pub struct ForecastSample {

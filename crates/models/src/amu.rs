@@ -1,6 +1,6 @@
-//! Adaptive Modulation Unit (§3.4, eqs. 15 and 20): `MLP(SiLU(c))` split into modulation vectors.
+//! Adaptive Modulation Unit (§3.4, eqs. 16 and 21): `MLP(SiLU(c))` split into modulation vectors.
 //!
-//! DESIGN.md §4: the "MLP" is one Linear(C → k·C) (k = 6 for the global AMU, 3 for the local),
+//! docs/design.md §4: the "MLP" is one Linear(C → k·C) (k = 6 for the global AMU, 3 for the local),
 //! zero-initialised (DiT adaLN-Zero) so that every α starts at 0 and GLMM starts as the identity.
 
 use burn::module::Module;

@@ -1,4 +1,4 @@
-//! The multimodal transformer 𝒯 (eq. 10): GR-1's GPT-2 (reference/architecture.md §1).
+//! The multimodal transformer 𝒯 (eq. 9): GR-1's GPT-2 (docs/design.md §4 Backbone).
 //!
 //! Pre-LN blocks (`h += attn(ln_1(h))`, `h += mlp(ln_2(h))`, ReLU MLP), `embed_ln` on every token
 //! (queries included) followed by embedding dropout, final `ln_f`, no token-position embedding.

@@ -1,9 +1,9 @@
-//! Dual-level Exocentric Reconstruction Module (§3.3, eqs. 9–14).
+//! Dual-level Exocentric Reconstruction Module (§3.3, eqs. 9–15).
 //!
-//! - VER: `q''_v = Linear(C → C_v)(q'_v)` (eq. 12 "MLP"; DESIGN.md §4 pins it to one Linear,
-//!   295,680 parameters = Table 4), loss L_V (eq. 12);
-//! - CFER: `q''_f = Linear(C → C_v)(q'_f)`, loss L_F (eq. 13);
-//! - Ego frame reconstruction: GR-1's MAE-style decoder (reference/architecture.md §4.1) on the
+//! - VER: `q''_v = Linear(C → C_v)(q'_v)` (eq. 12 "MLP"; docs/design.md §4 pins it to one Linear,
+//!   295,680 parameters = Table 4), loss L_V (eq. 13);
+//! - CFER: `q''_f = Linear(C → C_v)(q'_f)`, loss L_F (eq. 14);
+//! - Ego frame reconstruction: GR-1's MAE-style decoder (docs/design.md §4 DERM) on the
 //!   decoded ego queries q'_e, predicting the frame 3 steps ahead (loss L_E in [`crate::losses`]).
 
 use burn::config::Config;

@@ -1,8 +1,8 @@
 //! The Exo2EgoPose model (§3, Fig. 2): multimodal tokenisation (§3.2), the GR-1 backbone, DERM
-//! (§3.3), GLMM (§3.4), pose head and losses (eq. 22); its config with the paper's defaults
-//! (§4.1.3, DESIGN.md §4), the `tiny` preset and one preset per Table 2 row.
+//! (§3.3), GLMM (§3.4), pose head and losses (eq. 23); its config with the paper's defaults
+//! (§4.1.3, docs/design.md §4), the `tiny` preset and one preset per Table 2 row.
 //!
-//! Token layout per timestep (DESIGN.md §4, GR-1 / AR-VRM order): language (1), pose state (1),
+//! Token layout per timestep (docs/design.md §4, GR-1 / AR-VRM order): language (1), pose state (1),
 //! MAE resampled patches (N), MAE CLS (1), DINOv2 CLS (1), DINOv2 resampled patches (N) — 2N + 4 =
 //! 22 observation tokens — then the queries: pose q_p (T̄; shared base + per-step offset as GR-1
 //! chunking), video-level Exo q_v (1, when VER), frame-level Exo q_f (T̄, when CFER), ego frame
@@ -25,7 +25,7 @@ use crate::pose_encoder::{PoseEncoder, PoseEncoderConfig};
 use crate::pose_head::{PoseHead, PoseHeadConfig};
 use crate::{AuxOutput, Batch, ForecastOutput, Forecaster, Inputs, JOINTS};
 
-/// Every knob of the model. Defaults are the paper's (§4.1.3) and DESIGN.md §4.
+/// Every knob of the model. Defaults are the paper's (§4.1.3) and docs/design.md §4.
 #[derive(Config, Debug, PartialEq)]
 pub struct Exo2EgoPoseConfig {
     /// Window length L = T'_max (§4.1.3: 10).
@@ -58,7 +58,7 @@ pub struct Exo2EgoPoseConfig {
     /// MAE patch tokens per frame N_M (§4.1.3: 196 = 14² at 224 px).
     #[config(default = 196)]
     pub mae_patches: usize,
-    /// DINOv2 patch tokens per frame (DESIGN.md §4: 256 = 16² at 224 px; the paper says 196).
+    /// DINOv2 patch tokens per frame (docs/design.md §4: 256 = 16² at 224 px; the paper says 196).
     #[config(default = 256)]
     pub dino_patches: usize,
     /// Resampled tokens N per encoder (§4.1.3: 9).
@@ -76,7 +76,7 @@ pub struct Exo2EgoPoseConfig {
     /// Perceiver FeedForward expansion (flamingo: 4).
     #[config(default = 4)]
     pub perceiver_ff_mult: usize,
-    /// Pose states per pose-encoder window (DESIGN.md §4: 5).
+    /// Pose states per pose-encoder window (docs/design.md §4: 5).
     #[config(default = 5)]
     pub pose_window: usize,
     /// Pose-encoder output C_p (§4.1.3: 384).
@@ -127,10 +127,10 @@ pub struct Exo2EgoPoseConfig {
     /// GLMM variant (`modulation`, or `transformer` = Table 2 row "T").
     #[config(default = "GlmmKind::Modulation")]
     pub glmm: GlmmKind,
-    /// GLMM cross-attention heads (DESIGN.md §4: 12).
+    /// GLMM cross-attention heads (docs/design.md §4: 12).
     #[config(default = 12)]
     pub glmm_heads: usize,
-    /// DiT residual around the GMM/LMM MLP sub-blocks (eq. 18/21 omit it; see `glmm.rs`).
+    /// DiT residual around the GMM/LMM MLP sub-blocks (eq. 19/22 omit it; see `glmm.rs`).
     #[config(default = true)]
     pub glmm_mlp_residual: bool,
     /// Pose head hidden width (GR-1: 192).
@@ -168,7 +168,7 @@ impl Exo2EgoPoseConfig {
         Self::new()
     }
 
-    /// Two-CPU-core preset (DESIGN.md §7–8): width 64, 2 layers, 4 heads, 4 latents (12
+    /// Two-CPU-core preset (docs/design.md §7–8): width 64, 2 layers, 4 heads, 4 latents (12
     /// observation tokens per timestep), 64-wide vision features with 16 patches per encoder
     /// (64 px frames, 16 px patches), 64 px ego frames (16 patches of 16·16·3).
     pub fn tiny() -> Self {
@@ -427,7 +427,7 @@ pub struct Exo2EgoPose {
     pub dino_patch_proj: Linear,
     /// Learned timestep embedding e_t `[L, C]` (observation tokens only).
     pub timestep_embed: Param<Tensor<2>>,
-    /// The GPT-2 backbone 𝒯 (eq. 10).
+    /// The GPT-2 backbone 𝒯 (eq. 9).
     pub backbone: Backbone,
     /// Shared pose query base `[1, C]`.
     pub pose_query: Param<Tensor<2>>,
@@ -443,7 +443,7 @@ pub struct Exo2EgoPose {
     pub ver_proj: Option<Linear>,
     /// CFER projection `C → C_v` (eq. 12).
     pub cfer_proj: Option<Linear>,
-    /// GLMM (eqs. 15–21).
+    /// GLMM (eqs. 16–22).
     pub glmm: Glmm,
     /// MAE-style ego frame decoder ℰ_E (§3.3).
     pub ego_decoder: Option<EgoDecoder>,

@@ -1,9 +1,9 @@
-//! The interface every forecasting method implements (STYLE.md §6): a typed batch in, a typed
+//! The interface every forecasting method implements (docs/design.md §5): a typed batch in, a typed
 //! output out, and the method's own loss. Exo2EgoPose, the Table 1 baselines and the parameterless
 //! sanity baselines (constant pose / velocity) all implement [`Forecaster`]; the trainer and the
 //! evaluator only see this trait.
 //!
-//! Units and frames (DESIGN.md §2–3): poses in metres, each in the ego camera of its own frame;
+//! Units and frames (docs/design.md §2–3): poses in metres, each in the ego camera of its own frame;
 //! forecasts at window position t are for frames t+1..t+T̄, each in that future frame's camera.
 
 use burn::tensor::Tensor;

@@ -1,17 +1,17 @@
-//! Global-to-Local Modulation Module (§3.4, eqs. 15–21), applied to the T̄ decoded pose queries of
+//! Global-to-Local Modulation Module (§3.4, eqs. 16–22), applied to the T̄ decoded pose queries of
 //! every timestep.
 //!
-//! Exactly as DESIGN.md §4 (the shapes are pinned by Table 4: GMM 2,068,992, LMM 1,774,080):
-//! - **GMM** (eqs. 15–18): `{α1,β1,γ1,α2,β2,γ2} = GlobalAMU(q'_v)` — the AMU reads the C-wide
+//! Exactly as docs/design.md §4 (the shapes are pinned by Table 4: GMM 2,068,992, LMM 1,774,080):
+//! - **GMM** (eqs. 16–19): `{α1,β1,γ1,α2,β2,γ2} = GlobalAMU(q'_v)` — the AMU reads the C-wide
 //!   decoded video query q'_v, not the C_v-wide q''_v the text names, because only a C-wide input
 //!   gives Table 4's count; `A_g = q'_p + α1 ⊙ MHA(AdaLN(q'_p; γ1, β1), q''_v)`;
 //!   `out = A_g + α2 ⊙ MLP(AdaLN(A_g; γ2, β2))`. Eq. 18 omits the second residual `A_g +`; it is
-//!   kept (DiT), switchable with `mlp_residual = false` (then `out = α2 ⊙ MLP(…)`, eq. 18 literally).
-//! - **LMM** (eqs. 19–21): `A_l = MHA(LN(x), q''_f)`, `g' = σ(Linear(A_l))`,
+//!   kept (DiT), switchable with `mlp_residual = false` (then `out = α2 ⊙ MLP(…)`, eq. 19 literally).
+//! - **LMM** (eqs. 20–22): `A_l = MHA(LN(x), q''_f)`, `g' = σ(Linear(A_l))`,
 //!   `{α',β',γ'} = LocalAMU(A_l)`, `out = x + α' ⊙ MLP(AdaLN(g' ⊙ A_l + x; γ', β'))`. Eq. 21 has no
 //!   outer residual; the one added is from the LMM input x (not from `g' ⊙ A_l + x`) so that the
 //!   zero-initialised α' makes the LMM the identity at initialisation; `mlp_residual = false` gives
-//!   eq. 21 literally.
+//!   eq. 22 literally.
 //! - MHA = PyTorch `nn.MultiheadAttention(C, heads, kdim = C_v, vdim = C_v)`; MLP = Linear(C,C) –
 //!   GELU – Linear(C,C); AdaLN LN without affine; AMU outputs zero-initialised (adaLN-Zero).
 //! - Table 2 row "T": both modules replaced by a vanilla pre-LN transformer decoder layer each
@@ -46,7 +46,7 @@ pub struct GlmmConfig {
     /// Exo feature width C_v (768).
     #[config(default = 768)]
     pub exo_dim: usize,
-    /// Cross-attention heads (DESIGN.md §4: 12).
+    /// Cross-attention heads (docs/design.md §4: 12).
     #[config(default = 12)]
     pub heads: usize,
     /// Build the GMM (Table 2 column GMM).
@@ -87,7 +87,7 @@ impl GlmmMlp {
     }
 }
 
-/// Global Modulation Module (eqs. 15–18).
+/// Global Modulation Module (eqs. 16–19).
 #[derive(Module, Debug)]
 pub struct Gmm {
     /// Global AMU, 6 vectors.
@@ -110,21 +110,21 @@ impl Gmm {
         let m = self.amu.forward(cond);
         let [a1, b1, g1, a2, b2, g2] =
             <[Tensor<3>; 6]>::try_from(m).unwrap_or_else(|_| unreachable!("global AMU yields 6 vectors"));
-        let qm = adaln(x.clone(), g1, b1, self.eps); // eq. 16
-        let ag = x + a1 * self.attn.forward(qm, guide); // eq. 17
-        let h = a2 * self.mlp.forward(adaln(ag.clone(), g2, b2, self.eps)); // eq. 18
+        let qm = adaln(x.clone(), g1, b1, self.eps); // eq. 17
+        let ag = x + a1 * self.attn.forward(qm, guide); // eq. 18
+        let h = a2 * self.mlp.forward(adaln(ag.clone(), g2, b2, self.eps)); // eq. 19
         if self.mlp_residual { ag + h } else { h }
     }
 }
 
-/// Local Modulation Module (eqs. 19–21).
+/// Local Modulation Module (eqs. 20–22).
 #[derive(Module, Debug)]
 pub struct Lmm {
     /// LN (affine) on the input.
     pub norm: LayerNorm,
     /// Cross-attention to q''_f.
     pub attn: MultiHeadAttention,
-    /// Gate Linear(C, C) (eq. 20).
+    /// Gate Linear(C, C) (eq. 21).
     pub gate: Linear,
     /// Local AMU, 3 vectors.
     pub amu: Amu,
@@ -140,13 +140,13 @@ impl Lmm {
     /// # Shapes
     /// - x: `[n, T̄, C]`; guide: q''_f `[n, T̄, C_v]` → `[n, T̄, C]`
     pub fn forward(&self, x: Tensor<3>, guide: Tensor<3>) -> Tensor<3> {
-        let al = self.attn.forward(self.norm.forward(x.clone()), guide); // eq. 19
-        let g = sigmoid(self.gate.forward(al.clone())); // eq. 20
+        let al = self.attn.forward(self.norm.forward(x.clone()), guide); // eq. 20
+        let g = sigmoid(self.gate.forward(al.clone())); // eq. 21
         let m = self.amu.forward(al.clone());
         let [a, b, c] =
             <[Tensor<3>; 3]>::try_from(m).unwrap_or_else(|_| unreachable!("local AMU yields 3 vectors"));
         let h = g * al + x.clone();
-        let out = a * self.mlp.forward(adaln(h, c, b, self.eps)); // eq. 21
+        let out = a * self.mlp.forward(adaln(h, c, b, self.eps)); // eq. 22
         if self.mlp_residual { x + out } else { out }
     }
 }

@@ -8,7 +8,7 @@ use burn::tensor::ops::AttentionModuleOptions;
 use burn::tensor::{Bool, Device, Tensor};
 
 /// Linear layer with weights ~ N(0, std) and zero bias (GPT-2 `_init_weights`,
-/// reference/architecture.md §1.4).
+/// docs/design.md §4 Backbone).
 pub fn linear_normal(d_in: usize, d_out: usize, bias: bool, std: f64, device: &Device) -> Linear {
     let lin = LinearConfig::new(d_in, d_out)
         .with_bias(false)
@@ -57,7 +57,7 @@ pub fn layer_norm_plain<const D: usize>(x: Tensor<D>, eps: f64) -> Tensor<D> {
     (x - mean).div(var.add_scalar(eps).sqrt())
 }
 
-/// AdaLN (DiT, eqs. 16, 18, 21): `(1 + γ) ⊙ LN(x) + β`, LN without affine.
+/// AdaLN (DiT, eqs. 17, 19, 22): `(1 + γ) ⊙ LN(x) + β`, LN without affine.
 ///
 /// # Shapes
 /// - x: `[n, s, c]`; gamma, beta: `[n, 1 or s, c]` → `[n, s, c]`

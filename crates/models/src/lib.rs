@@ -6,7 +6,7 @@
 //!   `tiny()` and one function per Table 2 row).
 //! - Blocks, one file per paper block: [`perceiver`] (§3.2), [`pose_encoder`] (§3.2),
 //!   [`backbone`] (GR-1's GPT-2), [`derm`] (§3.3), [`amu`] and [`glmm`] (§3.4),
-//!   [`pose_head`] and [`losses`] (§3.4, eq. 22).
+//!   [`pose_head`] and [`losses`] (§3.4, eq. 23).
 //! - [`checkpoint`]: safetensors save/load with PyTorch-style names.
 //!
 //! `docs/model.md` documents every choice made where the paper is silent.
@@ -33,7 +33,7 @@ pub use forecaster::{AuxOutput, Batch, ForecastOutput, Forecaster, Inputs, Targe
 pub use losses::{LossReport, LossValues};
 pub use methods::{DataNeeds, FeatureDims, Method, MethodConfig, TrainStats};
 
-/// Number of hand joints (right 0–20, left 21–41; DESIGN.md §2).
+/// Number of hand joints (right 0–20, left 21–41; docs/design.md §2).
 pub const JOINTS: usize = 42;
 /// Joints per hand.
 pub const HAND_JOINTS: usize = 21;

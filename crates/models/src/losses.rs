@@ -1,11 +1,11 @@
-//! Losses (§3.3 eqs. 12–14, §3.4 eq. 22) and the loss report.
+//! Losses (§3.3 eqs. 13–15, §3.4 eq. 23) and the loss report.
 //!
 //! - L_P: SmoothL1 (β = 1, metres) mean over valid (sample, timestep, step, joint, xyz) entries;
 //! - L_va: BCE with logits over every joint of every existing future step;
-//! - L_V (eq. 12), L_F (eq. 13): MSE over C_v, masked means over valid timesteps / Exo frames;
+//! - L_V (eq. 13), L_F (eq. 14): MSE over C_v, masked means over valid timesteps / Exo frames;
 //! - L_E: MAE `norm_pix_loss` MSE of the frame t+3 (per-patch mean / unbiased std + 1e-6,
-//!   reference/architecture.md §4.1), on timesteps t < L−3 whose t+3 is a real timestep;
-//! - L_overall = λ_V L_V + λ_F L_F + λ_E L_E + λ_P L_P + λ_va L_va (eqs. 14, 22).
+//!   docs/design.md §4 DERM), on timesteps t < L−3 whose t+3 is a real timestep;
+//! - L_overall = λ_V L_V + λ_F L_F + λ_E L_E + λ_P L_P + λ_va L_va (eqs. 15, 23).
 
 use burn::config::Config;
 use burn::tensor::Tensor;

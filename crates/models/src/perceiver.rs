@@ -1,4 +1,4 @@
-//! Perceiver resampler (§3.2 "PR"; GR-1's, from lucidrains/flamingo-pytorch, reference/architecture.md §2).
+//! Perceiver resampler (§3.2 "PR"; GR-1's, from lucidrains/flamingo-pytorch, docs/design.md §4 Tokens per timestep).
 //!
 //! Learned latents cross-attend to `[LN(media); LN(latents)]` (keys include the latents), with a
 //! residual FeedForward (LN → Linear → GELU → Linear, no biases) per layer and a final LN. The CLS

@@ -1,6 +1,6 @@
-//! Trainable pose encoder E_P (§3.2, eq. 5), HandFormer-style (reference/architecture.md §8).
+//! Trainable pose encoder E_P (§3.2, eq. 5), HandFormer-style (docs/design.md §4 Encoders).
 //!
-//! DESIGN.md §4: a short causal window of the last `window` pose states (default 5, left-padded by
+//! docs/design.md §4: a short causal window of the last `window` pose states (default 5, left-padded by
 //! repeating the window's first state), validity as an extra input channel, output C_p = 384.
 //!
 //! Simplification of HandFormer, kept in its spirit (documented in docs/model.md): each joint's
@@ -23,7 +23,7 @@ use crate::{HAND_JOINTS, JOINTS};
 /// Config of [`PoseEncoder`].
 #[derive(Config, Debug)]
 pub struct PoseEncoderConfig {
-    /// Pose states per window (DESIGN.md §4: the last 5).
+    /// Pose states per window (docs/design.md §4: the last 5).
     #[config(default = 5)]
     pub window: usize,
     /// Width of the joint-trajectory tokens.

@@ -266,7 +266,7 @@ fn every_parameter_gets_a_gradient_in_every_ablation() {
                 model.visit(&mut check);
                 assert_eq!(check.seen, model.num_params_tensors(), "visited every tensor");
                 // GMM attends to a single key (q''_v), so its softmax is 1 whatever q and k are:
-                // W_q^g and W_k^g (eq. 17, counted in Table 4) can never receive a gradient.
+                // W_q^g and W_k^g (eq. 18, counted in Table 4) can never receive a gradient.
                 // The same holds for the transformer variant's global cross-attention (and its
                 // norm2, which only feeds that query).
                 let single_key = [

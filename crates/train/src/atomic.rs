@@ -1,4 +1,4 @@
-//! Atomic file and directory writes (DESIGN.md §9: nothing a user has written is ever left
+//! Atomic file and directory writes (docs/design.md §9: nothing a user has written is ever left
 //! half-written).
 //!
 //! A file is written to a temporary sibling (`.NAME.tmp-PID-N`), flushed and synced, then renamed

@@ -1,4 +1,4 @@
-//! Checkpoints and bit-exact resume (DESIGN.md §9), independent of the model's internals.
+//! Checkpoints and bit-exact resume (docs/design.md §9), independent of the model's internals.
 //!
 //! Layout of one checkpoint directory (`checkpoints/last/`, `checkpoints/best/`):
 //!

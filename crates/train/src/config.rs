@@ -1,4 +1,4 @@
-//! Experiment configuration (STYLE.md principle 7, DESIGN.md §4 training recipe, §7 presets).
+//! Experiment configuration (docs/design.md §4 training recipe, §7 presets).
 //!
 //! One user config, merged once: **preset (code) → TOML files → `--set key=value`** → validated
 //! struct. The merge works on `toml::Value` trees, generically for any serde type:
@@ -46,7 +46,7 @@ pub struct ExperimentConfig<M = Value> {
     pub seed: u64,
     /// Data: benchmark, windows, batches.
     pub data: DataConfig,
-    /// Optimiser and learning-rate schedule (DESIGN.md §4).
+    /// Optimiser and learning-rate schedule (docs/design.md §4).
     pub optim: OptimConfig,
     /// Loop: epochs, evaluation, checkpoints, device, logging.
     pub train: TrainConfig,
@@ -54,7 +54,7 @@ pub struct ExperimentConfig<M = Value> {
     pub model: M,
 }
 
-/// `[data]`: benchmark and sampling (DESIGN.md §3).
+/// `[data]`: benchmark and sampling (docs/design.md §3).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct DataConfig {
     /// Benchmark directory (episodes and `manifest.json`).
@@ -75,7 +75,7 @@ pub struct DataConfig {
     pub horizon: usize,
 }
 
-/// `[optim]`: AdamW with linear warm-up and cosine decay (DESIGN.md §4).
+/// `[optim]`: AdamW with linear warm-up and cosine decay (docs/design.md §4).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct OptimConfig {
     /// Peak learning rate, reached at the end of warm-up (paper: 1e-4).
@@ -121,7 +121,7 @@ pub struct TrainConfig {
 }
 
 impl<M> ExperimentConfig<M> {
-    /// The paper's recipe (DESIGN.md §4): batch 48, 20 epochs, AdamW lr 1e-4 → 5e-6 cosine after 1
+    /// The paper's recipe (docs/design.md §4): batch 48, 20 epochs, AdamW lr 1e-4 → 5e-6 cosine after 1
     /// warm-up epoch, weight decay 1e-4, window 10, horizon 10.
     pub fn paper(model: M) -> Self {
         ExperimentConfig {
@@ -241,7 +241,7 @@ pub enum ConfigError {
         name: String,
     },
     /// A file could not be read.
-    #[error("{path}: {source}")]
+    #[error("{path}")]
     Io {
         /// The file.
         path: PathBuf,
@@ -250,7 +250,7 @@ pub enum ConfigError {
         source: std::io::Error,
     },
     /// A file is not valid TOML.
-    #[error("{path}: {source}")]
+    #[error("{path}")]
     Parse {
         /// The file.
         path: PathBuf,

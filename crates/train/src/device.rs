@@ -1,4 +1,4 @@
-//! `--device cpu|cuda:N|wgpu` (STYLE.md principle 13): parsed at run time into a burn `Device`.
+//! `--device cpu|cuda:N|wgpu` (docs/design.md §7): parsed at run time into a burn `Device`.
 //! GPU backends are compiled in with the cargo features `cuda` and `wgpu`; asking for one that is
 //! not compiled in is an error saying which feature to enable.
 

@@ -1,4 +1,4 @@
-//! Evaluation (issue 5, item 6): the fixed protocol of DESIGN.md §3 for any `models::Forecaster`.
+//! Evaluation: the fixed protocol of docs/design.md §3 for any `models::Forecaster`.
 //!
 //! For every episode of the split and every t with `t + T̄ < num_frames`, the method runs on the
 //! window of the last min(t+1, L) frames (right-padded) and its forecast at the window position of
@@ -23,10 +23,10 @@ use crate::forecast_file::{ForecastFileError, scores_json, write_forecast_file};
 #[derive(Debug, thiserror::Error)]
 pub enum EvalError {
     /// Data loading.
-    #[error("{0}")]
+    #[error(transparent)]
     Data(#[from] DataError),
     /// The method failed.
-    #[error("{method}: {source}")]
+    #[error("{method}")]
     Model {
         /// Method name.
         method: String,
@@ -51,10 +51,10 @@ pub enum EvalError {
         horizon: usize,
     },
     /// Writing the forecast file.
-    #[error("{0}")]
+    #[error(transparent)]
     File(#[from] ForecastFileError),
     /// Writing the scores.
-    #[error("{path}: {source}")]
+    #[error("{path}")]
     Io {
         /// The file.
         path: PathBuf,

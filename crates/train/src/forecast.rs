@@ -1,4 +1,4 @@
-//! Forecasting as a library call (issue 5, item 8): the next T̄ poses of one episode from the
+//! Forecasting as a library call: the next T̄ poses of one episode from the
 //! history ending at frame t (the last min(t+1, L) frames, the instruction active at t, the
 //! poses), and the overlay figure of `exo2egopose forecast --png`.
 

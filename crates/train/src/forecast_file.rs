@@ -1,4 +1,4 @@
-//! The forecast file (DESIGN.md §3): how forecasts are exchanged and re-scored.
+//! The forecast file (docs/design.md §3): how forecasts are exchanged and re-scored.
 //!
 //! ```json
 //! {"format": "exo2egopose-forecast", "version": 1, "units": "mm", "horizon": 10,
@@ -536,7 +536,7 @@ impl Serialize for SamplesSer<'_> {
 // ---------------------------------------------------------------------------------------------
 // Scoring and tables
 
-/// Scores a forecast file with the fixed metrics of DESIGN.md §3.
+/// Scores a forecast file with the fixed metrics of docs/design.md §3.
 pub fn score_file(file: &ForecastFile) -> Result<Scores, ForecastFileError> {
     let mut acc = MetricsAccumulator::new(file.horizon);
     for (index, s) in file.samples.iter().enumerate() {

@@ -1,4 +1,4 @@
-//! Loss guards (DESIGN.md §9): NaN/inf in a loss stops the step with an error that names the
+//! Loss guards (docs/design.md §9): NaN/inf in a loss stops the step with an error that names the
 //! batch and the loss term.
 
 use std::fmt;

@@ -1,4 +1,4 @@
-//! Training and evaluation infrastructure of exo2egopose (DESIGN.md §3, §4 training recipe, §9).
+//! Training and evaluation infrastructure of exo2egopose (docs/design.md §3, §4 training recipe, §9).
 //!
 //! What lives here does not depend on a particular model: the experiment config and its merge
 //! ([`config`]), the learning-rate schedule ([`schedule`]), seeds and data order ([`seeds`]), the

@@ -1,4 +1,4 @@
-//! The run directory, the unit of reproducibility (STYLE.md principle 8):
+//! The run directory, the unit of reproducibility (docs/design.md §7):
 //!
 //! ```text
 //! RUN/

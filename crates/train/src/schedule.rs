@@ -1,4 +1,4 @@
-//! The learning-rate schedule of DESIGN.md §4: linear warm-up over the first epoch, then cosine
+//! The learning-rate schedule of docs/design.md §4: linear warm-up over the first epoch, then cosine
 //! decay from the peak (1e-4) to the final rate (5e-6) at the last step. Step-indexed and a pure
 //! function of the step, so a resumed run continues exactly where it stopped.
 

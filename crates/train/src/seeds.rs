@@ -1,4 +1,4 @@
-//! Seeds and data order (STYLE.md principle 12, DESIGN.md §9): one seed, split into named
+//! Seeds and data order (docs/design.md §9): one seed, split into named
 //! sub-seeds, so a rerun reproduces and a resumed run does not replay.
 //!
 //! - data order: one permutation of the window indices per epoch, from

@@ -1,4 +1,4 @@
-//! `exo2egopose eval --run RUN [--split val|test] [--json]`: the fixed protocol of DESIGN.md §3 on
+//! `exo2egopose eval --run RUN [--split val|test] [--json]`: the fixed protocol of docs/design.md §3 on
 //! a trained run; writes `RUN/eval/<split>.json` (the scores, keys of `score --json`) and
 //! `RUN/eval/<split>.forecast.json` (the forecast file), prints the paper's table.
 

@@ -1,4 +1,4 @@
-//! `exo2egopose score FILE [--json]`: scores a forecast file (DESIGN.md §3) without a model.
+//! `exo2egopose score FILE [--json]`: scores a forecast file (docs/design.md §3) without a model.
 //!
 //! Prints the paper's table (MPJPE, MPJVE in mm) with absolute MPJPE, the final-step error and the
 //! per-horizon row, or with `--json` exactly `{"samples", "mpjpe_mm", "mpjve_mm", "mpjpe_abs_mm",

@@ -1,4 +1,4 @@
-//! `exo2egopose synth`: generate the synthetic ego-exo benchmark (DESIGN.md §6).
+//! `exo2egopose synth`: generate the synthetic ego-exo benchmark (docs/design.md §6).
 
 use anyhow::Context;
 use datasets::synth::{SynthConfig, generate};

@@ -1,5 +1,5 @@
 //! An articulated hand for the synthetic benchmark: 21 joints from a wrist pose, anatomical bone
-//! lengths and per-finger flexion, in the InterHand2.6M joint order (DESIGN.md §2).
+//! lengths and per-finger flexion, in the InterHand2.6M joint order (docs/design.md §2).
 
 use hands::camera::{Vec3, add, cross, normalize, scale, sub};
 use hands::joints::{Hand, NUM_HAND_JOINTS, WRIST_IN_HAND};

@@ -1,4 +1,4 @@
-//! The synthetic ego-exo benchmark (DESIGN.md §6): procedurally generated, deterministic from a
+//! The synthetic ego-exo benchmark (docs/design.md §6): procedurally generated, deterministic from a
 //! seed, written in the one episode format so every later stage runs the real pipeline.
 //!
 //! A table scene with 3–5 coloured objects; two articulated hands (21 joints each, anatomical bone
