@@ -269,3 +269,24 @@ fn nan_loss_stops_with_an_error_naming_the_batch() {
         "{e}"
     );
 }
+
+#[test]
+fn model_info_reads_the_model_section_of_an_experiment_file() {
+    let dir = PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join(format!("model-info-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).expect("mkdir");
+    let file = dir.join("exp.toml");
+    std::fs::write(&file, "preset = \"tiny\"\n[train]\nepochs = 2\n[model]\nhidden = 128\n").expect("write");
+    let json = |args: &[&str]| -> serde_json::Value {
+        let out = ok(bin().args(["model-info", "--json"]).args(args).output().expect("model-info"), "model-info");
+        serde_json::from_str(out.trim()).expect("json")
+    };
+    let base = json(&["--preset", "tiny"]);
+    let wider = json(&["--config", file.to_str().expect("utf-8 path")]);
+    // text_proj is Linear(text_dim 64 → hidden): its size follows the file's model.hidden.
+    assert_eq!(base["text_proj"], 64 * 64 + 64);
+    assert_eq!(wider["text_proj"], 64 * 128 + 128);
+    let bad = dir.join("bad.toml");
+    std::fs::write(&bad, "[model]\nhiden = 3\n").expect("write");
+    let e = err(bin().args(["model-info", "--config"]).arg(&bad).output().expect("model-info"), "bad key");
+    assert!(e.contains("unknown key `model.hiden`"), "{e}");
+}

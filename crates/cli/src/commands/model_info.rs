@@ -5,8 +5,6 @@
 
 use std::path::PathBuf;
 
-use anyhow::Context;
-use models::exo2egopose::PRESETS;
 use models::{Exo2EgoPoseConfig, ParamCounts};
 use train::config::Layer;
 use train::trainer::resolve_experiment;
@@ -39,10 +37,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let preset = targs.preset()?;
     let mut layers: Vec<Layer> = args.config.iter().cloned().map(Layer::File).collect();
     layers.extend(args.set.iter().cloned().map(Layer::Set));
-    let cfg = resolve_experiment::<Exo2EgoPoseConfig>(&preset, &layers)
-        .with_context(|| format!("--preset {preset} (known: {PRESETS:?})"))?
-        .config
-        .model;
+    let cfg = resolve_experiment::<Exo2EgoPoseConfig>(&preset, &layers)?.config.model;
     let counts = models::exo2egopose::count_params(&cfg)?;
     if args.json {
         println!("{}", serde_json::to_string(&counts)?);
