@@ -1,11 +1,16 @@
-//! Benchmark data for exo2egopose: the one on-disk episode format (`format`), frames (`image`),
-//! the synthetic ego-exo benchmark (`synth`), and the training/evaluation windowing of DESIGN.md §3
-//! (`window`). No tensor library: everything here builds and tests in seconds.
+//! Benchmark data for exo2egopose: the one on-disk episode format (`format`), frames (`image`) and
+//! drawing on them (`draw`), the synthetic ego-exo benchmark (`synth`), and the
+//! training/evaluation windowing of docs/design.md §3 (`window`). No tensor library: everything
+//! here builds and tests in seconds.
+//!
+//! It is also the lowest crate of the workspace, so it holds the helpers every other crate
+//! shares: the deterministic random numbers and hashing (`rng`).
 
 pub mod draw;
 pub mod error;
 pub mod format;
 pub mod image;
+pub mod rng;
 pub mod synth;
 pub mod window;
 

@@ -19,6 +19,7 @@ use burn::nn::conv::{Conv2d, Conv2dConfig};
 use burn::nn::{Embedding, EmbeddingConfig, LayerNorm, LayerNormConfig, Linear, LinearConfig};
 use burn::store::{ModuleStore, PytorchStore, SafetensorsStore, bridge};
 use burn::tensor::{Device, Tensor, TensorData};
+use datasets::rng::{SplitMix64, fnv1a};
 
 use crate::error::{EncoderError, Result};
 
@@ -172,8 +173,8 @@ impl Weights {
                 Init::Ones => vec![1.0; n],
                 Init::Constant(v) => vec![*v; n],
                 Init::Normal(std) => {
-                    let mut rng = SplitMix::new(seed ^ fnv1a(s.name.as_bytes()));
-                    (0..n).map(|_| rng.normal() * std).collect()
+                    let mut rng = NormalPairs::new(seed ^ fnv1a(s.name.as_bytes()));
+                    (0..n).map(|_| rng.next() * std).collect()
                 }
                 Init::SinCos2d { grid } => {
                     let dim = *s.shape.last().unwrap_or(&0);
@@ -319,44 +320,28 @@ impl Weights {
     }
 }
 
-/// A small deterministic generator (SplitMix64 + Box–Muller) for the random stand-ins.
-pub(crate) struct SplitMix {
-    state: u64,
+/// Standard normal samples for the random stand-ins: Box–Muller on the workspace generator, both
+/// values of each pair used (cosine first, sine next).
+struct NormalPairs {
+    rng: SplitMix64,
     spare: Option<f32>,
 }
 
-impl SplitMix {
-    pub(crate) fn new(seed: u64) -> Self {
-        SplitMix { state: seed, spare: None }
+impl NormalPairs {
+    fn new(seed: u64) -> Self {
+        NormalPairs { rng: SplitMix64::new(seed), spare: None }
     }
-    fn next_u64(&mut self) -> u64 {
-        self.state = self.state.wrapping_add(0x9E37_79B9_7F4A_7C15);
-        let mut z = self.state;
-        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-        z ^ (z >> 31)
-    }
-    /// Uniform in (0, 1].
-    fn uniform(&mut self) -> f64 {
-        ((self.next_u64() >> 11) as f64 + 1.0) / (1u64 << 53) as f64
-    }
-    pub(crate) fn normal(&mut self) -> f32 {
+
+    fn next(&mut self) -> f32 {
         if let Some(s) = self.spare.take() {
             return s;
         }
-        let (u1, u2) = (self.uniform(), self.uniform());
+        let (u1, u2) = (self.rng.f64_nonzero(), self.rng.f64_nonzero());
         let r = (-2.0 * u1.ln()).sqrt();
         let th = 2.0 * std::f64::consts::PI * u2;
         self.spare = Some((r * th.sin()) as f32);
         (r * th.cos()) as f32
     }
-}
-
-/// FNV-1a hash of a name (sub-seed per tensor).
-pub(crate) fn fnv1a(bytes: &[u8]) -> u64 {
-    bytes
-        .iter()
-        .fold(0xcbf2_9ce4_8422_2325u64, |h, b| (h ^ u64::from(*b)).wrapping_mul(0x0000_0100_0000_01B3))
 }
 
 // ------------------------------------------------------------------------------------------

@@ -17,7 +17,7 @@ use models::constant::{ConstantPose, check_pose, observed_validity_logits};
 use models::{AuxOutput, Batch, ForecastOutput, Forecaster, Inputs, JOINTS, LossReport, ModelError};
 
 use crate::data::SplitData;
-use crate::seeds::SplitMix64;
+use datasets::rng::SplitMix64;
 
 /// Constant velocity: `pred_k = s_t + k · (s_t − s_{t−1})` per joint, constant pose where a
 /// displacement is not available.

@@ -9,23 +9,14 @@
 //!   is the one an unbroken run would have, without serialising backend RNG state;
 //! - initialisation: `SeedPlan::init()`.
 //!
-//! Everything is a pure function of (seed, name, index), built on SplitMix64.
+//! Everything is a pure function of (seed, name, index), built on the workspace's SplitMix64
+//! ([`datasets::rng`]).
 
-/// SplitMix64's finaliser: a bijective 64-bit mix.
-pub fn mix64(mut z: u64) -> u64 {
-    z = z.wrapping_add(0x9E37_79B9_7F4A_7C15);
-    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-    z ^ (z >> 31)
-}
-
-fn fnv1a(s: &str) -> u64 {
-    s.bytes().fold(0xcbf2_9ce4_8422_2325, |h, b| (h ^ u64::from(b)).wrapping_mul(0x0000_0100_0000_01b3))
-}
+use datasets::rng::{SplitMix64, fnv1a, mix64};
 
 /// The sub-seed `name`/`index` of `master`.
 pub fn sub_seed(master: u64, name: &str, index: u64) -> u64 {
-    mix64(mix64(master ^ mix64(fnv1a(name))) ^ mix64(index.wrapping_add(0x5851_F42D_4C95_7F2D)))
+    mix64(mix64(master ^ mix64(fnv1a(name.as_bytes()))) ^ mix64(index.wrapping_add(0x5851_F42D_4C95_7F2D)))
 }
 
 /// The named sub-seeds of one experiment seed.
@@ -58,37 +49,12 @@ impl SeedPlan {
     }
 }
 
-/// A small deterministic generator (SplitMix64) for shuffles; not for cryptography.
-#[derive(Debug, Clone)]
-pub struct SplitMix64 {
-    state: u64,
-}
-
-impl SplitMix64 {
-    /// A generator started at `seed`.
-    pub fn new(seed: u64) -> Self {
-        SplitMix64 { state: seed }
-    }
-    /// The next 64 random bits.
-    pub fn next_u64(&mut self) -> u64 {
-        self.state = self.state.wrapping_add(0x9E37_79B9_7F4A_7C15);
-        let mut z = self.state;
-        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-        z ^ (z >> 31)
-    }
-    /// A number in `0..n` (multiply-shift; bias below 2⁻³² for n < 2³²). `n` must be > 0.
-    pub fn below(&mut self, n: usize) -> usize {
-        ((u128::from(self.next_u64()) * n as u128) >> 64) as usize
-    }
-}
-
 /// Fisher–Yates permutation of `0..n` from `seed`.
 pub fn permutation(n: usize, seed: u64) -> Vec<usize> {
     let mut v: Vec<usize> = (0..n).collect();
     let mut rng = SplitMix64::new(seed);
     for i in (1..n).rev() {
-        let j = rng.below(i + 1);
+        let j = rng.below_mul_shift(i + 1);
         v.swap(i, j);
     }
     v
@@ -175,16 +141,5 @@ mod tests {
         let dropped = EpochOrder::new(&p, 0, 10, 4, true);
         assert_eq!(dropped.num_batches(), 2);
         assert_eq!(dropped.batches_from(0).count(), 2);
-    }
-
-    #[test]
-    fn below_stays_in_range() {
-        let mut r = SplitMix64::new(3);
-        let mut seen = [false; 5];
-        for _ in 0..200 {
-            let x = r.below(5);
-            seen[x] = true;
-        }
-        assert!(seen.iter().all(|&s| s));
     }
 }

@@ -18,8 +18,8 @@
 //! the whole table. [`Summary`] measures it.
 
 pub mod hand;
+pub mod noise;
 pub mod render;
-pub mod rng;
 pub mod script;
 
 use crate::error::{DatasetError, Result};
@@ -28,11 +28,12 @@ use crate::format::{
     write_episode, write_manifest,
 };
 use crate::image::{RgbImage, write_png};
+use crate::rng::SplitMix64;
 use hand::{HandShape, joints};
 use hands::camera::{Vec3, add, axis_angle, mat_mul, mat_vec, scale};
 use hands::{Hand, Intrinsics, NUM_JOINTS, Pose, Rigid, Validity};
+use noise::Smooth;
 use render::{Canvas, NEAR};
-use rng::{Rng, Smooth};
 use script::{Hands, Script, Shape, TABLE_X, TABLE_Y_FAR, TABLE_Y_NEAR};
 use std::path::{Path, PathBuf};
 
@@ -270,7 +271,7 @@ fn split_of(i: usize, n: usize) -> &'static str {
 }
 
 fn generate_episode(cfg: &SynthConfig, index: usize) -> Generated {
-    let mut rng = Rng::substream(cfg.seed, index as u64);
+    let mut rng = SplitMix64::substream(cfg.seed, index as u64);
     let script = script::make_script(&mut rng);
     let id = format!("ep{index:04}");
     let n = (script.duration * cfg.fps).ceil() as usize + 1;

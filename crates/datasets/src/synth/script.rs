@@ -7,7 +7,7 @@
 //! vary per episode.
 
 use super::hand::{GRIP, HandPose, to_world};
-use super::rng::Rng;
+use crate::rng::SplitMix64;
 use hands::Hand;
 use hands::camera::{Vec3, add, norm, scale, sub};
 
@@ -214,7 +214,7 @@ fn side(h: Hand) -> f64 {
 }
 
 struct Builder<'r> {
-    rng: &'r mut Rng,
+    rng: &'r mut SplitMix64,
     t: f64,
     speed: f64,
     hands: [Track<HandPose>; 2],
@@ -361,7 +361,7 @@ const DIRS: [(&str, &str, Vec3); 4] = [
 ];
 
 /// Places 3–5 distinct objects on the table, spread over its whole width.
-fn make_objects(rng: &mut Rng) -> Vec<Object> {
+fn make_objects(rng: &mut SplitMix64) -> Vec<Object> {
     let n = 3 + rng.below(3);
     let mut out: Vec<Object> = Vec::new();
     let shapes = [Shape::Cube, Shape::Ball, Shape::Cylinder];
@@ -390,7 +390,7 @@ fn make_objects(rng: &mut Rng) -> Vec<Object> {
 }
 
 /// Draws a whole episode script: 2–3 instruction segments.
-pub fn make_script(rng: &mut Rng) -> Script {
+pub fn make_script(rng: &mut SplitMix64) -> Script {
     let objects = make_objects(rng);
     let rest = [Hand::Right, Hand::Left].map(|h| HandPose {
         wrist: [side(h) * rng.range(130.0, 190.0), rng.range(-290.0, -230.0), rng.range(30.0, 45.0)],
