@@ -73,17 +73,3 @@ impl DatasetError {
 
 /// Result alias of the data layer.
 pub type Result<T> = std::result::Result<T, DatasetError>;
-
-/// Writes `bytes` to `path` atomically: a temporary file in the same directory, then a rename, so
-/// a reader never sees a half-written file.
-pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
-    use std::io::Write;
-    let dir = path.parent().unwrap_or_else(|| Path::new("."));
-    let name = path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
-    let tmp = dir.join(format!(".{name}.{}.tmp", std::process::id()));
-    let mut f = std::fs::File::create(&tmp).map_err(|e| DatasetError::io(&tmp, e))?;
-    f.write_all(bytes).map_err(|e| DatasetError::io(&tmp, e))?;
-    f.sync_all().map_err(|e| DatasetError::io(&tmp, e))?;
-    drop(f);
-    std::fs::rename(&tmp, path).map_err(|e| DatasetError::io(path, e))
-}

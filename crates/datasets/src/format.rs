@@ -13,7 +13,8 @@
 //! Poses are in the ego camera coordinates of their own frame, millimetres (DESIGN.md §2). Invalid
 //! joints are stored as zeros and are zeroed again on load, whatever the file holds.
 
-use crate::error::{DatasetError, Result, write_atomic};
+use crate::error::{DatasetError, Result};
+use crate::fsio::write_atomic;
 use hands::{Intrinsics, NUM_JOINTS, Pose, Rigid, Validity};
 use safetensors::{Dtype, SafeTensors, tensor::TensorView};
 use serde::{Deserialize, Serialize};
@@ -643,10 +644,10 @@ pub fn write_episode(
     ];
     let bytes = safetensors::serialize(arrays.iter().map(|(k, v)| (*k, v)), None)
         .map_err(|e| DatasetError::new(&path, format!("cannot serialise arrays: {e}")))?;
-    write_atomic(&path, &bytes)?;
-    let json = serde_json::to_vec_pretty(meta)
-        .map_err(|e| DatasetError::new(dir.join(EPISODE_FILE), e.to_string()))?;
-    write_atomic(&dir.join(EPISODE_FILE), &json)
+    write_atomic(&path, &bytes).map_err(|e| DatasetError::io(&path, e))?;
+    let meta_path = dir.join(EPISODE_FILE);
+    let json = serde_json::to_vec_pretty(meta).map_err(|e| DatasetError::new(&meta_path, e.to_string()))?;
+    write_atomic(&meta_path, &json).map_err(|e| DatasetError::io(&meta_path, e))
 }
 
 /// Writes `manifest.json` into `root` atomically, after validating it.
@@ -654,7 +655,7 @@ pub fn write_manifest(root: &Path, manifest: &Manifest) -> Result<()> {
     let path = root.join(MANIFEST_FILE);
     validate_manifest(&path, manifest)?;
     let json = serde_json::to_vec_pretty(manifest).map_err(|e| DatasetError::new(&path, e.to_string()))?;
-    write_atomic(&path, &json)
+    write_atomic(&path, &json).map_err(|e| DatasetError::io(&path, e))
 }
 
 /// Builds a manifest (with its counts) from the episode entries.

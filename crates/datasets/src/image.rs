@@ -1,6 +1,7 @@
 //! RGB8 frames: reading PNG/JPEG frames from disk and writing PNG atomically.
 
-use crate::error::{DatasetError, Result, write_atomic};
+use crate::error::{DatasetError, Result};
+use crate::fsio::write_atomic;
 use std::path::Path;
 
 /// An 8-bit RGB image, row-major, `data.len() == width * height * 3`.
@@ -65,5 +66,5 @@ pub fn encode_png(img: &RgbImage) -> Vec<u8> {
 
 /// Writes an image as PNG, atomically.
 pub fn write_png(path: &Path, img: &RgbImage) -> Result<()> {
-    write_atomic(path, &encode_png(img))
+    write_atomic(path, &encode_png(img)).map_err(|e| DatasetError::io(path, e))
 }

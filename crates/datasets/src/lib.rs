@@ -4,11 +4,13 @@
 //! here builds and tests in seconds.
 //!
 //! It is also the lowest crate of the workspace, so it holds the helpers every other crate
-//! shares: the deterministic random numbers and hashing (`rng`).
+//! shares: the deterministic random numbers and hashing (`rng`) and atomic file writes and
+//! SHA-256 digests (`fsio`).
 
 pub mod draw;
 pub mod error;
 pub mod format;
+pub mod fsio;
 pub mod image;
 pub mod rng;
 pub mod synth;

@@ -22,10 +22,10 @@ use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
 use burn::tensor::{Device, Tensor, TensorData};
+use datasets::fsio::{sha256_file, sha256_hex, write_atomic};
 use half::f16;
 use safetensors::tensor::{Dtype, SafeTensors, TensorView};
 use serde::{Deserialize, Serialize};
-use sha2::{Digest, Sha256};
 
 use crate::error::{EncoderError, Result};
 
@@ -57,7 +57,7 @@ impl CheckpointId {
     pub fn from_file(path: &Path) -> Result<Self> {
         Ok(CheckpointId::File {
             file_name: path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default(),
-            sha256: sha256_file(path)?,
+            sha256: sha256_file(path).map_err(|e| EncoderError::io(path, e))?,
         })
     }
 }
@@ -107,7 +107,7 @@ impl CacheSpec {
     /// sha256 of the canonical JSON form (stored in every episode file).
     pub fn digest(&self) -> String {
         let json = serde_json::to_vec(self).unwrap_or_default();
-        hex(&Sha256::digest(&json))
+        sha256_hex(&json)
     }
 
     /// The differences to `other` as `field: cache has X, expected Y` lines (empty when equal).
@@ -368,7 +368,7 @@ impl CacheWriter {
         let path = self.dir.join("manifest.json");
         let json = serde_json::to_string_pretty(&self.manifest)
             .map_err(|e| EncoderError::Cache { path: path.clone(), message: e.to_string() })?;
-        write_atomic(&path, json.as_bytes())
+        write_atomic(&path, json.as_bytes()).map_err(|e| EncoderError::io(&path, e))
     }
 
     /// Writes one episode's features and records it in the manifest.
@@ -407,7 +407,7 @@ impl CacheWriter {
         md.insert("episode".to_string(), f.episode.clone());
         md.insert("instructions".to_string(), serde_json::to_string(&f.instructions).unwrap_or_default());
         let bytes = safetensors::serialize(views, Some(md)).map_err(|e| bad(e.to_string()))?;
-        write_atomic(&path, &bytes)?;
+        write_atomic(&path, &bytes).map_err(|e| EncoderError::io(&path, e))?;
         self.manifest.episodes.insert(
             f.episode.clone(),
             EpisodeEntry {
@@ -426,31 +426,4 @@ fn to_f16_bytes(v: &[f32]) -> Vec<u8> {
 
 fn to_f32_bytes(v: &[f32]) -> Vec<u8> {
     v.iter().flat_map(|x| x.to_le_bytes()).collect()
-}
-
-/// Writes `bytes` to `path` through a temporary file and a rename.
-pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
-    let tmp = path.with_extension("partial.tmp");
-    std::fs::write(&tmp, bytes).map_err(|e| EncoderError::io(&tmp, e))?;
-    std::fs::rename(&tmp, path).map_err(|e| EncoderError::io(path, e))
-}
-
-/// sha256 of a file, hex.
-pub fn sha256_file(path: &Path) -> Result<String> {
-    use std::io::Read;
-    let mut f = std::fs::File::open(path).map_err(|e| EncoderError::io(path, e))?;
-    let mut h = Sha256::new();
-    let mut buf = vec![0u8; 1 << 20];
-    loop {
-        let n = f.read(&mut buf).map_err(|e| EncoderError::io(path, e))?;
-        if n == 0 {
-            break;
-        }
-        h.update(&buf[..n]);
-    }
-    Ok(hex(&h.finalize()))
-}
-
-fn hex(bytes: &[u8]) -> String {
-    bytes.iter().map(|b| format!("{b:02x}")).collect()
 }

@@ -10,9 +10,7 @@ use std::path::{Path, PathBuf};
 use burn::tensor::{Device, Tensor, TensorData};
 use serde::{Deserialize, Serialize};
 
-use crate::cache::{
-    CacheSpec, CheckpointId, DatasetId, EncoderSpec, EpisodeFeatures, FeatureArray, sha256_file,
-};
+use crate::cache::{CacheSpec, CheckpointId, DatasetId, EncoderSpec, EpisodeFeatures, FeatureArray};
 use crate::clip_text::{ClipTextConfig, ClipTextModel, l2_normalize};
 use crate::dinov2::{Dinov2Config, Dinov2Model};
 use crate::error::{EncoderError, Result};
@@ -431,5 +429,6 @@ pub fn dataset_id(data_root: &Path) -> Result<DatasetId> {
     let v: serde_json::Value =
         serde_json::from_str(&text).map_err(|e| EncoderError::Dataset(format!("{}: {e}", path.display())))?;
     let name = v.get("benchmark").and_then(|b| b.as_str()).unwrap_or("unknown").to_string();
-    Ok(DatasetId { name, fingerprint: sha256_file(&path)? })
+    let fingerprint = datasets::fsio::sha256_file(&path).map_err(|e| EncoderError::io(&path, e))?;
+    Ok(DatasetId { name, fingerprint })
 }

@@ -11,7 +11,7 @@
 //! ```
 //!
 //! A checkpoint is built in a temporary sibling directory and swapped in with two renames
-//! ([`crate::atomic::replace_dir`]); a kill at any point leaves a complete old or new checkpoint.
+//! ([`datasets::fsio::replace_dir`]); a kill at any point leaves a complete old or new checkpoint.
 //!
 //! **Parameter ids.** burn keys optimiser state by `ParamId`, and safetensors does not store ids:
 //! a model loaded from safetensors has fresh ids, and the optimiser state would silently not
@@ -23,13 +23,13 @@
 //! (see `seeds`); the trainer reseeds the backend before each step, so the counters in
 //! `state.json` are the whole random state.
 
-use crate::atomic::{recover_dir, replace_dir, temp_sibling, write_atomic};
 use crate::metrics_log::MetricsRecord;
-use crate::rundir::{sha256_file, utc_now};
+use crate::rundir::utc_now;
 use burn::module::{Module, ModuleMapper, ModuleVisitor, Param, ParamId};
 use burn::optim::ModuleOptimizer;
 use burn::store::{ModuleSnapshot, SafetensorsStore};
 use burn::tensor::{Bytes, Tensor};
+use datasets::fsio::{recover_dir, replace_dir, sha256_file, sha256_hex, temp_sibling, write_atomic};
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -336,7 +336,7 @@ fn write_contents<M: Module, W: WeightsIo<M>>(
         version: CHECKPOINT_VERSION,
         created_utc: utc_now(),
         progress: progress.clone(),
-        config_sha256: crate::rundir::sha256_hex(config_toml.as_bytes()),
+        config_sha256: sha256_hex(config_toml.as_bytes()),
         files,
         params: param_table(model),
     };
@@ -385,7 +385,7 @@ pub fn load_checkpoint<M: Module, W: WeightsIo<M>>(
     }
     let config_path = dir.join(CONFIG_FILE);
     let config_toml = std::fs::read_to_string(&config_path).map_err(io_err(&config_path))?;
-    if crate::rundir::sha256_hex(config_toml.as_bytes()) != state.config_sha256 {
+    if sha256_hex(config_toml.as_bytes()) != state.config_sha256 {
         return Err(CheckpointError::Hash { path: config_path });
     }
     let model_path = dir.join(MODEL_FILE);

@@ -183,7 +183,7 @@ pub fn write_eval_files(
     write_forecast_file(&forecast, horizon, Some(&meta), samples)?;
     let scores_path = dir.join(format!("{split}.json"));
     let text = format!("{}\n", scores_json(scores));
-    crate::atomic::write_atomic(&scores_path, text.as_bytes())
+    datasets::fsio::write_atomic(&scores_path, text.as_bytes())
         .map_err(|source| EvalError::Io { path: scores_path.clone(), source })?;
     Ok((scores_path, forecast))
 }

@@ -16,7 +16,7 @@
 //! recognised so that the error names where they are. The writer is atomic (temporary file +
 //! rename). `docs/forecast-format.md` is the user-facing description.
 
-use crate::atomic::write_atomic_with;
+use datasets::fsio::write_atomic_with;
 use hands::metrics::{ForecastSample, MetricsAccumulator, MetricsError, Scores};
 use hands::{NUM_JOINTS, Pose, Validity};
 use serde::ser::{SerializeMap, SerializeSeq};

@@ -7,7 +7,6 @@
 //! ([`forecast_file`]), plots ([`plot`]), loss guards ([`guard`]) and device parsing
 //! ([`device`]). The training loop that ties a `models::Forecaster` to these pieces builds on them.
 
-pub mod atomic;
 pub mod baselines;
 pub mod checkpoint;
 pub mod config;

@@ -11,9 +11,8 @@
 //!   plots/             PNG figures
 //! ```
 
-use crate::atomic::write_atomic;
+use datasets::fsio::{sha256_file, write_atomic};
 use serde::{Deserialize, Serialize};
-use sha2::{Digest, Sha256};
 use std::io;
 use std::path::{Path, PathBuf};
 use std::time::{SystemTime, UNIX_EPOCH};
@@ -242,23 +241,6 @@ pub fn git_commit() -> String {
 
 fn git_dirty() -> Option<bool> {
     git(&["status", "--porcelain", "--untracked-files=no"]).map(|s| !s.is_empty())
-}
-
-/// SHA-256 of a file, lower-case hex.
-pub fn sha256_file(path: &Path) -> io::Result<String> {
-    let mut f = std::fs::File::open(path)?;
-    let mut h = Sha256::new();
-    io::copy(&mut f, &mut h)?;
-    Ok(hex(&h.finalize()))
-}
-
-/// SHA-256 of bytes, lower-case hex.
-pub fn sha256_hex(bytes: &[u8]) -> String {
-    hex(&Sha256::digest(bytes))
-}
-
-fn hex(b: &[u8]) -> String {
-    b.iter().map(|x| format!("{x:02x}")).collect()
 }
 
 /// The current time as `YYYY-MM-DDTHH:MM:SSZ`.

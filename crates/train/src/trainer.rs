@@ -500,7 +500,7 @@ pub fn load_run_model(run: &Path, which: Which, device: &Device) -> Result<RunMo
     let state = read_checkpoint_state(&dir)?;
     let model_file = dir.join("model.safetensors");
     if let Some(h) = state.files.get("model.safetensors") {
-        let now = crate::rundir::sha256_file(&model_file).map_err(io_err(&model_file))?;
+        let now = datasets::fsio::sha256_file(&model_file).map_err(io_err(&model_file))?;
         if &now != h {
             return Err(CheckpointError::Hash { path: model_file }.into());
         }

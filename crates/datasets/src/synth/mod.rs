@@ -24,9 +24,10 @@ pub mod script;
 
 use crate::error::{DatasetError, Result};
 use crate::format::{
-    Alignment, EgoCamera, EpisodeEntry, EpisodeMeta, ExoCamera, Instruction, frame_path, make_manifest,
-    write_episode, write_manifest,
+    Alignment, EgoCamera, EpisodeEntry, EpisodeMeta, ExoCamera, Instruction, Manifest, frame_path,
+    make_manifest, write_episode, write_manifest,
 };
+use crate::fsio::{replace_dir, temp_sibling};
 use crate::image::{RgbImage, write_png};
 use crate::rng::SplitMix64;
 use hand::{HandShape, joints};
@@ -35,7 +36,7 @@ use hands::{Hand, Intrinsics, NUM_JOINTS, Pose, Rigid, Validity};
 use noise::Smooth;
 use render::{Canvas, NEAR};
 use script::{Hands, Script, Shape, TABLE_X, TABLE_Y_FAR, TABLE_Y_NEAR};
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
 /// Generator settings (`exo2egopose synth` flags).
 #[derive(Debug, Clone, PartialEq)]
@@ -447,36 +448,22 @@ fn write_generated(dir: &Path, g: &Generated) -> Result<()> {
     write_episode(dir, &g.meta, &g.poses, &g.valid, &g.extrinsics)
 }
 
-/// Generates the benchmark into `out`, which must not exist or be empty. Output is built in a
-/// sibling `.partial` directory and renamed into place when complete, so an interrupted run
-/// leaves no half-written benchmark. `progress` is called after each episode with (done, total).
-pub fn generate(out: &Path, cfg: &SynthConfig, progress: &(dyn Fn(usize, usize) + Sync)) -> Result<Summary> {
-    if cfg.episodes == 0 {
-        return Err(DatasetError::new(out, "--episodes must be at least 1").field("episodes"));
-    }
-    if !(16..=1024).contains(&cfg.image_size) {
-        return Err(DatasetError::new(out, "--image-size must be within 16..=1024").field("image_size"));
-    }
-    if !(cfg.fps.is_finite() && cfg.fps >= 1.0 && cfg.fps <= 120.0) {
-        return Err(DatasetError::new(out, "--fps must be within 1..=120").field("fps"));
-    }
-    if !(1..=2).contains(&cfg.exo_views) {
-        return Err(DatasetError::new(out, "exo views must be 1 or 2").field("exo_views"));
-    }
-    if out.exists() && std::fs::read_dir(out).map_err(|e| DatasetError::io(out, e))?.next().is_some() {
-        return Err(DatasetError::new(out, "output directory exists and is not empty; choose another --out"));
-    }
-    let name = out.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_else(|| "synth".into());
-    let partial: PathBuf = out.with_file_name(format!(".{name}.partial"));
-    if partial.exists() {
-        std::fs::remove_dir_all(&partial).map_err(|e| DatasetError::io(&partial, e))?;
-    }
-    std::fs::create_dir_all(partial.join("episodes")).map_err(|e| DatasetError::io(&partial, e))?;
+/// One generated episode: its index, its number of frames and its counts.
+type EpisodeStats = (usize, usize, Counts);
+
+/// Writes every episode and the manifest of the benchmark `cfg` into `dir`; returns the manifest
+/// and the episodes in index order.
+fn build_benchmark(
+    dir: &Path,
+    cfg: &SynthConfig,
+    progress: &(dyn Fn(usize, usize) + Sync),
+) -> Result<(Manifest, Vec<EpisodeStats>)> {
+    std::fs::create_dir_all(dir.join("episodes")).map_err(|e| DatasetError::io(dir, e))?;
 
     let workers = std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1).min(cfg.episodes);
     let next = std::sync::atomic::AtomicUsize::new(0);
     let done = std::sync::atomic::AtomicUsize::new(0);
-    let results: Vec<Result<Vec<(usize, usize, Counts)>>> = std::thread::scope(|s| {
+    let results: Vec<Result<Vec<EpisodeStats>>> = std::thread::scope(|s| {
         let handles: Vec<_> = (0..workers)
             .map(|_| {
                 s.spawn(|| {
@@ -487,7 +474,7 @@ pub fn generate(out: &Path, cfg: &SynthConfig, progress: &(dyn Fn(usize, usize) 
                             return Ok(mine);
                         }
                         let g = generate_episode(cfg, i);
-                        write_generated(&partial.join("episodes").join(&g.meta.id), &g)?;
+                        write_generated(&dir.join("episodes").join(&g.meta.id), &g)?;
                         mine.push((i, g.meta.num_frames, g.counts));
                         let d = done.fetch_add(1, std::sync::atomic::Ordering::SeqCst) + 1;
                         progress(d, cfg.episodes);
@@ -497,7 +484,7 @@ pub fn generate(out: &Path, cfg: &SynthConfig, progress: &(dyn Fn(usize, usize) 
             .collect();
         handles.into_iter().map(|h| h.join().expect("synth worker panicked")).collect()
     });
-    let mut per: Vec<(usize, usize, Counts)> = Vec::new();
+    let mut per: Vec<EpisodeStats> = Vec::new();
     for r in results {
         per.extend(r?);
     }
@@ -520,11 +507,37 @@ pub fn generate(out: &Path, cfg: &SynthConfig, progress: &(dyn Fn(usize, usize) 
         "ego_fov_deg": cfg.ego_fov_deg,
     });
     let manifest = make_manifest("synthetic", cfg.fps, entries, source);
-    write_manifest(&partial, &manifest)?;
-    if out.exists() {
-        std::fs::remove_dir(out).map_err(|e| DatasetError::io(out, e))?;
+    write_manifest(dir, &manifest)?;
+    Ok((manifest, per))
+}
+
+/// Generates the benchmark into `out`, which must not exist or be empty. Output is built in a
+/// temporary sibling directory ([`crate::fsio::temp_sibling`]) and swapped into place when
+/// complete ([`crate::fsio::replace_dir`]), so an interrupted run leaves no half-written
+/// benchmark. `progress` is called after each episode with (done, total).
+pub fn generate(out: &Path, cfg: &SynthConfig, progress: &(dyn Fn(usize, usize) + Sync)) -> Result<Summary> {
+    if cfg.episodes == 0 {
+        return Err(DatasetError::new(out, "--episodes must be at least 1").field("episodes"));
     }
-    std::fs::rename(&partial, out).map_err(|e| DatasetError::io(out, e))?;
+    if !(16..=1024).contains(&cfg.image_size) {
+        return Err(DatasetError::new(out, "--image-size must be within 16..=1024").field("image_size"));
+    }
+    if !(cfg.fps.is_finite() && cfg.fps >= 1.0 && cfg.fps <= 120.0) {
+        return Err(DatasetError::new(out, "--fps must be within 1..=120").field("fps"));
+    }
+    if !(1..=2).contains(&cfg.exo_views) {
+        return Err(DatasetError::new(out, "exo views must be 1 or 2").field("exo_views"));
+    }
+    if out.exists() && std::fs::read_dir(out).map_err(|e| DatasetError::io(out, e))?.next().is_some() {
+        return Err(DatasetError::new(out, "output directory exists and is not empty; choose another --out"));
+    }
+    let staged = temp_sibling(out);
+    let built = build_benchmark(&staged, cfg, progress)
+        .and_then(|b| replace_dir(&staged, out).map(|()| b).map_err(|e| DatasetError::io(out, e)));
+    if built.is_err() {
+        let _ = std::fs::remove_dir_all(&staged);
+    }
+    let (manifest, per) = built?;
 
     let mut total = Counts::default();
     per.iter().for_each(|(_, _, c)| total.add(c));

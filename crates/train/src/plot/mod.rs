@@ -4,8 +4,8 @@
 
 pub mod font;
 
-use crate::atomic::write_atomic;
 use crate::metrics_log::MetricsRecord;
+use datasets::fsio::write_atomic;
 use std::path::Path;
 
 /// An RGB colour.

@@ -1,10 +1,12 @@
-//! Atomic file and directory writes (DESIGN.md §9: nothing a user has written is ever left
-//! half-written).
+//! File-system helpers of the whole workspace: atomic file and directory writes (docs/design.md
+//! §9: nothing a user has written is ever left half-written) and SHA-256 digests of files.
 //!
 //! A file is written to a temporary sibling (`.NAME.tmp-PID-N`), flushed and synced, then renamed
 //! over the target; a reader sees either the old or the new content, never a mix. A directory is
-//! built under a temporary sibling and swapped in with two renames (see [`replace_dir`]).
+//! built under a temporary sibling and swapped in with two renames (see [`replace_dir`]). That
+//! sibling name is the project's one temporary-name pattern; [`is_temp_name`] recognises it.
 
+use sha2::{Digest, Sha256};
 use std::fs::{self, File};
 use std::io::{self, Write};
 use std::path::{Path, PathBuf};
@@ -22,6 +24,20 @@ pub fn temp_sibling(target: &Path) -> PathBuf {
         Some(p) => p.join(tmp_name),
         None => PathBuf::from(tmp_name),
     }
+}
+
+/// Whether `name` (a file name, not a path) is one of the temporary names [`temp_sibling`] makes:
+/// `.NAME.tmp-PID-N`, with PID and N in decimal as written. This is the project's one
+/// temporary-name pattern, so anything it matches is a leftover of an unfinished write (for
+/// example of a killed run) and never a result.
+pub fn is_temp_name(name: &str) -> bool {
+    fn canonical<T: std::str::FromStr + ToString>(digits: &str) -> bool {
+        digits.parse::<T>().is_ok_and(|v| v.to_string() == digits)
+    }
+    let Some(rest) = name.strip_prefix('.') else { return false };
+    let Some(at) = rest.rfind(".tmp-") else { return false };
+    let Some((pid, n)) = rest[at + ".tmp-".len()..].split_once('-') else { return false };
+    canonical::<u32>(pid) && canonical::<u64>(n)
 }
 
 /// Writes `bytes` to `path` atomically: temporary sibling, `fsync`, rename.
@@ -86,13 +102,52 @@ fn old_path(target: &Path) -> PathBuf {
     PathBuf::from(s)
 }
 
+/// SHA-256 of a file's content, lower-case hex.
+pub fn sha256_file(path: &Path) -> io::Result<String> {
+    let mut f = File::open(path)?;
+    let mut h = Sha256::new();
+    io::copy(&mut f, &mut h)?;
+    Ok(hex(&h.finalize()))
+}
+
+/// SHA-256 of bytes, lower-case hex.
+pub fn sha256_hex(bytes: &[u8]) -> String {
+    hex(&Sha256::digest(bytes))
+}
+
+fn hex(bytes: &[u8]) -> String {
+    bytes.iter().map(|b| format!("{b:02x}")).collect()
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
 
+    /// A fresh empty directory under the system's temporary directory, removed when dropped.
+    struct Scratch(PathBuf);
+
+    impl Scratch {
+        fn new() -> Self {
+            let n = COUNTER.fetch_add(1, Ordering::Relaxed);
+            let dir = std::env::temp_dir().join(format!("exo2egopose-fsio-{}-{n}", std::process::id()));
+            let _ = fs::remove_dir_all(&dir);
+            fs::create_dir_all(&dir).expect("scratch dir");
+            Scratch(dir)
+        }
+        fn path(&self) -> &Path {
+            &self.0
+        }
+    }
+
+    impl Drop for Scratch {
+        fn drop(&mut self) {
+            let _ = fs::remove_dir_all(&self.0);
+        }
+    }
+
     #[test]
     fn write_atomic_replaces_content_and_leaves_no_temp_file() {
-        let dir = tempfile::tempdir().expect("tempdir");
+        let dir = Scratch::new();
         let p = dir.path().join("a.txt");
         write_atomic(&p, b"first").expect("write");
         write_atomic(&p, b"second").expect("write");
@@ -103,7 +158,7 @@ mod tests {
 
     #[test]
     fn failed_fill_keeps_the_old_file() {
-        let dir = tempfile::tempdir().expect("tempdir");
+        let dir = Scratch::new();
         let p = dir.path().join("a.txt");
         write_atomic(&p, b"keep").expect("write");
         let e = write_atomic_with(&p, |f| {
@@ -117,7 +172,7 @@ mod tests {
 
     #[test]
     fn replace_dir_swaps_and_recover_restores_an_interrupted_swap() {
-        let dir = tempfile::tempdir().expect("tempdir");
+        let dir = Scratch::new();
         let target = dir.path().join("last");
         for content in ["one", "two"] {
             let staged = temp_sibling(&target);
@@ -132,5 +187,45 @@ mod tests {
         assert!(recover_dir(&target).expect("recover"));
         assert_eq!(fs::read_to_string(target.join("f")).expect("read"), "two");
         assert!(!recover_dir(&target).expect("recover"));
+    }
+
+    #[test]
+    fn temp_names_are_exactly_those_of_temp_sibling() {
+        for target in ["a.txt", "last", ".hidden", "x.tmp-1-2", "", "dir/ep0.safetensors"] {
+            let tmp = temp_sibling(Path::new(target));
+            let name = tmp.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
+            assert!(is_temp_name(&name), "{name}");
+        }
+        for name in [
+            "a.txt",
+            ".a.txt",
+            "a.txt.tmp-1-2",
+            ".tmp-1-2",
+            ".a.tmp-1",
+            ".a.tmp--2",
+            ".a.tmp-1-",
+            ".a.tmp-01-2",
+            ".a.tmp-1-02",
+            ".a.tmp-+1-2",
+            ".a.tmp-1-2x",
+            ".a.tmp-1-2-3",
+            ".a.tmp-99999999999-2",
+            ".a.partial",
+            "last.old",
+        ] {
+            assert!(!is_temp_name(name), "{name}");
+        }
+    }
+
+    #[test]
+    fn sha256_of_bytes_and_files() {
+        let empty = "e3b0c44298fc1c149afbf4c8996fb92427ae41e4649b934ca495991b7852b855";
+        assert_eq!(sha256_hex(b""), empty);
+        assert_eq!(sha256_hex(b"abc"), "ba7816bf8f01cfea414140de5dae2223b00361a396177a9cb410ff61f20015ad");
+        let dir = Scratch::new();
+        let p = dir.path().join("f");
+        write_atomic(&p, b"abc").expect("write");
+        assert_eq!(sha256_file(&p).expect("hash"), sha256_hex(b"abc"));
+        assert!(sha256_file(&dir.path().join("missing")).is_err());
     }
 }
