@@ -53,6 +53,23 @@ fn fixture() -> &'static Path {
     })
 }
 
+/// Every entry below `run` with the project's temporary-name pattern.
+fn temp_entries(run: &Path) -> Vec<PathBuf> {
+    let mut found = Vec::new();
+    let mut stack = vec![run.to_path_buf()];
+    while let Some(d) = stack.pop() {
+        for e in std::fs::read_dir(&d).into_iter().flatten().flatten() {
+            let p = e.path();
+            if e.file_name().to_str().is_some_and(datasets::fsio::is_temp_name) {
+                found.push(p);
+            } else if p.is_dir() {
+                stack.push(p);
+            }
+        }
+    }
+    found
+}
+
 /// Train args of a short run: 8 steps of batch 2, a checkpoint after every step.
 fn train_cmd(run: &Path) -> Command {
     let f = fixture();
@@ -143,6 +160,39 @@ fn resume_after_kill_reaches_the_same_weights() {
         weights(&killed) == weights(&full),
         "weights after kill + resume differ from the uninterrupted run"
     );
+    assert_eq!(temp_entries(&killed), Vec::<PathBuf>::new());
+
+    // Killed while a checkpoint is being written (its staged directory exists, the swap has not
+    // happened): first at step 3's checkpoint, then, after a resume, at step 6's; the last resume
+    // removes the leftover, says so, and finishes with the unbroken run's weights.
+    let mid = dir.join("mid-checkpoint");
+    for (kill_at, resume) in [(3usize, false), (6, true)] {
+        let mut cmd = train_cmd(&mid);
+        if resume {
+            cmd.arg("--resume");
+        }
+        let mut child = cmd
+            .env("EXO2EGOPOSE_TEST_CHECKPOINT_PAUSE", format!("{kill_at}:60000"))
+            .stdout(std::process::Stdio::null())
+            .stderr(std::process::Stdio::null())
+            .spawn()
+            .expect("spawn");
+        let t0 = std::time::Instant::now();
+        while !(step_of(&mid) == kill_at - 1 && !temp_entries(&mid).is_empty()) {
+            assert!(t0.elapsed().as_secs() < 120, "no staged checkpoint of step {kill_at} appeared");
+            assert!(child.try_wait().expect("wait").is_none(), "the run ended before the kill");
+            std::thread::sleep(std::time::Duration::from_millis(20));
+        }
+        let _ = child.kill();
+        let _ = child.wait();
+        assert!(!temp_entries(&mid).is_empty(), "the kill left a staged checkpoint behind");
+    }
+    let out = ok(train_cmd(&mid).arg("--resume").output().expect("resume"), "resume mid-checkpoint");
+    assert!(out.contains("removed 1 temporary entry"), "{out}");
+    assert_eq!(step_of(&mid), 8);
+    assert!(weights(&mid) == weights(&full), "weights after mid-checkpoint kills differ");
+    assert_eq!(temp_entries(&mid), Vec::<PathBuf>::new());
+
     // metrics.jsonl holds each step once.
     let lines = std::fs::read_to_string(killed.join("metrics.jsonl")).expect("metrics");
     let steps: Vec<u64> = lines

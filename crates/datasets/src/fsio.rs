@@ -119,6 +119,37 @@ fn hex(bytes: &[u8]) -> String {
     bytes.iter().map(|b| format!("{b:02x}")).collect()
 }
 
+/// Removes every entry below `root` (files and whole directories, at any depth) whose name is
+/// one of the project's temporary names ([`is_temp_name`]): the leftovers of writes a killed
+/// process did not finish. Nothing else is touched, nothing outside `root` is visited and links
+/// are not followed. Returns the removed paths, sorted; a missing `root` removes nothing.
+pub fn remove_temp_entries(root: &Path) -> io::Result<Vec<PathBuf>> {
+    let mut removed = Vec::new();
+    if !root.is_dir() {
+        return Ok(removed);
+    }
+    let mut stack = vec![root.to_path_buf()];
+    while let Some(dir) = stack.pop() {
+        for entry in fs::read_dir(&dir)? {
+            let entry = entry?;
+            let path = entry.path();
+            let kind = entry.file_type()?;
+            if entry.file_name().to_str().is_some_and(is_temp_name) {
+                if kind.is_dir() {
+                    fs::remove_dir_all(&path)?;
+                } else {
+                    fs::remove_file(&path)?;
+                }
+                removed.push(path);
+            } else if kind.is_dir() {
+                stack.push(path);
+            }
+        }
+    }
+    removed.sort();
+    Ok(removed)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -215,6 +246,26 @@ mod tests {
         ] {
             assert!(!is_temp_name(name), "{name}");
         }
+    }
+
+    #[test]
+    fn remove_temp_entries_takes_only_the_temporary_names() {
+        let dir = Scratch::new();
+        let root = dir.path().join("run");
+        let staged = root.join("checkpoints").join(".last.tmp-12-3");
+        fs::create_dir_all(&staged).expect("mkdir");
+        fs::write(staged.join("model.safetensors"), b"x").expect("write");
+        fs::write(root.join(".metrics.jsonl.tmp-7-0"), b"x").expect("write");
+        fs::write(root.join("metrics.jsonl"), b"kept").expect("write");
+        fs::write(root.join("checkpoints").join("last.old"), b"kept").expect("write");
+        fs::write(dir.path().join(".outside.tmp-1-1"), b"outside").expect("write");
+        let removed = remove_temp_entries(&root).expect("clean");
+        assert_eq!(removed, vec![root.join(".metrics.jsonl.tmp-7-0"), staged.clone()]);
+        assert!(!staged.exists());
+        assert!(root.join("metrics.jsonl").is_file() && root.join("checkpoints/last.old").is_file());
+        assert!(dir.path().join(".outside.tmp-1-1").is_file(), "nothing outside the root");
+        assert!(remove_temp_entries(&root).expect("again").is_empty());
+        assert!(remove_temp_entries(&dir.path().join("missing")).expect("missing").is_empty());
     }
 
     #[test]

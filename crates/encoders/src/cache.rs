@@ -326,12 +326,15 @@ fn episode_path(dir: &Path, id: &str) -> PathBuf {
 pub struct CacheWriter {
     dir: PathBuf,
     manifest: CacheManifest,
+    removed: Vec<PathBuf>,
 }
 
 impl CacheWriter {
     /// Creates `dir` or reopens it to resume. An existing cache with another spec is an error
     /// ([`EncoderError::StaleCache`]); episode files left by an interrupted run whose spec digest
-    /// matches are adopted.
+    /// matches are adopted; temporary files an interrupted write left (the project's
+    /// temporary-name pattern, `datasets::fsio::is_temp_name`) are removed
+    /// ([`CacheWriter::removed_temporaries`]).
     pub fn create_or_resume(dir: &Path, spec: CacheSpec) -> Result<Self> {
         let manifest_path = dir.join("manifest.json");
         let mut manifest = if manifest_path.exists() {
@@ -347,11 +350,17 @@ impl CacheWriter {
         };
         let ep_dir = dir.join("episodes");
         std::fs::create_dir_all(&ep_dir).map_err(|e| EncoderError::io(&ep_dir, e))?;
+        let removed = datasets::fsio::remove_temp_entries(dir).map_err(|e| EncoderError::io(dir, e))?;
         // Drop manifest entries whose file vanished.
         manifest.episodes.retain(|id, _| episode_path(dir, id).exists());
-        let w = CacheWriter { dir: dir.to_path_buf(), manifest };
+        let w = CacheWriter { dir: dir.to_path_buf(), manifest, removed };
         w.save_manifest()?;
         Ok(w)
+    }
+
+    /// The temporary files of an interrupted earlier write that opening removed.
+    pub fn removed_temporaries(&self) -> &[PathBuf] {
+        &self.removed
     }
 
     /// Whether an episode is already complete.

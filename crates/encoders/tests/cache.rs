@@ -147,10 +147,14 @@ fn interrupted_extraction_resumes() {
         let mut w = CacheWriter::create_or_resume(dir.path(), spec.clone()).expect("writer");
         let f = extract_episode(&set, &episode("ep0", 2), 8, &decode, &mut |_| {}).expect("extract");
         w.write_episode(&f).expect("write");
-        // "Killed" while writing ep1: a partial file is left behind.
-        std::fs::write(dir.path().join("episodes/ep1.partial.tmp"), b"partial").expect("write");
+        // "Killed" while writing ep1: its temporary file is left behind.
+        let target = dir.path().join("episodes/ep1.safetensors");
+        std::fs::write(datasets::fsio::temp_sibling(&target), b"partial").expect("write");
     }
     let w = CacheWriter::create_or_resume(dir.path(), spec.clone()).expect("resume");
+    assert_eq!(w.removed_temporaries().len(), 1, "the leftover is removed on resume");
+    let left: Vec<_> = std::fs::read_dir(dir.path().join("episodes")).expect("dir").flatten().map(|e| e.file_name()).collect();
+    assert_eq!(left, vec![std::ffi::OsString::from("ep0.safetensors")]);
     assert!(w.has_episode("ep0"));
     assert!(!w.has_episode("ep1"));
     let m: CacheManifest = w.manifest().clone();

@@ -300,11 +300,27 @@ pub fn save_checkpoint<M: Module, W: WeightsIo<M>>(
     let staged = temp_sibling(target);
     std::fs::create_dir(&staged).map_err(io_err(&staged))?;
     let result = write_contents(&staged, model, optimizer, weights, progress, config_toml)
+        .map(|()| pause_for_tests(progress.global_step))
         .and_then(|()| replace_dir(&staged, target).map_err(io_err(target)));
     if result.is_err() {
         let _ = std::fs::remove_dir_all(&staged);
     }
     result
+}
+
+/// Environment variable of a test hook, `STEP:MS`: the staged checkpoint of global step STEP waits
+/// MS milliseconds before it is swapped in, so that a test can kill the process while that
+/// checkpoint is being written. Unset (or malformed) means no pause.
+pub const PAUSE_ENV: &str = "EXO2EGOPOSE_TEST_CHECKPOINT_PAUSE";
+
+fn pause_for_tests(step: usize) {
+    let Ok(v) = std::env::var(PAUSE_ENV) else { return };
+    let Some((at, ms)) = v.split_once(':') else { return };
+    if let (Ok(at), Ok(ms)) = (at.parse::<usize>(), ms.parse::<u64>()) {
+        if at == step {
+            std::thread::sleep(std::time::Duration::from_millis(ms));
+        }
+    }
 }
 
 fn write_contents<M: Module, W: WeightsIo<M>>(

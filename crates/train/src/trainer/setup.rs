@@ -171,6 +171,10 @@ impl<C: MethodConfig> Session<C> {
                 rd
             }
         };
+        // Leftovers of an earlier process of this run killed while writing (temporary files and
+        // half-written checkpoint directories; only the project's temporary-name pattern).
+        let removed = datasets::fsio::remove_temp_entries(run.root())
+            .map_err(|source| TrainError::Io { path: run.root().to_path_buf(), source })?;
         let windows = train_data.training_windows();
         let plan = SeedPlan::new(cfg.seed);
         let steps_per_epoch = EpochOrder::new(&plan, 0, windows.len(), cfg.data.batch_size, false).num_batches();
@@ -206,6 +210,19 @@ impl<C: MethodConfig> Session<C> {
             total_steps,
             cfg.train.log_every,
         )?;
+        if !removed.is_empty() {
+            let names: Vec<String> = removed
+                .iter()
+                .map(|p| p.strip_prefix(run.root()).unwrap_or(p).display().to_string())
+                .collect();
+            loggers.println(&format!(
+                "{}: removed {} temporary entr{} left by an earlier, interrupted process: {}",
+                run.root().display(),
+                removed.len(),
+                if removed.len() == 1 { "y" } else { "ies" },
+                names.join(", ")
+            ));
+        }
         loggers.println(&format!(
             "{}: {} train windows, {} steps/epoch, {} epochs, {} steps{}; {} parameters",
             run.root().display(),
