@@ -1,4 +1,6 @@
-//! RGB8 frames: reading PNG/JPEG frames from disk and writing PNG atomically.
+//! RGB8 images, the workspace's one raster type: frames read from PNG/JPEG files, synthetic
+//! renders, overlays and plots ([`crate::draw`] draws on it), encoded as PNG and written
+//! atomically.
 
 use crate::error::{DatasetError, Result};
 use crate::fsio::write_atomic;
@@ -31,6 +33,11 @@ impl RgbImage {
         [self.data[i], self.data[i + 1], self.data[i + 2]]
     }
 
+    /// The pixel at `(x, y)`, or `None` outside the image.
+    pub fn get_checked(&self, x: u32, y: u32) -> Option<[u8; 3]> {
+        (x < self.width && y < self.height).then(|| self.get(x, y))
+    }
+
     /// Sets the pixel at `(x, y)`; ignored outside the image.
     pub fn put(&mut self, x: i64, y: i64, rgb: [u8; 3]) {
         if x >= 0 && y >= 0 && (x as u32) < self.width && (y as u32) < self.height {
@@ -49,14 +56,32 @@ pub fn read_image(path: &Path) -> Result<RgbImage> {
     Ok(RgbImage { width: img.width(), height: img.height(), data: img.into_raw() })
 }
 
-/// Encodes an image as PNG (deterministic bytes for the same pixels).
+/// How hard the PNG encoder compresses; the decoded pixels are the same either way.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum PngCompression {
+    /// Fast, larger files: frames, written by the thousand.
+    Fast,
+    /// The encoder's balanced default, smaller files: figures.
+    Balanced,
+}
+
+/// Encodes an image as PNG with [`PngCompression::Fast`] (deterministic bytes for the same
+/// pixels).
 pub fn encode_png(img: &RgbImage) -> Vec<u8> {
+    encode_png_with(img, PngCompression::Fast)
+}
+
+/// Encodes an image as PNG (deterministic bytes for the same pixels and compression).
+pub fn encode_png_with(img: &RgbImage, compression: PngCompression) -> Vec<u8> {
     let mut out = Vec::new();
     {
         let mut enc = png::Encoder::new(&mut out, img.width, img.height);
         enc.set_color(png::ColorType::Rgb);
         enc.set_depth(png::BitDepth::Eight);
-        enc.set_compression(png::Compression::Fast);
+        enc.set_compression(match compression {
+            PngCompression::Fast => png::Compression::Fast,
+            PngCompression::Balanced => png::Compression::Balanced,
+        });
         // Writing into a Vec cannot fail for a consistent image; a mismatch is an internal bug.
         let mut w = enc.write_header().expect("PNG header into memory");
         w.write_image_data(&img.data).expect("PNG data length matches width × height × 3");

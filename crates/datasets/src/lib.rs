@@ -1,5 +1,5 @@
 //! Benchmark data for exo2egopose: the one on-disk episode format (`format`), frames (`image`) and
-//! drawing on them (`draw`), the synthetic ego-exo benchmark (`synth`), and the
+//! drawing on them (`draw`, `font`), the synthetic ego-exo benchmark (`synth`), and the
 //! training/evaluation windowing of docs/design.md §3 (`window`). No tensor library: everything
 //! here builds and tests in seconds.
 //!
@@ -9,6 +9,7 @@
 
 pub mod draw;
 pub mod error;
+pub mod font;
 pub mod format;
 pub mod fsio;
 pub mod image;

@@ -2,7 +2,7 @@
 //! plot code's output: `cargo run -p train --example plots -- OUT_DIR`.
 
 use train::metrics_log::MetricsRecord;
-use train::plot::{per_horizon_plot, write_training_plots};
+use train::plot::{per_horizon_plot, save_png, write_training_plots};
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
     let out = std::path::PathBuf::from(std::env::args().nth(1).unwrap_or_else(|| "plots".into()));
@@ -15,7 +15,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         ("constant velocity", &velocity),
         ("Exo2EgoPose", &model),
     ]);
-    plot.render(800, 500)?.save_png(&out.join("per_horizon.png"))?;
+    save_png(&plot.render(800, 500)?, &out.join("per_horizon.png"))?;
     let mut recs = Vec::new();
     for step in (0..=600).step_by(10) {
         let s = step as f64;

@@ -93,23 +93,6 @@ pub fn forecast_at(
     })
 }
 
-/// Stacks images vertically (left-aligned, black padding).
-pub fn vcat(images: &[RgbImage]) -> RgbImage {
-    let w = images.iter().map(|i| i.width).max().unwrap_or(0);
-    let h: u32 = images.iter().map(|i| i.height).sum();
-    let mut out = RgbImage::filled(w, h, [0, 0, 0]);
-    let mut y0 = 0usize;
-    for img in images {
-        for y in 0..img.height as usize {
-            let src = &img.data[y * img.width as usize * 3..(y + 1) * img.width as usize * 3];
-            let dst = ((y0 + y) * w as usize) * 3;
-            out.data[dst..dst + src.len()].copy_from_slice(src);
-        }
-        y0 += img.height as usize;
-    }
-    out
-}
-
 /// Colours of the forecast (saturated) and the ground truth (light), per hand (right, left).
 pub const PRED_RGB: [[u8; 3]; 2] = [[255, 40, 40], [40, 90, 255]];
 /// Ground-truth colours.
@@ -140,5 +123,5 @@ pub fn overlay_figure(
             &[(gt, gv, GT_RGB), (&f.pred[k - 1], &pv, PRED_RGB)],
         )?);
     }
-    Ok(vcat(&rows))
+    Ok(datasets::draw::vcat(&rows))
 }

@@ -3,6 +3,7 @@
 //! discs for the hand skeletons. Everything is drawn through the stored camera (intrinsics +
 //! world→camera extrinsic), so a joint's projection lands on its drawn pixel.
 
+use crate::draw::fill_rect;
 use crate::image::RgbImage;
 use hands::camera::{Vec3, cross, dot, normalize, sub};
 use hands::{Intrinsics, Rigid};
@@ -30,9 +31,7 @@ impl Canvas {
         for y in 0..k.height {
             let a = y as f64 / k.height as f64;
             let c = [(70.0 + 40.0 * a) as u8, (80.0 + 40.0 * a) as u8, (95.0 + 35.0 * a) as u8];
-            for x in 0..k.width {
-                image.put(x as i64, y as i64, c);
-            }
+            fill_rect(&mut image, 0, i64::from(y), i64::from(k.width), i64::from(y) + 1, c);
         }
         let depth = vec![f32::INFINITY; (k.width * k.height) as usize];
         Canvas { k, pose, image, depth, light: normalize([0.3, -0.5, 1.0]) }

@@ -1,11 +1,13 @@
-//! Plots as PNG with no system fonts (a built-in 5×7 bitmap font, [`font`]): the per-horizon
+//! Plots as PNG with no system fonts (the built-in 5×7 bitmap font of [`datasets::font`]), drawn
+//! on the workspace's one raster type, [`RgbImage`], with [`datasets::draw`]: the per-horizon
 //! error curve (MPJPE against the forecast step k, one line per method) and the training curves
 //! (loss terms and validation MPJPE against the step, from `metrics.jsonl`).
 
-pub mod font;
-
 use crate::metrics_log::MetricsRecord;
+use datasets::draw::{fill_rect, line_square, text, text_vertical, text_width};
+use datasets::font::GLYPH_H;
 use datasets::fsio::write_atomic;
+use datasets::image::{PngCompression, RgbImage, encode_png_with};
 use std::path::Path;
 
 /// An RGB colour.
@@ -39,132 +41,15 @@ pub enum PlotError {
         #[source]
         source: std::io::Error,
     },
-    /// PNG encoding.
-    #[error("PNG encoding: {0}")]
-    Png(String),
     /// Nothing to plot.
     #[error("nothing to plot: {0}")]
     Empty(String),
 }
 
-/// An RGB raster.
-#[derive(Debug, Clone, PartialEq)]
-pub struct Canvas {
-    /// Width in pixels.
-    pub width: usize,
-    /// Height in pixels.
-    pub height: usize,
-    /// Row-major RGB bytes.
-    pub rgb: Vec<u8>,
-}
-
-impl Canvas {
-    /// A white canvas.
-    pub fn new(width: usize, height: usize) -> Self {
-        Canvas { width, height, rgb: WHITE.repeat(width * height) }
-    }
-
-    /// The colour at (x, y).
-    pub fn get(&self, x: usize, y: usize) -> Option<Rgb> {
-        (x < self.width && y < self.height).then(|| {
-            let i = 3 * (y * self.width + x);
-            [self.rgb[i], self.rgb[i + 1], self.rgb[i + 2]]
-        })
-    }
-
-    /// Sets (x, y) if it is inside.
-    pub fn set(&mut self, x: i64, y: i64, c: Rgb) {
-        if x >= 0 && y >= 0 && (x as usize) < self.width && (y as usize) < self.height {
-            let i = 3 * (y as usize * self.width + x as usize);
-            self.rgb[i..i + 3].copy_from_slice(&c);
-        }
-    }
-
-    /// Fills the rectangle [x0, x1) × [y0, y1).
-    pub fn fill(&mut self, x0: i64, y0: i64, x1: i64, y1: i64, c: Rgb) {
-        for y in y0..y1 {
-            for x in x0..x1 {
-                self.set(x, y, c);
-            }
-        }
-    }
-
-    /// A line of `thick` pixels (square brush) from (x0, y0) to (x1, y1).
-    pub fn line(&mut self, (x0, y0): (f64, f64), (x1, y1): (f64, f64), thick: i64, c: Rgb) {
-        let n = ((x1 - x0).abs().max((y1 - y0).abs()).ceil() as i64).max(1);
-        let r0 = -(thick - 1) / 2;
-        for i in 0..=n {
-            let t = i as f64 / n as f64;
-            let (x, y) = ((x0 + t * (x1 - x0)).round() as i64, (y0 + t * (y1 - y0)).round() as i64);
-            for dy in r0..r0 + thick {
-                for dx in r0..r0 + thick {
-                    self.set(x + dx, y + dy, c);
-                }
-            }
-        }
-    }
-
-    /// Width in pixels of `text` at `scale`.
-    pub fn text_width(text: &str, scale: usize) -> usize {
-        text.chars().count() * (font::GLYPH_W + 1) * scale
-    }
-
-    /// Draws `text` with its top-left corner at (x, y), each font pixel `scale` pixels wide.
-    pub fn text(&mut self, x: i64, y: i64, text: &str, scale: usize, c: Rgb) {
-        let s = scale as i64;
-        for (i, ch) in text.chars().enumerate() {
-            let gx = x + i as i64 * (font::GLYPH_W as i64 + 1) * s;
-            for (row, bits) in font::glyph(ch).iter().enumerate() {
-                for col in 0..font::GLYPH_W {
-                    if bits & (1 << (font::GLYPH_W - 1 - col)) != 0 {
-                        self.fill(
-                            gx + col as i64 * s,
-                            y + row as i64 * s,
-                            gx + (col as i64 + 1) * s,
-                            y + (row as i64 + 1) * s,
-                            c,
-                        );
-                    }
-                }
-            }
-        }
-    }
-
-    /// Draws `text` rotated 90° counter-clockwise (reading bottom to top), its glyphs' top edge
-    /// on the left at x, ending at y.
-    pub fn text_vertical(&mut self, x: i64, y: i64, text: &str, scale: usize, c: Rgb) {
-        let s = scale as i64;
-        for (i, ch) in text.chars().enumerate() {
-            let gy = y - i as i64 * (font::GLYPH_W as i64 + 1) * s;
-            for (row, bits) in font::glyph(ch).iter().enumerate() {
-                for col in 0..font::GLYPH_W {
-                    if bits & (1 << (font::GLYPH_W - 1 - col)) != 0 {
-                        let (px, py) = (x + row as i64 * s, gy - (col as i64 + 1) * s);
-                        self.fill(px, py, px + s, py + s, c);
-                    }
-                }
-            }
-        }
-    }
-
-    /// Encodes as 8-bit RGB PNG.
-    pub fn to_png(&self) -> Result<Vec<u8>, PlotError> {
-        let mut out = Vec::new();
-        {
-            let mut enc = png::Encoder::new(&mut out, self.width as u32, self.height as u32);
-            enc.set_color(png::ColorType::Rgb);
-            enc.set_depth(png::BitDepth::Eight);
-            let mut w = enc.write_header().map_err(|e| PlotError::Png(e.to_string()))?;
-            w.write_image_data(&self.rgb).map_err(|e| PlotError::Png(e.to_string()))?;
-        }
-        Ok(out)
-    }
-
-    /// Writes the PNG atomically.
-    pub fn save_png(&self, path: &Path) -> Result<(), PlotError> {
-        let bytes = self.to_png()?;
-        write_atomic(path, &bytes).map_err(|source| PlotError::Io { path: path.to_path_buf(), source })
-    }
+/// Writes `img` as a PNG file, atomically (figures use [`PngCompression::Balanced`]).
+pub fn save_png(img: &RgbImage, path: &Path) -> Result<(), PlotError> {
+    let bytes = encode_png_with(img, PngCompression::Balanced);
+    write_atomic(path, &bytes).map_err(|source| PlotError::Io { path: path.to_path_buf(), source })
 }
 
 /// One line of a plot.
@@ -230,8 +115,8 @@ pub fn tick_label(v: f64, step: f64) -> String {
 }
 
 impl LinePlot {
-    /// Renders the plot on a `width × height` canvas.
-    pub fn render(&self, width: usize, height: usize) -> Result<Canvas, PlotError> {
+    /// Renders the plot on a white `width × height` image.
+    pub fn render(&self, width: usize, height: usize) -> Result<RgbImage, PlotError> {
         let pts: Vec<(f64, f64)> = self
             .series
             .iter()
@@ -260,62 +145,69 @@ impl LinePlot {
         }
         let xstep = if self.integer_x { nice_step(x1 - x0, 10).max(1.0) } else { nice_step(x1 - x0, 6) };
 
-        let mut c = Canvas::new(width, height);
+        let mut c = RgbImage::filled(width as u32, height as u32, WHITE);
         let sc = 2; // font scale
-        let ch = (font::GLYPH_H * sc) as i64;
+        let ch = (GLYPH_H * sc) as i64;
         let (left, right, top, bottom) = (30 + 7 * 12 * sc as i64 / 2, 24i64, 20 + 2 * ch, 34 + 2 * ch);
         let (pw, ph) = ((width as i64 - left - right).max(10), (height as i64 - top - bottom).max(10));
         let px = |x: f64| left as f64 + (x - x0) / (x1 - x0) * pw as f64;
         let py = |y: f64| (top + ph) as f64 - (y - y0) / (y1 - y0) * ph as f64;
 
         // Title.
-        let tw = Canvas::text_width(&self.title, sc) as i64;
-        c.text((width as i64 - tw) / 2, 10, &self.title, sc, BLACK);
+        let tw = text_width(&self.title, sc) as i64;
+        text(&mut c, (width as i64 - tw) / 2, 10, &self.title, sc, BLACK);
         // Grid, ticks, labels.
         for v in ticks(y0, y1, ystep) {
             let y = py(v).round() as i64;
-            c.fill(left, y, left + pw, y + 1, GRID);
+            fill_rect(&mut c, left, y, left + pw, y + 1, GRID);
             let label = tick_label(v, ystep);
-            let lw = Canvas::text_width(&label, sc) as i64;
-            c.text(left - 8 - lw, y - ch / 2, &label, sc, BLACK);
+            let lw = text_width(&label, sc) as i64;
+            text(&mut c, left - 8 - lw, y - ch / 2, &label, sc, BLACK);
         }
         for v in ticks(x0, x1, xstep) {
             let x = px(v).round() as i64;
-            c.fill(x, top, x + 1, top + ph, GRID);
-            c.fill(x, top + ph, x + 1, top + ph + 5, BLACK);
+            fill_rect(&mut c, x, top, x + 1, top + ph, GRID);
+            fill_rect(&mut c, x, top + ph, x + 1, top + ph + 5, BLACK);
             let label = tick_label(v, xstep);
-            let lw = Canvas::text_width(&label, sc) as i64;
-            c.text(x - lw / 2, top + ph + 8, &label, sc, BLACK);
+            let lw = text_width(&label, sc) as i64;
+            text(&mut c, x - lw / 2, top + ph + 8, &label, sc, BLACK);
         }
         // Axes.
-        c.fill(left, top, left + 1, top + ph + 1, BLACK);
-        c.fill(left, top + ph, left + pw + 1, top + ph + 1, BLACK);
-        let xw = Canvas::text_width(&self.x_label, sc) as i64;
-        c.text(left + (pw - xw) / 2, top + ph + 16 + ch, &self.x_label, sc, BLACK);
-        let yw = Canvas::text_width(&self.y_label, sc) as i64;
-        c.text_vertical(6, top + (ph + yw) / 2, &self.y_label, sc, BLACK);
+        fill_rect(&mut c, left, top, left + 1, top + ph + 1, BLACK);
+        fill_rect(&mut c, left, top + ph, left + pw + 1, top + ph + 1, BLACK);
+        let xw = text_width(&self.x_label, sc) as i64;
+        text(&mut c, left + (pw - xw) / 2, top + ph + 16 + ch, &self.x_label, sc, BLACK);
+        let yw = text_width(&self.y_label, sc) as i64;
+        text_vertical(&mut c, 6, top + (ph + yw) / 2, &self.y_label, sc, BLACK);
         // Lines.
         for (i, s) in self.series.iter().enumerate() {
             let col = PALETTE[i % PALETTE.len()];
-            let mut prev: Option<(f64, f64)> = None;
+            let mut prev: Option<[f64; 2]> = None;
             for &(x, y) in &s.points {
                 if !(x.is_finite() && y.is_finite()) {
                     prev = None;
                     continue;
                 }
-                let p = (px(x), py(y));
+                let p = [px(x), py(y)];
                 if let Some(q) = prev {
-                    c.line(q, p, 2, col);
+                    line_square(&mut c, q, p, 2, col);
                 }
                 if self.markers {
-                    c.fill(p.0 as i64 - 3, p.1 as i64 - 3, p.0 as i64 + 4, p.1 as i64 + 4, col);
+                    fill_rect(
+                        &mut c,
+                        p[0] as i64 - 3,
+                        p[1] as i64 - 3,
+                        p[0] as i64 + 4,
+                        p[1] as i64 + 4,
+                        col,
+                    );
                 }
                 prev = Some(p);
             }
         }
         // Legend, top right inside the plot area.
         if self.series.len() > 1 || self.series.first().is_some_and(|s| !s.name.is_empty()) {
-            let lw = self.series.iter().map(|s| Canvas::text_width(&s.name, sc)).max().unwrap_or(0) as i64;
+            let lw = self.series.iter().map(|s| text_width(&s.name, sc)).max().unwrap_or(0) as i64;
             let (bw, bh) = (lw + 40, 8 + self.series.len() as i64 * (ch + 6));
             // The corner of the plot area that covers the fewest data points.
             let corners = [
@@ -337,15 +229,15 @@ impl LinePlot {
             };
             let (bx0, by0) = corners.iter().copied().min_by_key(|&c| covered(c)).unwrap_or(corners[0]);
             let (bx1, by1) = (bx0 + bw, by0 + bh);
-            c.fill(bx0, by0, bx1, by1, WHITE);
+            fill_rect(&mut c, bx0, by0, bx1, by1, WHITE);
             for (x, y) in [(bx0, by0), (bx0, by1)] {
-                c.fill(x, y, bx1, y + 1, GRID);
+                fill_rect(&mut c, x, y, bx1, y + 1, GRID);
             }
             for (i, s) in self.series.iter().enumerate() {
                 let y = by0 + 6 + i as i64 * (ch + 6);
                 let col = PALETTE[i % PALETTE.len()];
-                c.fill(bx0 + 6, y + ch / 2 - 1, bx0 + 28, y + ch / 2 + 2, col);
-                c.text(bx0 + 34, y, &s.name, sc, BLACK);
+                fill_rect(&mut c, bx0 + 6, y + ch / 2 - 1, bx0 + 28, y + ch / 2 + 2, col);
+                text(&mut c, bx0 + 34, y, &s.name, sc, BLACK);
             }
         }
         Ok(c)
@@ -423,7 +315,7 @@ pub fn write_training_plots(
             continue;
         }
         let p = dir.join(name);
-        plot.render(800, 500)?.save_png(&p)?;
+        save_png(&plot.render(800, 500)?, &p)?;
         written.push(p);
     }
     Ok(written)
@@ -444,31 +336,18 @@ mod tests {
     }
 
     #[test]
-    fn text_draws_the_glyph_pixels() {
-        let mut c = Canvas::new(20, 10);
-        c.text(0, 0, "1", 1, BLACK);
-        // '1' row 0 is 0x04: only column 2 set.
-        assert_eq!(c.get(2, 0), Some(BLACK));
-        assert_eq!(c.get(1, 0), Some(WHITE));
-        // Row 6 is 0x0E: columns 1..=3.
-        assert!((1..=3).all(|x| c.get(x, 6) == Some(BLACK)));
-        assert_eq!(c.get(4, 6), Some(WHITE));
-    }
-
-    #[test]
     fn per_horizon_plot_renders_and_encodes() {
         let a = [Some(10.0), Some(14.0), Some(19.0), None, Some(30.0)];
         let b = [Some(12.0), Some(15.0), Some(17.0), Some(20.0), Some(22.0)];
         let plot = per_horizon_plot(&[("constant pose", &a), ("Exo2EgoPose", &b)]);
         let c = plot.render(640, 400).expect("render");
         // Both line colours appear.
-        let has = |col: Rgb| (0..c.height).any(|y| (0..c.width).any(|x| c.get(x, y) == Some(col)));
+        let has = |col: Rgb| (0..c.height).any(|y| (0..c.width).any(|x| c.get(x, y) == col));
         assert!(has(PALETTE[0]) && has(PALETTE[1]));
-        let png = c.to_png().expect("png");
-        assert_eq!(&png[..8], b"\x89PNG\r\n\x1a\n");
         let dir = tempfile::tempdir().expect("tempdir");
         let p = dir.path().join("h.png");
-        c.save_png(&p).expect("save");
+        save_png(&c, &p).expect("save");
+        assert_eq!(&std::fs::read(&p).expect("read")[..8], b"\x89PNG\r\n\x1a\n");
         let decoder = png::Decoder::new(std::io::BufReader::new(std::fs::File::open(&p).expect("open")));
         let reader = decoder.read_info().expect("info");
         assert_eq!((reader.info().width, reader.info().height), (640, 400));

@@ -1,6 +1,6 @@
 //! A built-in 5×7 bitmap font (printable ASCII letters, digits and the punctuation plots use), so
-//! plots need no system fonts. Rows are 5-bit masks, bit 4 the leftmost column; patterns follow
-//! the classic 5×7 dot-matrix character set.
+//! text drawn with [`crate::draw::text`] needs no system fonts. Rows are 5-bit masks, bit 4 the
+//! leftmost column; patterns follow the classic 5×7 dot-matrix character set.
 
 /// Glyph width in font pixels.
 pub const GLYPH_W: usize = 5;
