@@ -99,9 +99,16 @@ pub enum EncoderError {
         /// What is wrong.
         message: String,
     },
-    /// The episode directory could not be read.
-    #[error("dataset: {0}")]
-    Dataset(String),
+    /// A benchmark file (manifest, frame) could not be read; the error names the file. Boxed:
+    /// it is the largest variant by far.
+    #[error(transparent)]
+    Dataset(Box<datasets::DatasetError>),
+}
+
+impl From<datasets::DatasetError> for EncoderError {
+    fn from(e: datasets::DatasetError) -> Self {
+        EncoderError::Dataset(Box::new(e))
+    }
 }
 
 impl EncoderError {

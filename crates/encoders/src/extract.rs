@@ -3,7 +3,7 @@
 //! encoding, and [`extract_episode`], which turns one episode's frame files and instructions into
 //! [`EpisodeFeatures`] for the cache. Reading the episode directory is the caller's business
 //! (the `exo2egopose extract` command uses the `datasets` crate), so this module needs only
-//! paths and a frame decoder.
+//! paths and a frame decoder: [`Frame::read`] for frame files, anything else in tests.
 
 use std::path::{Path, PathBuf};
 
@@ -321,7 +321,7 @@ fn to_vec<const D: usize>(t: Tensor<D>) -> Result<Vec<f32>> {
         .map_err(|e| EncoderError::Input(format!("reading back a tensor: {e:?}")))
 }
 
-/// An RGB8 frame owned by the caller's decoder.
+/// An RGB8 frame, as a frame decoder returns it.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct Frame {
     /// Width.
@@ -333,6 +333,13 @@ pub struct Frame {
 }
 
 impl Frame {
+    /// Reads a PNG or JPEG frame file as RGB8 ([`datasets::image::read_image`]): the frame decoder
+    /// of [`extract_episode`] for frames on disk.
+    pub fn read(path: &Path) -> Result<Frame> {
+        let img = datasets::image::read_image(path)?;
+        Ok(Frame { width: img.width as usize, height: img.height as usize, data: img.data })
+    }
+
     fn view(&self) -> RgbView<'_> {
         RgbView { width: self.width, height: self.height, data: &self.data }
     }
@@ -358,8 +365,8 @@ impl EpisodeFrames {
     }
 }
 
-/// Encodes one episode in batches of `batch` frames; `decode` reads a frame file, `progress`
-/// is told how many frames were just done.
+/// Encodes one episode in batches of `batch` frames; `decode` reads a frame file (normally
+/// [`Frame::read`]), `progress` is told how many frames were just done.
 pub fn extract_episode(
     set: &EncoderSet,
     ep: &EpisodeFrames,
@@ -426,9 +433,30 @@ pub fn extract_episode(
 pub fn dataset_id(data_root: &Path) -> Result<DatasetId> {
     let path = data_root.join("manifest.json");
     let text = std::fs::read_to_string(&path).map_err(|e| EncoderError::io(&path, e))?;
-    let v: serde_json::Value =
-        serde_json::from_str(&text).map_err(|e| EncoderError::Dataset(format!("{}: {e}", path.display())))?;
+    let v: serde_json::Value = serde_json::from_str(&text)
+        .map_err(|e| datasets::DatasetError::new(&path, format!("not valid JSON: {e}")))?;
     let name = v.get("benchmark").and_then(|b| b.as_str()).unwrap_or("unknown").to_string();
     let fingerprint = datasets::fsio::sha256_file(&path).map_err(|e| EncoderError::io(&path, e))?;
     Ok(DatasetId { name, fingerprint })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn frame_read_decodes_a_png_and_names_a_missing_file() {
+        let dir = tempfile::tempdir().expect("tempdir");
+        let path = dir.path().join("000000.png");
+        let mut img = datasets::image::RgbImage::filled(3, 2, [10, 20, 30]);
+        img.put(2, 1, [200, 100, 0]);
+        datasets::image::write_png(&path, &img).expect("write png");
+        let f = Frame::read(&path).expect("read");
+        assert_eq!((f.width, f.height), (3, 2));
+        assert_eq!(f.data, img.data);
+        let missing = dir.path().join("nope.png");
+        let e = Frame::read(&missing).expect_err("missing file read");
+        assert!(matches!(e, EncoderError::Dataset(_)), "{e:?}");
+        assert!(e.to_string().contains("nope.png"), "{e}");
+    }
 }

@@ -3,7 +3,7 @@
 //! Batched, with a progress bar and a frames/s figure; an interrupted run resumes where it
 //! stopped; a cache written with other encoders, checkpoints, preprocessing or data is refused.
 
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 
 use anyhow::Context;
 use encoders::indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
@@ -45,12 +45,6 @@ pub struct Args {
     /// Only the episodes of this split (default: every episode of the manifest).
     #[arg(long)]
     pub split: Option<String>,
-}
-
-fn decode(path: &Path) -> encoders::Result<Frame> {
-    let img = datasets::image::read_image(path)
-        .map_err(|e| encoders::EncoderError::Image { path: path.to_path_buf(), message: e.to_string() })?;
-    Ok(Frame { width: img.width as usize, height: img.height as usize, data: img.data })
 }
 
 /// Runs `extract`.
@@ -122,7 +116,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let mut frames_done = 0usize;
     for ep in &todo {
         bar.set_message(ep.id.clone());
-        let feats = extract_episode(&set, ep, args.batch, &decode, &mut |n| {
+        let feats = extract_episode(&set, ep, args.batch, &Frame::read, &mut |n| {
             frames_done += n;
             bar.inc(n as u64);
         })
