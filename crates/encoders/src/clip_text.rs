@@ -10,7 +10,8 @@ use burn::tensor::activation::sigmoid;
 use burn::tensor::{Device, Int, Tensor, TensorData};
 
 use crate::error::EncoderError;
-use crate::loader::{self, Init, ModelKind, Naming, Specs, TensorSpec, Weights};
+use crate::frozen::{FrozenEncoder, inherent_frozen_encoder_api};
+use crate::loader::{Init, ModelKind, Specs, TensorSpec, Weights};
 use crate::vit::{merge_heads, sdpa, split_heads};
 
 /// CLIP text hyper-parameters (Hugging Face `CLIPTextConfig` names).
@@ -58,6 +59,11 @@ impl ClipTextConfig {
             .with_num_attention_heads(4)
             .with_projection_dim(64)
     }
+}
+
+impl FrozenEncoder for ClipTextConfig {
+    type Model = ClipTextModel;
+    const KIND: ModelKind = ModelKind::ClipText;
 
     fn validate(&self) -> crate::error::Result<()> {
         if self.num_attention_heads == 0 || !self.hidden_size.is_multiple_of(self.num_attention_heads) {
@@ -70,7 +76,7 @@ impl ClipTextConfig {
     }
 
     /// The tensors of a checkpoint (Hugging Face names, PyTorch shapes).
-    pub fn tensor_specs(&self) -> Vec<TensorSpec> {
+    fn tensor_specs(&self) -> Vec<TensorSpec> {
         let (d, f) = (self.hidden_size, self.intermediate_size);
         let mut s = Specs(Vec::new());
         s.push("text_model.embeddings.token_embedding.weight", &[self.vocab_size, d], Init::Normal(0.02));
@@ -94,35 +100,7 @@ impl ClipTextConfig {
         s.0
     }
 
-    /// Parameters of the text tower with its projection.
-    pub fn num_params(&self) -> usize {
-        loader::count_params(&self.tensor_specs())
-    }
-
-    /// Random stand-in weights from `seed`.
-    pub fn init(&self, seed: u64, device: &Device) -> crate::error::Result<ClipTextModel> {
-        self.validate()?;
-        self.build(Weights::random(&self.tensor_specs(), seed), device)
-    }
-
-    /// Loads a Hugging Face `CLIPModel` / `CLIPTextModelWithProjection` safetensors file (vision
-    /// tower, `logit_scale` and `position_ids` ignored) or an OpenAI state dict (`in_proj`
-    /// split, `text_projection` transposed); `naming` detected when `None`.
-    pub fn load(
-        &self,
-        path: &std::path::Path,
-        naming: Option<Naming>,
-        device: &Device,
-    ) -> crate::error::Result<ClipTextModel> {
-        self.validate()?;
-        let w = loader::load_weights(ModelKind::ClipText, path, naming, &self.tensor_specs())?;
-        self.build(w, device)
-    }
-
-    /// Builds from canonical weights (checked here too).
-    pub fn build(&self, mut w: Weights, device: &Device) -> crate::error::Result<ClipTextModel> {
-        self.validate()?;
-        w.check(&self.tensor_specs())?;
+    fn assemble(&self, mut w: Weights, device: &Device) -> crate::error::Result<ClipTextModel> {
         let (d, f, eps) = (self.hidden_size, self.intermediate_size, self.layer_norm_eps);
         let embeddings = ClipTextEmbeddings {
             token_embedding: w.embedding(
@@ -168,6 +146,15 @@ impl ClipTextConfig {
         })
     }
 }
+
+inherent_frozen_encoder_api!(
+    ClipTextConfig,
+    num_params: "Parameters of the text tower with its projection.",
+    init: "Random stand-in weights from `seed`.",
+    load: "Loads a Hugging Face `CLIPModel` / `CLIPTextModelWithProjection` safetensors file (vision \
+           tower, `logit_scale` and `position_ids` ignored) or an OpenAI state dict (`in_proj` \
+           split, `text_projection` transposed); `naming` detected when `None`.",
+);
 
 /// `text_model.embeddings`.
 #[derive(Module, Debug)]

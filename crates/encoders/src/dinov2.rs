@@ -14,7 +14,8 @@ use burn::nn::{LayerNorm, Linear};
 use burn::tensor::{Device, Tensor, TensorData};
 
 use crate::error::EncoderError;
-use crate::loader::{self, Init, ModelKind, Naming, Specs, TensorSpec, Weights};
+use crate::frozen::{FrozenEncoder, inherent_frozen_encoder_api};
+use crate::loader::{Init, ModelKind, Specs, TensorSpec, Weights};
 use crate::vit::{PatchEmbeddings, ViTAttention, bicubic_resize_grid, gelu};
 
 /// How the stored position grid is resampled to the input grid.
@@ -97,6 +98,27 @@ impl Dinov2Config {
         1 + self.input_grid() * self.input_grid()
     }
 
+    /// The stored position table `[1, 1 + N², d]` resampled to the input grid `[1, 1 + n², d]`
+    /// (identity when the grids are equal, as in Hugging Face).
+    pub fn resample_positions(&self, stored: &[f32]) -> Vec<f32> {
+        let (d, g_in, g_out) = (self.hidden_size, self.stored_grid(), self.input_grid());
+        if g_in == g_out {
+            return stored.to_vec();
+        }
+        let offset = match self.interpolation {
+            PosInterpolation::HuggingFace => 0.0,
+            PosInterpolation::TorchHub => 0.1,
+        };
+        let mut out = stored[..d].to_vec();
+        out.extend(bicubic_resize_grid(&stored[d..], g_in, g_in, d, g_out, g_out, offset));
+        out
+    }
+}
+
+impl FrozenEncoder for Dinov2Config {
+    type Model = Dinov2Model;
+    const KIND: ModelKind = ModelKind::Dinov2;
+
     fn validate(&self) -> crate::error::Result<()> {
         if self.patch_size == 0
             || !self.input_size.is_multiple_of(self.patch_size)
@@ -119,18 +141,13 @@ impl Dinov2Config {
 
     /// The tensors of a checkpoint (Hugging Face names, PyTorch shapes; `mask_token`, unused for
     /// inference, is tolerated but not listed).
-    pub fn tensor_specs(&self) -> Vec<TensorSpec> {
+    fn tensor_specs(&self) -> Vec<TensorSpec> {
         let (d, f) = (self.hidden_size, self.intermediate_size);
         let g = self.stored_grid();
         let mut s = Specs(Vec::new());
         s.push("embeddings.cls_token", &[1, 1, d], Init::Normal(0.02));
         s.push("embeddings.position_embeddings", &[1, 1 + g * g, d], Init::Normal(0.02));
-        s.push(
-            "embeddings.patch_embeddings.projection.weight",
-            &[d, self.num_channels, self.patch_size, self.patch_size],
-            Init::Normal(0.02),
-        );
-        s.push("embeddings.patch_embeddings.projection.bias", &[d], Init::Zeros);
+        PatchEmbeddings::specs(&mut s, self.num_channels, d, self.patch_size);
         for i in 0..self.num_hidden_layers {
             let p = format!("encoder.layer.{i}");
             s.layer_norm(&format!("{p}.norm1"), d);
@@ -145,51 +162,7 @@ impl Dinov2Config {
         s.0
     }
 
-    /// Parameters of the model as stored (the 37×37 position grid, without the unused
-    /// `mask_token`, which adds `hidden_size` more to the checkpoint).
-    pub fn num_params(&self) -> usize {
-        loader::count_params(&self.tensor_specs())
-    }
-
-    /// Random stand-in weights from `seed`.
-    pub fn init(&self, seed: u64, device: &Device) -> crate::error::Result<Dinov2Model> {
-        self.validate()?;
-        self.build(Weights::random(&self.tensor_specs(), seed), device)
-    }
-
-    /// Loads a Hugging Face safetensors file or a torch-hub `dinov2_vitb14_pretrain.pth`
-    /// (fused qkv split, `ls*.gamma` → `layer_scale*.lambda1`); `naming` detected when `None`.
-    pub fn load(
-        &self,
-        path: &std::path::Path,
-        naming: Option<Naming>,
-        device: &Device,
-    ) -> crate::error::Result<Dinov2Model> {
-        self.validate()?;
-        let w = loader::load_weights(ModelKind::Dinov2, path, naming, &self.tensor_specs())?;
-        self.build(w, device)
-    }
-
-    /// The stored position table `[1, 1 + N², d]` resampled to the input grid `[1, 1 + n², d]`
-    /// (identity when the grids are equal, as in Hugging Face).
-    pub fn resample_positions(&self, stored: &[f32]) -> Vec<f32> {
-        let (d, g_in, g_out) = (self.hidden_size, self.stored_grid(), self.input_grid());
-        if g_in == g_out {
-            return stored.to_vec();
-        }
-        let offset = match self.interpolation {
-            PosInterpolation::HuggingFace => 0.0,
-            PosInterpolation::TorchHub => 0.1,
-        };
-        let mut out = stored[..d].to_vec();
-        out.extend(bicubic_resize_grid(&stored[d..], g_in, g_in, d, g_out, g_out, offset));
-        out
-    }
-
-    /// Builds from canonical weights (checked here too).
-    pub fn build(&self, mut w: Weights, device: &Device) -> crate::error::Result<Dinov2Model> {
-        self.validate()?;
-        w.check(&self.tensor_specs())?;
+    fn assemble(&self, mut w: Weights, device: &Device) -> crate::error::Result<Dinov2Model> {
         let (d, f, eps) = (self.hidden_size, self.intermediate_size, self.layer_norm_eps);
         let g = self.stored_grid();
         let stored = w.take("embeddings.position_embeddings", &[1, 1 + g * g, d])?;
@@ -200,15 +173,13 @@ impl Dinov2Config {
                 TensorData::new(pos, [1, self.num_tokens(), d]),
                 device,
             )),
-            patch_embeddings: PatchEmbeddings {
-                projection: w.patch_conv(
-                    "embeddings.patch_embeddings.projection",
-                    self.num_channels,
-                    d,
-                    self.patch_size,
-                    device,
-                )?,
-            },
+            patch_embeddings: PatchEmbeddings::from_weights(
+                &mut w,
+                self.num_channels,
+                d,
+                self.patch_size,
+                device,
+            )?,
         };
         let mut layer = Vec::with_capacity(self.num_hidden_layers);
         for i in 0..self.num_hidden_layers {
@@ -242,6 +213,15 @@ impl Dinov2Config {
         Ok(Dinov2Model { embeddings, encoder: Dinov2Stack { layer }, layernorm, input_size: self.input_size })
     }
 }
+
+inherent_frozen_encoder_api!(
+    Dinov2Config,
+    num_params: "Parameters of the model as stored (the 37×37 position grid, without the unused \
+                 `mask_token`, which adds `hidden_size` more to the checkpoint).",
+    init: "Random stand-in weights from `seed`.",
+    load: "Loads a Hugging Face safetensors file or a torch-hub `dinov2_vitb14_pretrain.pth` \
+           (fused qkv split, `ls*.gamma` → `layer_scale*.lambda1`); `naming` detected when `None`.",
+);
 
 /// `embeddings`: CLS, position table (already resampled to the input grid), patch projection.
 #[derive(Module, Debug)]

@@ -11,6 +11,7 @@ pub mod clip_text;
 pub mod dinov2;
 pub mod error;
 pub mod extract;
+pub mod frozen;
 pub mod loader;
 pub mod mae;
 pub mod preprocess;
@@ -24,6 +25,7 @@ pub use clip_text::{ClipTextConfig, ClipTextModel, ClipTextOutput, l2_normalize}
 pub use dinov2::{Dinov2Config, Dinov2Model, PosInterpolation};
 pub use error::{EncoderError, Result};
 pub use extract::{EncoderSet, EncoderSettings, EpisodeFrames, Frame, Preset, dataset_id, extract_episode};
+pub use frozen::FrozenEncoder;
 pub use loader::{ModelKind, Naming, RawTensor, TensorSpec, Weights};
 pub use mae::{MaeConfig, MaeEncoder};
 pub use preprocess::{PreprocessConfig, Resample, RgbView};

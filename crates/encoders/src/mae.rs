@@ -10,7 +10,8 @@ use burn::nn::{LayerNorm, Linear};
 use burn::tensor::{Device, Tensor};
 
 use crate::error::EncoderError;
-use crate::loader::{self, Init, ModelKind, Naming, Specs, TensorSpec, Weights};
+use crate::frozen::{FrozenEncoder, inherent_frozen_encoder_api};
+use crate::loader::{Init, ModelKind, Naming, Specs, TensorSpec, Weights};
 use crate::vit::{PatchEmbeddings, ViTAttention, gelu};
 
 /// MAE encoder hyper-parameters (Hugging Face `ViTMAEConfig` names).
@@ -77,6 +78,11 @@ impl MaeConfig {
     pub fn num_tokens(&self) -> usize {
         1 + self.grid() * self.grid()
     }
+}
+
+impl FrozenEncoder for MaeConfig {
+    type Model = MaeEncoder;
+    const KIND: ModelKind = ModelKind::Mae;
 
     fn validate(&self) -> crate::error::Result<()> {
         if !self.image_size.is_multiple_of(self.patch_size) || self.image_size == 0 {
@@ -98,7 +104,7 @@ impl MaeConfig {
     }
 
     /// The tensors of a checkpoint (Hugging Face names without `vit.`, PyTorch shapes).
-    pub fn tensor_specs(&self) -> Vec<TensorSpec> {
+    fn tensor_specs(&self) -> Vec<TensorSpec> {
         let (d, f) = (self.hidden_size, self.intermediate_size);
         let mut s = Specs(Vec::new());
         s.push("embeddings.cls_token", &[1, 1, d], Init::Normal(0.02));
@@ -107,12 +113,7 @@ impl MaeConfig {
             &[1, self.num_tokens(), d],
             Init::SinCos2d { grid: self.grid() },
         );
-        s.push(
-            "embeddings.patch_embeddings.projection.weight",
-            &[d, self.num_channels, self.patch_size, self.patch_size],
-            Init::Normal(0.02),
-        );
-        s.push("embeddings.patch_embeddings.projection.bias", &[d], Init::Zeros);
+        PatchEmbeddings::specs(&mut s, self.num_channels, d, self.patch_size);
         for i in 0..self.num_hidden_layers {
             let p = format!("encoder.layer.{i}");
             ViTAttention::specs(&mut s, &p, d);
@@ -125,35 +126,7 @@ impl MaeConfig {
         s.0
     }
 
-    /// Parameters of the encoder (checkpoint tensors, position table included).
-    pub fn num_params(&self) -> usize {
-        loader::count_params(&self.tensor_specs())
-    }
-
-    /// Random stand-in weights from `seed` (sin-cos position table as in MAE).
-    pub fn init(&self, seed: u64, device: &Device) -> crate::error::Result<MaeEncoder> {
-        self.validate()?;
-        self.build(Weights::random(&self.tensor_specs(), seed), device)
-    }
-
-    /// Loads a checkpoint: Hugging Face safetensors (`vit.` prefix optional, decoder ignored) or
-    /// the original `mae_pretrain_vit_base.pth` (`{"model": timm state dict}`, fused qkv split).
-    /// `naming` is detected from the keys when `None`. The epsilon stays as configured.
-    pub fn load(
-        &self,
-        path: &std::path::Path,
-        naming: Option<Naming>,
-        device: &Device,
-    ) -> crate::error::Result<MaeEncoder> {
-        self.validate()?;
-        let w = loader::load_weights(ModelKind::Mae, path, naming, &self.tensor_specs())?;
-        self.build(w, device)
-    }
-
-    /// Builds from canonical weights (checked here too).
-    pub fn build(&self, mut w: Weights, device: &Device) -> crate::error::Result<MaeEncoder> {
-        self.validate()?;
-        w.check(&self.tensor_specs())?;
+    fn assemble(&self, mut w: Weights, device: &Device) -> crate::error::Result<MaeEncoder> {
         let (d, f, eps) = (self.hidden_size, self.intermediate_size, self.layer_norm_eps);
         let embeddings = MaeEmbeddings {
             cls_token: Param::from_tensor(w.tensor("embeddings.cls_token", [1, 1, d], device)?),
@@ -162,15 +135,13 @@ impl MaeConfig {
                 [1, self.num_tokens(), d],
                 device,
             )?),
-            patch_embeddings: PatchEmbeddings {
-                projection: w.patch_conv(
-                    "embeddings.patch_embeddings.projection",
-                    self.num_channels,
-                    d,
-                    self.patch_size,
-                    device,
-                )?,
-            },
+            patch_embeddings: PatchEmbeddings::from_weights(
+                &mut w,
+                self.num_channels,
+                d,
+                self.patch_size,
+                device,
+            )?,
         };
         let mut layer = Vec::with_capacity(self.num_hidden_layers);
         for i in 0..self.num_hidden_layers {
@@ -190,6 +161,15 @@ impl MaeConfig {
         Ok(MaeEncoder { embeddings, encoder: MaeStack { layer }, layernorm, image_size: self.image_size })
     }
 }
+
+inherent_frozen_encoder_api!(
+    MaeConfig,
+    num_params: "Parameters of the encoder (checkpoint tensors, position table included).",
+    init: "Random stand-in weights from `seed` (sin-cos position table as in MAE).",
+    load: "Loads a checkpoint: Hugging Face safetensors (`vit.` prefix optional, decoder ignored) or \
+           the original `mae_pretrain_vit_base.pth` (`{\"model\": timm state dict}`, fused qkv split). \
+           `naming` is detected from the keys when `None`. The epsilon stays as configured.",
+);
 
 /// `embeddings`: CLS token, stored position table, patch projection.
 #[derive(Module, Debug)]

@@ -11,7 +11,7 @@ use burn::tensor::ops::AttentionModuleOptions;
 use burn::tensor::{Device, Tensor};
 
 use crate::error::Result;
-use crate::loader::{Specs, Weights};
+use crate::loader::{Init, Specs, Weights};
 
 /// Splits `[batch, tokens, heads·head_dim]` into `[batch, heads, tokens, head_dim]`.
 pub(crate) fn split_heads(x: Tensor<3>, heads: usize) -> Tensor<4> {
@@ -115,6 +115,26 @@ pub struct PatchEmbeddings {
 }
 
 impl PatchEmbeddings {
+    /// Tensor list of `embeddings.patch_embeddings.projection`: weight `[d, c_in, patch, patch]`
+    /// (normal, std 0.02) and bias `[d]`.
+    pub(crate) fn specs(s: &mut Specs, c_in: usize, d: usize, patch: usize) {
+        s.push("embeddings.patch_embeddings.projection.weight", &[d, c_in, patch, patch], Init::Normal(0.02));
+        s.push("embeddings.patch_embeddings.projection.bias", &[d], Init::Zeros);
+    }
+
+    /// Builds from `embeddings.patch_embeddings.projection`.
+    pub(crate) fn from_weights(
+        w: &mut Weights,
+        c_in: usize,
+        d: usize,
+        patch: usize,
+        device: &Device,
+    ) -> Result<Self> {
+        Ok(PatchEmbeddings {
+            projection: w.patch_conv("embeddings.patch_embeddings.projection", c_in, d, patch, device)?,
+        })
+    }
+
     /// Image to patch tokens, row-major over the patch grid.
     ///
     /// # Shapes
