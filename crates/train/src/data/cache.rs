@@ -135,18 +135,12 @@ impl Features {
                         .collect(),
                     instructions: ep.meta.instructions.iter().map(|i| i.text.clone()).collect(),
                 };
-                (encoders::extract_episode(set, &frames, 32, &decode_frame, &mut |_| {})?, PathBuf::from(ON_THE_FLY))
+                (encoders::extract_episode(set, &frames, 32, &encoders::Frame::read, &mut |_| {})?, PathBuf::from(ON_THE_FLY))
             }
         };
         check_features(&feats, ep, dims, &dir)?;
         Ok(Some(feats))
     }
-}
-
-fn decode_frame(path: &Path) -> encoders::Result<encoders::Frame> {
-    let img = datasets::image::read_image(path)
-        .map_err(|e| encoders::EncoderError::Image { path: path.to_path_buf(), message: e.to_string() })?;
-    Ok(encoders::Frame { width: img.width as usize, height: img.height as usize, data: img.data })
 }
 
 fn check_features(f: &EpisodeFeatures, ep: &Episode, dims: &FeatureDims, dir: &Path) -> Result<(), DataError> {
