@@ -1,72 +1,18 @@
 //! Constant pose (docs/design.md §5): repeats the pose observed at each window position over the
 //! horizon; validity logits ±10 from the observed validity. No parameters.
 
-use burn::module::Module;
-use burn::tensor::Device;
-use serde::{Deserialize, Serialize};
 
-use super::{DataNeeds, Lengths, Method, MethodConfig, baseline_loss, baseline_preset, check_lengths, check_pose,
-    observed_validity_logits};
+use super::{baseline_loss, check_pose, observed_validity_logits};
+use crate::MethodConfig;
 use crate::error::ModelError;
 use crate::{AuxOutput, Batch, ForecastOutput, Forecaster, Inputs, LossReport};
 
-/// Config of [`ConstantPose`].
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
-pub struct ConstantPoseConfig {
-    /// Window length and horizon.
-    #[serde(flatten)]
-    pub lengths: Lengths,
-}
-
-impl ConstantPoseConfig {
-    /// The config for horizon `horizon` (window 10).
-    pub fn with_horizon(horizon: usize) -> Self {
-        ConstantPoseConfig { lengths: Lengths { horizon, ..Lengths::default() } }
-    }
-}
-
-impl MethodConfig for ConstantPoseConfig {
-    type Method = ConstantPose;
-    const NAME: &'static str = "constant-pose";
-    fn preset(name: &str) -> Result<Self, ModelError> {
-        baseline_preset(name, Self::NAME)?;
-        Ok(Self::default())
-    }
-    fn validate(&self) -> Result<(), ModelError> {
-        check_lengths(self.lengths.seq_len, self.lengths.horizon)
-    }
-    fn init(&self, _device: &Device) -> Result<ConstantPose, ModelError> {
-        self.validate()?;
-        Ok(ConstantPose { horizon: self.lengths.horizon, config: *self })
-    }
-    fn data_needs(&self) -> DataNeeds {
-        DataNeeds { seq_len: self.lengths.seq_len, horizon: self.lengths.horizon, features: None }
-    }
-}
-
-/// Repeats the last observation.
-#[derive(Module, Debug)]
-pub struct ConstantPose {
-    /// Forecast horizon T̄.
-    pub horizon: usize,
-    /// The config.
-    #[module(skip)]
-    pub config: ConstantPoseConfig,
-}
-
-impl ConstantPose {
-    /// The method for horizon `horizon`.
-    pub fn new(horizon: usize) -> Self {
-        ConstantPose { horizon, config: ConstantPoseConfig::with_horizon(horizon) }
-    }
-}
-
-impl Method for ConstantPose {
-    type Config = ConstantPoseConfig;
-    fn config(&self) -> &ConstantPoseConfig {
-        &self.config
-    }
-}
+lengths_only_method!(
+    /// Repeats the last observation.
+    ConstantPose,
+    ConstantPoseConfig,
+    "constant-pose"
+);
 
 impl Forecaster for ConstantPose {
     fn name(&self) -> &str {

@@ -2,68 +2,19 @@
 //! either observation of a joint is invalid, or there is only one observation, that joint falls
 //! back to constant pose. Validity logits ±10 from the observed validity. No parameters.
 
-use burn::module::Module;
-use burn::tensor::{Device, Tensor, TensorData};
-use serde::{Deserialize, Serialize};
+use burn::tensor::{Tensor, TensorData};
 
-use super::{DataNeeds, Lengths, Method, MethodConfig, baseline_loss, baseline_preset, check_lengths, check_pose,
-    observed_validity_logits};
+use super::{baseline_loss, check_pose, observed_validity_logits};
+use crate::MethodConfig;
 use crate::error::ModelError;
 use crate::{AuxOutput, Batch, ForecastOutput, Forecaster, Inputs, LossReport};
 
-/// Config of [`ConstantVelocity`].
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
-pub struct ConstantVelocityConfig {
-    /// Window length and horizon.
-    #[serde(flatten)]
-    pub lengths: Lengths,
-}
-
-impl MethodConfig for ConstantVelocityConfig {
-    type Method = ConstantVelocity;
-    const NAME: &'static str = "constant-velocity";
-    fn preset(name: &str) -> Result<Self, ModelError> {
-        baseline_preset(name, Self::NAME)?;
-        Ok(Self::default())
-    }
-    fn validate(&self) -> Result<(), ModelError> {
-        check_lengths(self.lengths.seq_len, self.lengths.horizon)
-    }
-    fn init(&self, _device: &Device) -> Result<ConstantVelocity, ModelError> {
-        self.validate()?;
-        Ok(ConstantVelocity { horizon: self.lengths.horizon, config: *self })
-    }
-    fn data_needs(&self) -> DataNeeds {
-        DataNeeds { seq_len: self.lengths.seq_len, horizon: self.lengths.horizon, features: None }
-    }
-}
-
-/// Extrapolates the last displacement.
-#[derive(Module, Debug)]
-pub struct ConstantVelocity {
-    /// Forecast horizon T̄.
-    pub horizon: usize,
-    /// The config.
-    #[module(skip)]
-    pub config: ConstantVelocityConfig,
-}
-
-impl ConstantVelocity {
-    /// The method for horizon `horizon`.
-    pub fn new(horizon: usize) -> Self {
-        ConstantVelocity {
-            horizon,
-            config: ConstantVelocityConfig { lengths: Lengths { horizon, ..Lengths::default() } },
-        }
-    }
-}
-
-impl Method for ConstantVelocity {
-    type Config = ConstantVelocityConfig;
-    fn config(&self) -> &ConstantVelocityConfig {
-        &self.config
-    }
-}
+lengths_only_method!(
+    /// Extrapolates the last displacement.
+    ConstantVelocity,
+    ConstantVelocityConfig,
+    "constant-velocity"
+);
 
 impl Forecaster for ConstantVelocity {
     fn name(&self) -> &str {

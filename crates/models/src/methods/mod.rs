@@ -13,6 +13,66 @@
 //! loop over `dyn Forecaster` is not possible; evaluation, which only calls `forward`, takes a
 //! `&dyn Forecaster`.
 
+/// Defines a parameterless baseline whose config is only a window length and a horizon: the
+/// method struct (fields `horizon`, `config`), the config struct, its [`MethodConfig`] (presets
+/// `paper` and `tiny`, no features), `new(horizon)` and the [`Method`] impl. The method's file
+/// adds its [`Forecaster`] impl.
+macro_rules! lengths_only_method {
+    ($(#[$doc:meta])* $method:ident, $config:ident, $name:literal) => {
+        $(#[$doc])*
+        #[derive(burn::module::Module, Debug)]
+        pub struct $method {
+            /// Forecast horizon T̄.
+            pub horizon: usize,
+            /// The config.
+            #[module(skip)]
+            pub config: $config,
+        }
+
+        #[doc = concat!("Config of [`", stringify!($method), "`]: window length and horizon.")]
+        #[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize, Default)]
+        pub struct $config {
+            /// Window length and horizon.
+            #[serde(flatten)]
+            pub lengths: $crate::methods::Lengths,
+        }
+
+        impl $crate::MethodConfig for $config {
+            type Method = $method;
+            const NAME: &'static str = $name;
+            fn preset(name: &str) -> Result<Self, $crate::ModelError> {
+                $crate::methods::baseline_preset(name, Self::NAME)?;
+                Ok(Self::default())
+            }
+            fn validate(&self) -> Result<(), $crate::ModelError> {
+                $crate::methods::check_lengths(self.lengths.seq_len, self.lengths.horizon)
+            }
+            fn init(&self, _device: &burn::tensor::Device) -> Result<$method, $crate::ModelError> {
+                $crate::MethodConfig::validate(self)?;
+                Ok($method { horizon: self.lengths.horizon, config: *self })
+            }
+            fn data_needs(&self) -> $crate::DataNeeds {
+                $crate::DataNeeds { seq_len: self.lengths.seq_len, horizon: self.lengths.horizon, features: None }
+            }
+        }
+
+        impl $method {
+            /// The method for horizon `horizon` (window 10).
+            pub fn new(horizon: usize) -> Self {
+                let lengths = $crate::methods::Lengths { horizon, ..$crate::methods::Lengths::default() };
+                $method { horizon, config: $config { lengths } }
+            }
+        }
+
+        impl $crate::Method for $method {
+            type Config = $config;
+            fn config(&self) -> &$config {
+                &self.config
+            }
+        }
+    };
+}
+
 pub mod constant_pose;
 pub mod constant_velocity;
 pub mod random;
