@@ -4,8 +4,8 @@
 //! here builds and tests in seconds.
 //!
 //! It is also the lowest crate of the workspace, so it holds the helpers every other crate
-//! shares: the deterministic random numbers and hashing (`rng`) and atomic file writes and
-//! SHA-256 digests (`fsio`).
+//! shares: the deterministic random numbers and hashing (`rng`), atomic file writes and SHA-256
+//! digests (`fsio`), and the display of an error with its causes ([`error_chain`]).
 
 pub mod draw;
 pub mod error;
@@ -17,5 +17,5 @@ pub mod rng;
 pub mod synth;
 pub mod window;
 
-pub use error::{DatasetError, Result};
+pub use error::{DatasetError, Result, error_chain};
 pub use format::{Alignment, Benchmark, EgoCamera, Episode, EpisodeMeta, ExoCamera, Instruction, Manifest};

@@ -7,7 +7,7 @@ use std::path::PathBuf;
 #[derive(Debug, thiserror::Error)]
 pub enum EncoderError {
     /// A file could not be read or written.
-    #[error("{path}: {source}")]
+    #[error("{path}")]
     Io {
         /// The file.
         path: PathBuf,
@@ -120,3 +120,17 @@ impl EncoderError {
 
 /// Result alias of this crate.
 pub type Result<T> = std::result::Result<T, EncoderError>;
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn causes_are_sources_and_shown_once() {
+        let e = EncoderError::io("ckpt/model.safetensors", std::io::Error::other("disk on fire"));
+        assert_eq!(e.to_string(), "ckpt/model.safetensors");
+        assert_eq!(datasets::error_chain(&e), "ckpt/model.safetensors: disk on fire");
+        let d = EncoderError::from(datasets::DatasetError::new("frames/000000.png", "cannot decode image"));
+        assert_eq!(datasets::error_chain(&d), "frames/000000.png: cannot decode image");
+    }
+}

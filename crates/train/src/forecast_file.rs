@@ -52,7 +52,7 @@ pub struct ForecastFile {
 #[derive(Debug, thiserror::Error)]
 pub enum ForecastFileError {
     /// The file could not be read or written.
-    #[error("{path}: {source}")]
+    #[error("{path}")]
     Io {
         /// The file.
         path: PathBuf,
@@ -61,7 +61,7 @@ pub enum ForecastFileError {
         source: std::io::Error,
     },
     /// The text is not JSON.
-    #[error("{source_name}: not valid JSON: {source}")]
+    #[error("{source_name}: not valid JSON")]
     Syntax {
         /// The file or input name.
         source_name: String,
@@ -94,7 +94,7 @@ pub enum ForecastFileError {
         message: String,
     },
     /// The samples given to the writer do not match the horizon.
-    #[error("sample {index}: {source}")]
+    #[error("sample {index}")]
     Shape {
         /// Index of the sample.
         index: usize,

@@ -54,7 +54,7 @@ pub struct MetricsLog {
 #[derive(Debug, thiserror::Error)]
 pub enum MetricsLogError {
     /// I/O.
-    #[error("{path}: {source}")]
+    #[error("{path}")]
     Io {
         /// The file.
         path: PathBuf,

@@ -24,7 +24,7 @@ pub const BURN_VERSION: &str = "0.22.1";
 #[derive(Debug, thiserror::Error)]
 pub enum RunDirError {
     /// I/O on a path.
-    #[error("{path}: {source}")]
+    #[error("{path}")]
     Io {
         /// The path.
         path: PathBuf,

@@ -134,7 +134,7 @@ pub struct Event {
 #[derive(Debug, thiserror::Error)]
 pub enum EventFileError {
     /// I/O.
-    #[error("{path}: {source}")]
+    #[error("{path}")]
     Io {
         /// The file.
         path: PathBuf,

@@ -33,7 +33,7 @@ const GRID: Rgb = [225, 225, 225];
 #[derive(Debug, thiserror::Error)]
 pub enum PlotError {
     /// Writing the file.
-    #[error("{path}: {source}")]
+    #[error("{path}")]
     Io {
         /// The file.
         path: std::path::PathBuf,
