@@ -291,3 +291,22 @@ fn output_directory_with_content_is_never_overwritten() {
     assert_eq!(std::fs::read_to_string(d.join("mine.txt")).expect("kept"), "user data");
     std::fs::remove_dir_all(&d).ok();
 }
+
+#[test]
+fn generation_into_an_empty_directory_leaves_no_temporary_sibling() {
+    let d = tmp("emptyout");
+    std::fs::create_dir_all(&d).expect("mkdir");
+    generate(&d, &small(1, 3), &|_, _| {}).expect("generate into an empty directory");
+    assert!(d.join(MANIFEST_FILE).is_file());
+    let name = d.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
+    let parent = d.parent().expect("parent");
+    let leftovers: Vec<String> = std::fs::read_dir(parent)
+        .expect("ls")
+        .filter_map(|e| e.ok())
+        .map(|e| e.file_name().to_string_lossy().into_owned())
+        .filter(|n| datasets::fsio::is_temp_name(n) && n.starts_with(&format!(".{name}.")))
+        .collect();
+    assert!(leftovers.is_empty(), "{leftovers:?}");
+    assert!(!parent.join(format!("{name}.old")).exists());
+    std::fs::remove_dir_all(&d).ok();
+}
