@@ -178,7 +178,7 @@ fn resume_after_kill_reaches_the_same_weights() {
             .spawn()
             .expect("spawn");
         let t0 = std::time::Instant::now();
-        while !(step_of(&mid) == kill_at - 1 && !temp_entries(&mid).is_empty()) {
+        while step_of(&mid) != kill_at - 1 || temp_entries(&mid).is_empty() {
             assert!(t0.elapsed().as_secs() < 120, "no staged checkpoint of step {kill_at} appeared");
             assert!(child.try_wait().expect("wait").is_none(), "the run ended before the kill");
             std::thread::sleep(std::time::Duration::from_millis(20));

@@ -116,7 +116,7 @@ impl BackboneConfig {
     /// Builds the backbone (GPT-2 init: N(0, 0.02) weights, zero biases, LN 1/0).
     pub fn init(&self, device: &Device) -> Backbone {
         let c = self.d_model;
-        assert!(c % self.n_head == 0, "d_model {c} not divisible by n_head {}", self.n_head);
+        assert!(c.is_multiple_of(self.n_head), "d_model {c} not divisible by n_head {}", self.n_head);
         let ln = || LayerNormConfig::new(c).with_epsilon(self.layer_norm_eps).init(device);
         let h = (0..self.n_layer)
             .map(|_| GptBlock {

@@ -286,20 +286,20 @@ impl Exo2EgoPoseConfig {
         if self.seq_len == 0 || self.horizon == 0 {
             return err("seq_len and horizon must be > 0".into());
         }
-        if self.hidden % self.heads != 0 {
+        if !self.hidden.is_multiple_of(self.heads) {
             return err(format!("hidden {} not divisible by heads {}", self.hidden, self.heads));
         }
-        if self.hidden % self.glmm_heads != 0 {
+        if !self.hidden.is_multiple_of(self.glmm_heads) {
             return err(format!("hidden {} not divisible by glmm_heads {}", self.hidden, self.glmm_heads));
         }
-        if self.pose_joint_dim % self.pose_heads != 0 {
+        if !self.pose_joint_dim.is_multiple_of(self.pose_heads) {
             return err(format!(
                 "pose_joint_dim {} not divisible by pose_heads {}",
                 self.pose_joint_dim, self.pose_heads
             ));
         }
         if self.ego_recon
-            && (self.ego_decoder_dim % self.ego_decoder_heads != 0 || self.ego_decoder_dim % 4 != 0)
+            && (!self.ego_decoder_dim.is_multiple_of(self.ego_decoder_heads) || !self.ego_decoder_dim.is_multiple_of(4))
         {
             return err(format!(
                 "ego_decoder_dim {} must be divisible by ego_decoder_heads {} and by 4",

@@ -86,7 +86,7 @@ pub struct MultiHeadAttention {
 impl MultiHeadAttention {
     /// Builds the layer (PyTorch default initialisation).
     pub fn new(dim: usize, kv_dim: usize, heads: usize, device: &Device) -> Self {
-        assert!(dim % heads == 0, "attention width {dim} not divisible by {heads} heads");
+        assert!(dim.is_multiple_of(heads), "attention width {dim} not divisible by {heads} heads");
         Self {
             q_proj: linear_default(dim, dim, true, device),
             k_proj: linear_default(kv_dim, dim, true, device),
@@ -112,7 +112,7 @@ impl MultiHeadAttention {
 /// patches (index = row·grid + col); the first `dim/2` values encode the column, the rest the row.
 /// Returns `grid·grid·dim` values.
 pub fn sincos_2d(dim: usize, grid: usize) -> Vec<f32> {
-    assert!(dim % 4 == 0, "sin-cos position width {dim} must be a multiple of 4");
+    assert!(dim.is_multiple_of(4), "sin-cos position width {dim} must be a multiple of 4");
     let half = dim / 2;
     let quarter = half / 2;
     let mut out = Vec::with_capacity(grid * grid * dim);

@@ -51,7 +51,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         if tty {
             eprint!("\r  generating episodes {done}/{total}");
             let _ = std::io::stderr().flush();
-        } else if done == total || done % 10 == 0 {
+        } else if done == total || done.is_multiple_of(10) {
             eprintln!("  generated {done}/{total} episodes");
         }
     };

@@ -165,8 +165,8 @@ fn run_with<C: MethodConfig>(args: Args) -> anyhow::Result<()> {
     } else {
         Some(resolve_experiment::<C>(&args.preset()?, &args.layers())?)
     };
-    if let Some(r) = &resolved {
-        if args.dry_run {
+    if let Some(r) = &resolved
+        && args.dry_run {
             println!("# resolved config (method `{}`, preset `{}`)", C::NAME, args.preset()?);
             for (key, origin) in &r.origins {
                 println!("#   {key} from {origin}");
@@ -174,7 +174,6 @@ fn run_with<C: MethodConfig>(args: Args) -> anyhow::Result<()> {
             print!("{}", r.toml);
             return Ok(());
         }
-    }
     let out = train(&TrainOptions {
         run: args.out.clone(),
         config: resolved,

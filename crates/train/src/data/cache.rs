@@ -79,6 +79,7 @@ pub fn open_cache(cache: &Path, benchmark: &Path, dims: &FeatureDims) -> Result<
 }
 
 /// An opened feature source, ready to give each episode's features.
+#[allow(clippy::large_enum_variant)] // one value per loaded split
 pub(crate) enum Features {
     /// The method reads no features.
     None,
@@ -168,13 +169,12 @@ fn check_features(f: &EpisodeFeatures, ep: &Episode, dims: &FeatureDims, dir: &P
             dims.text_dim
         ));
     }
-    if let (Some(x), Some(v)) = (f.exo_mae_cls.first(), ep.meta.exo.first()) {
-        if x.shape != [v.num_frames, dims.vision_dim] {
+    if let (Some(x), Some(v)) = (f.exo_mae_cls.first(), ep.meta.exo.first())
+        && x.shape != [v.num_frames, dims.vision_dim] {
             return bad(format!(
                 "exo.0.mae_cls has shape {:?}, expected [{}, {}]",
                 x.shape, v.num_frames, dims.vision_dim
             ));
         }
-    }
     Ok(())
 }

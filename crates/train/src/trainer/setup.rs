@@ -261,8 +261,8 @@ impl<C: MethodConfig> Session<C> {
         if opts.resume {
             let rd = RunDir::open_existing(&opts.run)?;
             let text = rd.read_config()?;
-            if let Some(r) = &opts.config {
-                if r.toml != text {
+            if let Some(r) = &opts.config
+                && r.toml != text {
                     let key = r
                         .toml
                         .lines()
@@ -271,7 +271,6 @@ impl<C: MethodConfig> Session<C> {
                         .map_or_else(|| "length".to_string(), |(a, b)| format!("given `{a}`, run has `{b}`"));
                     return Err(TrainError::ConfigChanged { run: opts.run.clone(), key });
                 }
-            }
             let cfg = parse_experiment(&text, &rd.config_path())?;
             return Ok((Some(rd), cfg, text));
         }

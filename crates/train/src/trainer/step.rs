@@ -60,7 +60,7 @@ impl<C: MethodConfig> Session<C> {
         let done = self.progress.global_step;
         self.loggers.progress.step(done as u64, epoch, self.cfg.train.epochs, hb.batch, lr, &named);
         let every = self.cfg.train.log_every.max(1);
-        if done % every == 0 || done == self.total_steps {
+        if done.is_multiple_of(every) || done == self.total_steps {
             let secs = self.log_clock.elapsed().as_secs_f64().max(1e-9);
             self.log_clock = Instant::now();
             let mut vals = named.clone();
@@ -69,7 +69,7 @@ impl<C: MethodConfig> Session<C> {
             self.loggers.record(&mut self.progress, epoch, "train", &vals)?;
         }
         let ck = self.cfg.train.checkpoint_every_steps;
-        if ck > 0 && done % ck == 0 {
+        if ck > 0 && done.is_multiple_of(ck) {
             self.save_last()?;
         }
         Ok(())
