@@ -25,7 +25,7 @@ impl Batch {
         let p = cfg.ego_grid * cfg.ego_grid;
         Batch {
             inputs: Inputs {
-                text: Tensor::random([b, cfg.text_dim], n, device),
+                text: Tensor::random([b, l, cfg.text_dim], n, device),
                 mae: Tensor::random([b, l, 1 + cfg.mae_patches, cv], n, device),
                 dino: Tensor::random([b, l, 1 + cfg.dino_patches, cv], n, device),
                 pose: track.narrow(1, 0, l),

@@ -549,7 +549,7 @@ impl Exo2EgoPose {
         let cfg = self.config();
         let b = x.text.dims()[0];
         let (l, cv) = (cfg.seq_len, cfg.vision_dim);
-        check("text", &x.text, [b, cfg.text_dim])?;
+        check("text", &x.text, [b, l, cfg.text_dim])?;
         check("mae", &x.mae, [b, l, 1 + cfg.mae_patches, cv])?;
         check("dino", &x.dino, [b, l, 1 + cfg.dino_patches, cv])?;
         check("pose", &x.pose, [b, l, JOINTS, 3])?;
@@ -566,10 +566,11 @@ impl Exo2EgoPose {
         let b = self.check_inputs(x)?;
         let cfg = self.config();
         let (l, c, cv, n) = (cfg.seq_len, cfg.hidden, cfg.vision_dim, cfg.num_latents);
-        // Language: L2-normalised as GR-1 (idempotent on CLIP's normalised output), one per step.
-        let norm = x.text.clone().powi_scalar(2).sum_dim(1).sqrt().add_scalar(1e-6);
-        let text = self.text_proj.forward(x.text.clone().div(norm)); // [b, c]
-        let text = text.reshape([b, 1, 1, c]).expand([b, l, 1, c]);
+        // Language: L2-normalised as GR-1 (idempotent on CLIP's normalised output; zeros stay
+        // zeros), the instruction active at each timestep.
+        let norm = x.text.clone().powi_scalar(2).sum_dim(2).sqrt().add_scalar(1e-6);
+        let text = self.text_proj.forward(x.text.clone().div(norm)); // [b, l, c]
+        let text = text.reshape([b, l, 1, c]);
         let pose = self.pose_proj.forward(self.pose_encoder.forward(x.pose.clone(), x.pose_valid.clone()));
         let pose = pose.reshape([b, l, 1, c]);
         let visual = |feats: &Tensor<4>, p: usize, pr: &Perceiver, patch: &Linear, cls: &Linear| {

@@ -14,8 +14,9 @@ use crate::losses::LossReport;
 /// Model inputs of a batch of windows (L timesteps each; right-padded, see `step_mask`).
 #[derive(Debug, Clone)]
 pub struct Inputs {
-    /// CLIP text embedding of the instruction, one per window: `[batch, text_dim]`.
-    pub text: Tensor<2>,
+    /// CLIP text embedding of the instruction active at each timestep's own frame (zeros where
+    /// none is): `[batch, time, text_dim]`.
+    pub text: Tensor<3>,
     /// Frozen MAE tokens per frame (CLS first, then patches): `[batch, time, 1 + mae_patches, vision_dim]`.
     pub mae: Tensor<4>,
     /// Frozen DINOv2 tokens per frame (CLS first): `[batch, time, 1 + dino_patches, vision_dim]`.

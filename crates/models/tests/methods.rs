@@ -7,7 +7,7 @@ use models::{Forecaster, Inputs, JOINTS, Method, MethodConfig, TrainStats};
 fn inputs(pose: Vec<f32>, valid: Vec<f32>, l: usize) -> Inputs {
     let d = Device::flex();
     Inputs {
-        text: Tensor::zeros([1, 4], &d),
+        text: Tensor::zeros([1, l, 4], &d),
         mae: Tensor::zeros([1, l, 1, 1], &d),
         dino: Tensor::zeros([1, l, 1, 1], &d),
         pose: Tensor::from_data(TensorData::new(pose, [1, l, JOINTS, 3]), &d),

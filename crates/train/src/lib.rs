@@ -8,6 +8,7 @@
 //! ([`device`]). The training loop that ties a `models::Forecaster` to these pieces builds on them.
 
 pub mod checkpoint;
+pub mod clip;
 pub mod config;
 pub mod data;
 pub mod device;

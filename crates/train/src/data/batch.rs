@@ -2,9 +2,9 @@
 //!
 //! Per window position i (frame f = start + i) the batch holds:
 //! - inputs: MAE / DINOv2 tokens of frame f, the pose of frame f in metres (invalid joints
-//!   zeroed), its validity, the timestep mask; the text is the CLIP embedding of the instruction
-//!   of the window's **last real frame** (`Episode::instruction_index_at`; zeros when the
-//!   episode has none), so that an evaluation sample uses the instruction active at its time t;
+//!   zeroed), its validity, the timestep mask, and the CLIP embedding of the instruction active at
+//!   frame f (`Episode::instruction_index_at(f)`; zeros where none is), so no position sees an
+//!   instruction before its frame does — as at test time;
 //! - pose targets: frames f+1..f+T̄ (masked past the episode end);
 //! - Exo targets (docs/design.md §4, first exo view): v_exo = mean MAE CLS of the exo frames
 //!   aligned to the ego frames [start, f+T̄] ∩ episode (T' = i+1, so t−T'+1 = start), f_exo[k] =
@@ -37,16 +37,15 @@ impl SplitData {
             let ep = &e.episode;
             let n = ep.num_frames();
             let wp = window_poses(ep, w, dims.spec);
-            let last = w.start + w.valid_len - 1;
-            if let Some(ii) = ep.instruction_index_at(last).filter(|_| e.has_features()) {
-                let src = &e.text[ii * d.text_dim..(ii + 1) * d.text_dim];
-                x.text[bi * d.text_dim..(bi + 1) * d.text_dim].copy_from_slice(src);
-            }
             x.labels.push(format!("{}@{}", ep.id(), w.start));
             for i in 0..w.valid_len {
                 let f = w.start + i;
                 let bl = bi * l + i;
                 x.step_mask[bl] = 1.0;
+                if let Some(ii) = ep.instruction_index_at(f).filter(|_| e.has_features()) {
+                    let src = &e.text[ii * d.text_dim..(ii + 1) * d.text_dim];
+                    x.text[bl * d.text_dim..(bl + 1) * d.text_dim].copy_from_slice(src);
+                }
                 if e.has_features() {
                     let m = d.mae_tokens * cv;
                     x.mae[bl * m..(bl + 1) * m].copy_from_slice(&e.mae[f * m..(f + 1) * m]);
@@ -162,7 +161,7 @@ impl HostBatch {
             batch: b,
             dims: *dims,
             labels: Vec::with_capacity(b),
-            text: z(b * d.text_dim),
+            text: z(b * l * d.text_dim),
             mae: z(b * l * d.mae_tokens * cv),
             dino: z(b * l * d.dino_tokens * cv),
             pose: z(b * l * JOINTS * 3),
@@ -195,7 +194,7 @@ impl HostBatch {
         let np = d.ego_grid * d.ego_grid;
         Batch {
             inputs: Inputs {
-                text: Tensor::from_data(t(&self.text, vec![b, d.text_dim]), device),
+                text: Tensor::from_data(t(&self.text, vec![b, l, d.text_dim]), device),
                 mae: Tensor::from_data(t(&self.mae, vec![b, l, d.mae_tokens, cv]), device),
                 dino: Tensor::from_data(t(&self.dino, vec![b, l, d.dino_tokens, cv]), device),
                 pose: Tensor::from_data(t(&self.pose, vec![b, l, JOINTS, 3]), device),
@@ -219,3 +218,49 @@ impl HostBatch {
     }
 }
 
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::data::{FeatureSource, open_benchmark};
+
+    /// Every window position carries the instruction active at its own frame: a window that
+    /// spans an instruction change shows the earlier instruction before the change, never the
+    /// later one.
+    #[test]
+    fn each_position_gets_the_instruction_of_its_own_frame() {
+        let dir = std::env::temp_dir().join(format!("batch-instr-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        let cfg = datasets::synth::SynthConfig { episodes: 3, seed: 2, image_size: 32, ..Default::default() };
+        datasets::synth::generate(&dir, &cfg, &|_, _| {}).expect("synth");
+        let bench = open_benchmark(&dir).expect("bench");
+        let needs = <models::Exo2EgoPoseConfig as models::MethodConfig>::data_needs(&models::Exo2EgoPoseConfig::tiny());
+        let data = SplitData::load(&bench, "train", &FeatureSource::OnTheFly { seed: 0 }, Dims::of(needs))
+            .expect("load");
+        let dt = data.dims.batch_features().text_dim;
+        let windows = data.training_windows();
+        let mut changes = 0;
+        for w in &windows {
+            let e = &data.episodes[w.episode];
+            let ep = &e.episode;
+            let idx: Vec<Option<usize>> = (0..w.valid_len).map(|i| ep.instruction_index_at(w.start + i)).collect();
+            if idx.windows(2).all(|p| p[0] == p[1]) {
+                continue;
+            }
+            changes += 1;
+            let hb = data.host_batch(std::slice::from_ref(w));
+            for (i, ii) in idx.iter().enumerate() {
+                let row = &hb.text[i * dt..(i + 1) * dt];
+                let own = ii.map_or_else(|| vec![0.0; dt], |k| e.text[k * dt..(k + 1) * dt].to_vec());
+                assert_eq!(row, own.as_slice(), "window {}@{} position {i}", ep.id(), w.start);
+                let last = idx[w.valid_len - 1];
+                if last != *ii {
+                    let later = last.map(|k| &e.text[k * dt..(k + 1) * dt]);
+                    assert_ne!(Some(row), later, "position {i} sees the later instruction");
+                }
+            }
+        }
+        assert!(changes > 0, "no window spans an instruction change");
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+}

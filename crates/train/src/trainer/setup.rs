@@ -5,7 +5,6 @@ use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
 use burn::module::Module;
-use burn::optim::grad_clipping::GradientClippingConfig;
 use burn::optim::{AdamWConfig, ModuleOptimizer};
 use burn::tensor::Device;
 use datasets::window::Window;
@@ -92,8 +91,9 @@ impl<M: Method> WeightsIo<M> for MethodWeights {
     }
 }
 
-/// AdamW of the config (docs/design.md §4: weight decay 1e-4; clipping optional). burn's norm
-/// clipping applies per parameter tensor.
+/// AdamW of the config (docs/design.md §4: weight decay 1e-4). Clipping is not burn's (which
+/// clips each parameter tensor by its own norm): the step clips by the global norm
+/// (`crate::clip`) before the update.
 pub fn optimizer<C>(e: &Experiment<C>) -> ModuleOptimizer {
     let o = &e.optim;
     AdamWConfig::new()
@@ -101,7 +101,6 @@ pub fn optimizer<C>(e: &Experiment<C>) -> ModuleOptimizer {
         .with_beta_2(o.beta2 as f32)
         .with_epsilon(o.eps as f32)
         .with_weight_decay(o.weight_decay as f32)
-        .with_grad_clipping((o.grad_clip_norm > 0.0).then_some(GradientClippingConfig::Norm(o.grad_clip_norm as f32)))
         .init()
 }
 

@@ -50,7 +50,8 @@ impl<C: MethodConfig> Session<C> {
         }
         let lr = self.sched.lr(step);
         self.model = Some(if rep.total.is_tracked() {
-            let grads = GradientsParams::from_grads(rep.total.backward(), &model);
+            let mut grads = GradientsParams::from_grads(rep.total.backward(), &model);
+            crate::clip::clip_global_norm(&model, &mut grads, self.cfg.optim.grad_clip_norm);
             self.opt.step(lr, model, grads)
         } else {
             model
