@@ -12,6 +12,7 @@
 //! `docs/model.md` documents every choice made where the paper is silent.
 
 pub mod amu;
+pub mod anchor;
 pub mod backbone;
 pub mod batch;
 pub mod checkpoint;

@@ -105,3 +105,33 @@ fn fitted_range_survives_a_checkpoint() {
     assert_eq!(models::checkpoint::load(ConstantPose::new(10), &cp).expect("load").horizon, 10);
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+#[test]
+fn baselines_use_the_last_valid_values_across_gaps() {
+    // Three positions; joint 0 at x = 0 (t0), invalid (t1, stored as 0), x = 4 (t2); joint 1
+    // valid only at t0 (x = 9); the right wrist valid throughout at x = 1.
+    let l = 3;
+    let mut pose = vec![0f32; l * JOINTS * 3];
+    let mut valid = vec![0f32; l * JOINTS];
+    for t in 0..l {
+        valid[t * JOINTS + 20] = 1.0;
+        pose[(t * JOINTS + 20) * 3] = 1.0;
+    }
+    valid[0] = 1.0;
+    valid[2 * JOINTS] = 1.0;
+    pose[2 * JOINTS * 3] = 4.0;
+    valid[1] = 1.0;
+    pose[3] = 9.0;
+    let x = inputs(pose, valid, l);
+    let cp = values(ConstantPose::new(2).forward(&x, false).expect("fwd").pose);
+    let cv = values(ConstantVelocity::new(2).forward(&x, false).expect("fwd").pose);
+    let at = |p: &[f32], t: usize, k: usize, j: usize| p[((t * 2 + k) * JOINTS + j) * 3];
+    // Constant pose at t1 repeats joint 0's value of t0 (not the stored zero), joint 1's of t0.
+    assert_eq!((at(&cp, 1, 0, 0), at(&cp, 2, 1, 1)), (0.0, 9.0));
+    // Constant velocity at t2: (4 − 0) / 2 = 2 per frame, so t2+1 → 6, t2+2 → 8.
+    assert_eq!((at(&cv, 2, 0, 0), at(&cv, 2, 1, 0)), (6.0, 8.0));
+    // At t1 joint 0 has one valid value: constant; joint 1 has one: constant.
+    assert_eq!((at(&cv, 1, 1, 0), at(&cv, 2, 1, 1)), (0.0, 9.0));
+    // Joint 2, never seen, falls back to the right wrist.
+    assert_eq!(at(&cp, 2, 0, 2), 1.0);
+}

@@ -1,16 +1,20 @@
-//! Constant velocity (docs/design.md §5): `pred_k = s_t + k · (s_t − s_{t−1})` per joint; where
-//! either observation of a joint is invalid, or there is only one observation, that joint falls
-//! back to constant pose. Validity logits ±10 from the observed validity. No parameters.
+//! Constant velocity (docs/design.md §5), per joint from its last two valid values in the window:
+//! with the last at position a (value x_a) and the one before at p (x_p), the velocity is
+//! `(x_a − x_p) / (a − p)` per frame and the forecast for frame t + k is `x_a + (t + k − a) · v`.
+//! A joint with fewer than two valid values falls back to constant pose (its last valid value,
+//! or the documented fallback of `anchor::LastValid`). Validity logits ±10 from the observed
+//! validity. No parameters.
 
 use burn::tensor::{Tensor, TensorData};
 
 use super::{baseline_loss, check_pose, observed_validity_logits};
 use crate::MethodConfig;
+use crate::anchor::LastValid;
 use crate::error::ModelError;
 use crate::{AuxOutput, Batch, ForecastOutput, Forecaster, Inputs, LossReport};
 
 lengths_only_method!(
-    /// Extrapolates the last displacement.
+    /// Extrapolates the velocity of each joint's last two valid values.
     ConstantVelocity,
     ConstantVelocityConfig,
     "constant-velocity"
@@ -26,23 +30,31 @@ impl Forecaster for ConstantVelocity {
     fn forward(&self, inputs: &Inputs, _aux: bool) -> Result<ForecastOutput, ModelError> {
         let [b, l, j, _] = check_pose(inputs)?;
         let h = self.horizon;
-        let device = inputs.pose.device();
-        let pose = inputs.pose.clone();
-        let valid = inputs.pose_valid.clone(); // [b, l, j]
-        let (prev, prev_valid) = if l > 1 {
-            (
-                Tensor::cat(vec![pose.clone().narrow(1, 0, 1), pose.clone().narrow(1, 0, l - 1)], 1),
-                Tensor::cat(vec![Tensor::zeros([b, 1, j], &device), valid.clone().narrow(1, 0, l - 1)], 1),
-            )
-        } else {
-            (pose.clone(), Tensor::zeros([b, 1, j], &device))
-        };
-        let both = (valid * prev_valid).reshape([b, l, j, 1]);
-        let vel = (pose.clone() - prev) * both; // [b, l, j, 3]
-        let ks: Vec<f32> = (1..=h).map(|k| k as f32).collect();
-        let k = Tensor::<1>::from_data(TensorData::new(ks, [h]), &device).reshape([1, 1, h, 1, 1]);
-        let pred = pose.reshape([b, l, 1, j, 3]) + vel.reshape([b, l, 1, j, 3]) * k;
-        Ok(ForecastOutput { pose: pred, validity_logits: observed_validity_logits(inputs, h), aux: AuxOutput::default() })
+        let lv = LastValid::of(inputs)?;
+        let mut out = Vec::with_capacity(b * l * h * j * 3);
+        for bi in 0..b {
+            for t in 0..l {
+                let row = (bi * l + t) * j;
+                for k in 1..=h {
+                    for jj in 0..j {
+                        let q = row + jj;
+                        let x = &lv.value[q * 3..q * 3 + 3];
+                        if lv.seen[q] > 0.5 && lv.prev_seen[q] > 0.5 {
+                            let (a, p) = (lv.last_pos[q], lv.prev_pos[q]);
+                            let ahead = (t + k) as f32 - a;
+                            for c in 0..3 {
+                                let v = (x[c] - lv.prev_value[q * 3 + c]) / (a - p);
+                                out.push(x[c] + ahead * v);
+                            }
+                        } else {
+                            out.extend_from_slice(x);
+                        }
+                    }
+                }
+            }
+        }
+        let pose = Tensor::from_data(TensorData::new(out, [b, l, h, j, 3]), &inputs.pose.device());
+        Ok(ForecastOutput { pose, validity_logits: observed_validity_logits(inputs, h), aux: AuxOutput::default() })
     }
 
     fn loss(&self, batch: &Batch, out: &ForecastOutput) -> Result<LossReport, ModelError> {
