@@ -19,6 +19,7 @@ use crate::error::ModelError;
 pub use crate::glmm::GlmmKind;
 use crate::glmm::{Glmm, GlmmConfig, Guidance};
 use crate::layers::linear_default;
+use crate::anchor::LastValid;
 use crate::losses::{LossReport, LossWeights, bce_with_logits, masked_mean, normalise_patches, smooth_l1};
 use crate::perceiver::{Perceiver, PerceiverConfig};
 use crate::pose_encoder::{PoseEncoder, PoseEncoderConfig};
@@ -136,6 +137,12 @@ pub struct Exo2EgoPoseConfig {
     /// Pose head hidden width (GR-1: 192).
     #[config(default = 192)]
     pub head_hidden: usize,
+    /// What the pose head predicts: `anchored` (default) = displacements Δ̂_k added to each
+    /// joint's last valid value s̃_t (`anchor.rs`), with the head's coordinate Linear
+    /// zero-initialised so training starts at the last-valid baseline; `absolute` = camera-frame
+    /// coordinates (the paper's head taken literally). docs/model.md.
+    #[config(default = "PoseOutput::Anchored")]
+    pub pose_output: PoseOutput,
     /// Loss weights (§4.1.3).
     #[config(default = "LossWeights::new()")]
     pub loss: LossWeights,
@@ -146,6 +153,16 @@ impl PartialEq for LossWeights {
         (self.pose, self.validity, self.video, self.frame, self.ego, self.smooth_l1_beta)
             == (o.pose, o.validity, o.video, o.frame, o.ego, o.smooth_l1_beta)
     }
+}
+
+/// What the pose head outputs (`pose_output`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum PoseOutput {
+    /// `ŝ_{t+k} = s̃_t + Δ̂_k`: displacements from each joint's last valid value.
+    Anchored,
+    /// Camera-frame coordinates.
+    Absolute,
 }
 
 /// Names of the presets [`Exo2EgoPoseConfig::preset`] accepts (a Table 2 suffix applies to both
@@ -398,7 +415,15 @@ impl Exo2EgoPoseConfig {
                     .with_patch_size(self.ego_patch_size)
                     .init(device)
             }),
-            pose_head: PoseHeadConfig::new().with_d_input(c).with_hidden(self.head_hidden).init(device),
+            pose_head: PoseHeadConfig::new()
+                .with_d_input(c)
+                .with_hidden(self.head_hidden)
+                .with_zero_init_pose(self.pose_output == PoseOutput::Anchored)
+                .init(device),
+            anchor_relative: (self.pose_output == PoseOutput::Anchored)
+                .then(|| Param::from_tensor(Tensor::zeros([JOINTS, 3], device))),
+            anchor_absolute: (self.pose_output == PoseOutput::Anchored)
+                .then(|| Param::from_tensor(Tensor::zeros([JOINTS, 3], device))),
             config: self.clone(),
         })
     }
@@ -449,6 +474,12 @@ pub struct Exo2EgoPose {
     pub ego_decoder: Option<EgoDecoder>,
     /// Pose + validity head.
     pub pose_head: PoseHead,
+    /// Anchored output: learned offset `[42, 3]` (m) from the hand's reference for a joint not
+    /// seen in the window (zero init: the reference itself, as the baselines).
+    pub anchor_relative: Option<Param<Tensor<2>>>,
+    /// Anchored output: learned position `[42, 3]` (m) of a joint whose hand was not seen in the
+    /// window (zero init: the camera origin, as the baselines).
+    pub anchor_absolute: Option<Param<Tensor<2>>>,
     /// The config the model was built from.
     #[module(skip)]
     pub config: Exo2EgoPoseConfig,
@@ -459,7 +490,7 @@ pub struct Exo2EgoPose {
 /// visual token Linears; `backbone` = GPT-2 + timestep embedding; `queries` = all query
 /// embeddings; `gmm`/`lmm` = the modules (in the transformer variant, its global / local layer);
 /// `ver`/`cfer` = the projection layers only (Table 4; their query embeddings are in `queries`);
-/// `ego_decoder`; `heads` = the pose head.
+/// `ego_decoder`; `heads` = the pose head (and the anchored output's two fallback templates).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 pub struct ParamCounts {
     /// Language token projection.
@@ -526,7 +557,7 @@ impl Exo2EgoPose {
             ver: self.ver_proj.num_params(),
             cfer: self.cfer_proj.num_params(),
             ego_decoder: self.ego_decoder.num_params(),
-            heads: self.pose_head.num_params(),
+            heads: self.pose_head.num_params() + opt(&self.anchor_relative) + opt(&self.anchor_absolute),
             total_trainable: 0,
         };
         c.total_trainable = c.text_proj
@@ -542,6 +573,27 @@ impl Exo2EgoPose {
             + c.heads;
         debug_assert_eq!(c.total_trainable, self.num_params());
         c
+    }
+
+    /// The anchor s̃_t of the anchored output (`None` for `pose_output = "absolute"`): each joint's
+    /// last valid value in the window (`anchor::LastValid`); a joint not seen yet takes its hand's
+    /// reference plus the learned `anchor_relative` offset, a joint whose hand was not seen the
+    /// learned `anchor_absolute` position (both zero at init, so the untrained model forecasts
+    /// exactly what the constant-pose baseline does).
+    ///
+    /// # Shapes
+    /// - output: `[batch, time, 42, 3]`
+    pub fn anchor(&self, x: &Inputs) -> Result<Option<Tensor<4>>, ModelError> {
+        let (Some(rel), Some(abs)) = (&self.anchor_relative, &self.anchor_absolute) else { return Ok(None) };
+        let lv = LastValid::of(x)?;
+        let device = x.pose.device();
+        let [b, l] = lv.dims;
+        let unseen = lv.seen_tensor(&device).neg().add_scalar(1.0).reshape([b, l, JOINTS, 1]);
+        let hand = lv.hand_seen_tensor(&device).reshape([b, l, JOINTS, 1]);
+        let rel = rel.val().reshape([1, 1, JOINTS, 3]);
+        let abs = abs.val().reshape([1, 1, JOINTS, 3]);
+        let fill = hand.clone() * rel + hand.neg().add_scalar(1.0) * abs; // [b, l, 42, 3]
+        Ok(Some(lv.value_tensor(&device) + unseen * fill))
     }
 
     /// Checks every input shape against the config.
@@ -605,7 +657,7 @@ impl Exo2EgoPose {
     ///
     /// # Shapes
     /// - q: `[batch, time, queries, C]` (backbone output)
-    pub fn heads(&self, q: Tensor<4>, aux: bool) -> ForecastOutput {
+    pub fn heads(&self, q: Tensor<4>, aux: bool, anchor: Option<Tensor<4>>) -> ForecastOutput {
         let cfg = self.config();
         let [b, l, _, c] = q.dims();
         let (h, cv) = (cfg.horizon, cfg.vision_dim);
@@ -635,6 +687,10 @@ impl Exo2EgoPose {
         };
         let feats = self.glmm.forward(qp.reshape([b * l, h, c]), &guide).reshape([b, l, h, c]);
         let (pose, validity_logits) = self.pose_head.forward(feats.clone());
+        let pose = match anchor {
+            Some(a) => pose + a.unsqueeze_dim::<5>(2), // [b, l, h, 42, 3] + [b, l, 1, 42, 3]
+            None => pose,
+        };
         let ego_frames = match (&self.ego_decoder, qe, aux) {
             (Some(dec), Some(e), true) if l > cfg.ego_target_shift => {
                 let lt = l - cfg.ego_target_shift;
@@ -662,7 +718,7 @@ impl Exo2EgoPose {
     pub fn forward_reference(&self, x: &Inputs, aux: bool) -> Result<ForecastOutput, ModelError> {
         let (obs, q) = self.tokens(x)?;
         let (_, q) = self.backbone.forward_reference(obs, q, &x.step_mask);
-        Ok(self.heads(q, aux))
+        Ok(self.heads(q, aux, self.anchor(x)?))
     }
 }
 
@@ -676,7 +732,7 @@ impl Forecaster for Exo2EgoPose {
     fn forward(&self, inputs: &Inputs, aux: bool) -> Result<ForecastOutput, ModelError> {
         let (obs, q) = self.tokens(inputs)?;
         let (_, q) = self.backbone.forward(obs, q, &inputs.step_mask);
-        Ok(self.heads(q, aux))
+        Ok(self.heads(q, aux, self.anchor(inputs)?))
     }
 
     fn loss(&self, batch: &Batch, out: &ForecastOutput) -> Result<LossReport, ModelError> {

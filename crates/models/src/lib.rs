@@ -29,7 +29,7 @@ pub mod pose_encoder;
 pub mod pose_head;
 
 pub use error::ModelError;
-pub use exo2egopose::{Exo2EgoPose, Exo2EgoPoseConfig, GlmmKind, ParamCounts};
+pub use exo2egopose::{Exo2EgoPose, Exo2EgoPoseConfig, GlmmKind, ParamCounts, PoseOutput};
 pub use forecaster::{AuxOutput, Batch, ForecastOutput, Forecaster, Inputs, Targets};
 pub use losses::{LossReport, LossValues};
 pub use methods::{DataNeeds, FeatureDims, Method, MethodConfig, TrainStats};

@@ -1,6 +1,7 @@
 //! Losses (§3.3 eqs. 13–15, §3.4 eq. 23) and the loss report.
 //!
-//! - L_P: SmoothL1 (β = 1, metres) mean over valid (sample, timestep, step, joint, xyz) entries;
+//! - L_P: SmoothL1 (β = 0.01 m = 10 mm, `LossWeights::smooth_l1_beta`) mean over valid (sample,
+//!   timestep, step, joint, xyz) entries;
 //! - L_va: BCE with logits over every joint of every existing future step;
 //! - L_V (eq. 13), L_F (eq. 14): MSE over C_v, masked means over valid timesteps / Exo frames;
 //! - L_E: MAE `norm_pix_loss` MSE of the frame t+3 (per-patch mean / unbiased std + 1e-6,
@@ -28,8 +29,12 @@ pub struct LossWeights {
     /// λ_E (1.0).
     #[config(default = 1.0)]
     pub ego: f64,
-    /// SmoothL1 β (PyTorch default 1.0).
-    #[config(default = 1.0)]
+    /// SmoothL1 β of L_P, in metres (the unit of the model's coordinates): 0.01 m = 10 mm. The
+    /// paper does not give β; PyTorch's default 1 (m) would make L_P a plain squared error at
+    /// every error that occurs (forecast errors are 5–150 mm), so large errors (a hand entering
+    /// the view far from its anchor) would dominate. With 10 mm the loss is quadratic below a
+    /// centimetre per coordinate and robust (L1) above.
+    #[config(default = 0.01)]
     pub smooth_l1_beta: f64,
 }
 

@@ -11,7 +11,7 @@ use burn::tensor::activation::gelu;
 use burn::tensor::{Device, Tensor};
 
 use crate::JOINTS;
-use crate::layers::linear_default;
+use crate::layers::{linear_default, linear_zero};
 
 /// Config of [`PoseHead`].
 #[derive(Config, Debug)]
@@ -22,6 +22,10 @@ pub struct PoseHeadConfig {
     /// Hidden width (GR-1 action head: 192).
     #[config(default = 192)]
     pub hidden: usize,
+    /// Zero-initialise the coordinate Linear, so the head outputs 0 before training (the anchored
+    /// pose output: the forecast then starts exactly at the anchor).
+    #[config(default = false)]
+    pub zero_init_pose: bool,
 }
 
 /// The head.
@@ -43,7 +47,11 @@ impl PoseHeadConfig {
         PoseHead {
             fc1: linear_default(self.d_input, self.hidden, true, device),
             fc2: linear_default(self.hidden, self.hidden, true, device),
-            pose: linear_default(self.hidden, JOINTS * 3, true, device),
+            pose: if self.zero_init_pose {
+                linear_zero(self.hidden, JOINTS * 3, device)
+            } else {
+                linear_default(self.hidden, JOINTS * 3, true, device)
+            },
             valid: linear_default(self.hidden, JOINTS, true, device),
         }
     }

@@ -22,6 +22,24 @@ fn tiny_model(cfg: &Exo2EgoPoseConfig, dev: &Device) -> Exo2EgoPose {
 }
 
 /// Replaces timesteps > i of a `[batch, time, ...]` tensor by fresh random values.
+/// `batch` with observation gaps: every third joint-position invalid (its coordinates zeroed), and
+/// in the second window joint 0 never seen and the left hand never seen, so that both fallbacks of
+/// the anchored output are used.
+fn with_gaps(mut batch: Batch) -> Batch {
+    let dev = batch.inputs.pose.device();
+    let [b, l, j] = batch.inputs.pose_valid.dims();
+    let v: Vec<f32> = (0..b * l * j)
+        .map(|i| {
+            let (bi, jj) = (i / (l * j), i % j);
+            if (bi == 1 && (jj >= 21 || jj == 0)) || i % 3 == 0 { 0.0 } else { 1.0 }
+        })
+        .collect();
+    let valid = Tensor::<3>::from_data(burn::tensor::TensorData::new(v, [b, l, j]), &dev);
+    batch.inputs.pose = batch.inputs.pose.clone() * valid.clone().unsqueeze_dim::<4>(3);
+    batch.inputs.pose_valid = valid;
+    batch
+}
+
 fn perturb_after<const D: usize>(x: &Tensor<D>, i: usize) -> Tensor<D> {
     let l = x.dims()[1];
     let keep = x.clone().narrow(1, 0, i + 1);
@@ -145,13 +163,14 @@ fn outputs_are_causal_in_time() {
         let later = max_diff(&base.pose.clone().narrow(1, i + 1, 1), &out.pose.clone().narrow(1, i + 1, 1));
         assert!(later > 1e-6, "changing inputs at t = {} must change its forecast", i + 1);
     }
-    // The instruction is one per window: it changes every timestep.
+    // The instruction reaches the forecast (the validity logits: the anchored pose head is zero
+    // at initialisation, so the coordinates are the anchor's).
     let other_text = Inputs {
         text: batch.inputs.text.random_like(Distribution::Normal(0.0, 1.0)),
         ..batch.inputs.clone()
     };
     let out = model.forward(&other_text, true).expect("forward");
-    assert!(max_diff(&prefix(&base.pose, 1), &prefix(&out.pose, 1)) > 1e-6);
+    assert!(max_diff(&prefix(&base.validity_logits, 1), &prefix(&out.validity_logits, 1)) > 1e-6);
 }
 
 #[test]
@@ -253,7 +272,7 @@ fn every_parameter_gets_a_gradient_in_every_ablation() {
     for cfg in rows {
         let dev = device(6).autodiff();
         let mut model = tiny_model(&cfg, &dev);
-        let batch = Batch::random(&cfg, 2, &dev);
+        let batch = with_gaps(Batch::random(&cfg, 2, &dev));
         let mut opt = AdamWConfig::new().init();
         for step in 0..3 {
             let out = model.forward(&batch.inputs, true).expect("forward");
@@ -404,4 +423,19 @@ fn constant_pose_baseline_implements_the_trait() {
     assert_eq!(max_diff(&out.pose.clone().narrow(2, 3, 1).reshape([1, 10, 42, 3]), &batch.inputs.pose), 0.0);
     let v = method.loss(&batch, &out).expect("loss").values();
     assert!(v.pose > 0.0 && v.video == 0.0);
+}
+
+#[test]
+fn anchored_head_starts_exactly_at_the_last_valid_baseline() {
+    let dev = device(21);
+    let cfg = Exo2EgoPoseConfig::tiny();
+    assert_eq!(cfg.pose_output, models::PoseOutput::Anchored, "the default");
+    let model = tiny_model(&cfg, &dev);
+    let batch = with_gaps(Batch::random(&cfg, 2, &dev));
+    let out = model.forward(&batch.inputs, false).expect("forward");
+    let base = models::methods::ConstantPose::new(cfg.horizon).forward(&batch.inputs, false).expect("baseline");
+    assert_eq!(max_diff(&out.pose, &base.pose), 0.0);
+    // The absolute head does not.
+    let abs = tiny_model(&cfg.clone().with_pose_output(models::PoseOutput::Absolute), &dev);
+    assert!(max_diff(&abs.forward(&batch.inputs, false).expect("forward").pose, &base.pose) > 1e-3);
 }
