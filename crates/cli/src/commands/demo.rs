@@ -2,7 +2,10 @@
 //!
 //! 1. `synth`: the synthetic ego-exo benchmark → `DIR/data` (48 episodes, 64 px);
 //! 2. `extract`: tiny frozen encoders → `DIR/features`;
-//! 3. `train`: Exo2EgoPose `tiny` → `DIR/runs/exo2egopose` (resumed if it exists);
+//! 3. `train`: Exo2EgoPose `tiny` → `DIR/runs/exo2egopose` (resumed if it exists); with
+//!    `--ablations` also the `tiny-no-exo` row of Table 2 (no Exo supervision, no GLMM: GR-1 with
+//!    the pose head) with the same budget and seed → `DIR/runs/no-exo`; with `--seeds 0,1,2` every
+//!    run once per training seed (`DIR/runs/<name>-seed<S>`), and a mean ± std table;
 //! 4. evaluation on `test` with the fixed protocol of docs/design.md §3 → `DIR/runs/exo2egopose/eval/`,
 //!    and the random, constant-pose and constant-velocity baselines → `DIR/baselines/<name>/`;
 //! 5. the table (Exo2EgoPose against the baselines) → stdout and `DIR/table.md`;
@@ -15,6 +18,7 @@ use std::time::Instant;
 
 use anyhow::Context;
 use models::methods::{ConstantPose, ConstantVelocity, Lengths, RandomUniformConfig};
+use hands::metrics::Scores;
 use models::{Exo2EgoPoseConfig, Forecaster, Method, MethodConfig};
 use train::config::Layer;
 use train::data::{Dims, FeatureSource, SplitData, open_benchmark};
@@ -46,6 +50,23 @@ pub struct Args {
     /// Number of overlay figures.
     #[arg(long, default_value_t = 3)]
     pub overlays: usize,
+    /// Also train the `tiny-no-exo` preset (Table 2's last row) with the same budget and seed.
+    #[arg(long)]
+    pub ablations: bool,
+    /// Training seeds (comma-separated): every run once per seed, and a mean ± std table over
+    /// them (default: `--seed` alone). The benchmark always comes from `--seed`.
+    #[arg(long, value_delimiter = ',')]
+    pub seeds: Vec<u64>,
+}
+
+/// A trained run of the demo.
+struct Trained {
+    /// Table label.
+    label: String,
+    /// Training seed.
+    seed: u64,
+    /// Run directory.
+    dir: PathBuf,
 }
 
 fn stage(name: &str, t: Instant) {
@@ -58,7 +79,6 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let dir = &args.out;
     let data = dir.join("data");
     let features = dir.join("features");
-    let run_dir = dir.join("runs").join("exo2egopose");
     std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
     let mut times = Vec::new();
 
@@ -100,25 +120,42 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     stage("extract", t);
     times.push(("extract", t.elapsed().as_secs_f64()));
 
-    // 3. Train Exo2EgoPose tiny.
+    // 3. Train Exo2EgoPose tiny (and the no-Exo row), once per training seed.
     let t = Instant::now();
-    let mut layers = vec![
-        Layer::Set(format!("data.benchmark={}", toml_string(&data.display().to_string()))),
-        Layer::Set(format!("data.features={}", toml_string(&features.display().to_string()))),
-        Layer::Set(format!("seed={}", args.seed)),
-    ];
-    layers.extend(args.set.iter().cloned().map(Layer::Set));
-    let resolved = resolve_experiment::<Exo2EgoPoseConfig>("tiny", &layers)?;
-    let resume = run_dir.join("config.toml").is_file();
-    let out = train(&TrainOptions {
-        run: run_dir.clone(),
-        config: Some(resolved),
-        resume,
-        progress: ProgressMode::auto(),
-        stop_after_steps: None,
-    })
-    .with_context(|| format!("training {}", run_dir.display()))?;
-    println!("[demo] trained {} steps ({} per epoch)", out.global_step, out.steps_per_epoch);
+    let seeds = if args.seeds.is_empty() { vec![args.seed] } else { args.seeds.clone() };
+    let mut presets = vec![("tiny", "exo2egopose", "Exo2EgoPose (tiny)")];
+    if args.ablations {
+        presets.push(("tiny-no-exo", "no-exo", "No Exo (tiny-no-exo)"));
+    }
+    let mut trained = Vec::new();
+    for &seed in &seeds {
+        for (preset, name, label) in &presets {
+            let run = if args.seeds.is_empty() {
+                dir.join("runs").join(name)
+            } else {
+                dir.join("runs").join(format!("{name}-seed{seed}"))
+            };
+            let mut layers = vec![
+                Layer::Set(format!("data.benchmark={}", toml_string(&data.display().to_string()))),
+                Layer::Set(format!("data.features={}", toml_string(&features.display().to_string()))),
+                Layer::Set(format!("seed={seed}")),
+            ];
+            layers.extend(args.set.iter().cloned().map(Layer::Set));
+            let resolved = resolve_experiment::<Exo2EgoPoseConfig>(preset, &layers)?;
+            let resume = run.join("config.toml").is_file();
+            let out = train(&TrainOptions {
+                run: run.clone(),
+                config: Some(resolved),
+                resume,
+                progress: ProgressMode::auto(),
+                stop_after_steps: None,
+            })
+            .with_context(|| format!("training {}", run.display()))?;
+            println!("[demo] {label} seed {seed}: {} steps ({} per epoch)", out.global_step, out.steps_per_epoch);
+            trained.push(Trained { label: label.to_string(), seed, dir: run });
+        }
+    }
+    let run_dir = trained[0].dir.clone();
     stage("train", t);
     times.push(("train", t.elapsed().as_secs_f64()));
 
@@ -140,30 +177,50 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let velocity = ConstantVelocity::new(h);
     let methods: Vec<(&str, &dyn Forecaster, PathBuf)> = vec![
         ("Random", &random, dir.join("baselines").join("random")),
-        ("Constant pose", &constant, dir.join("baselines").join("constant-pose")),
-        ("Constant velocity", &velocity, dir.join("baselines").join("constant-velocity")),
-        ("Exo2EgoPose (tiny)", &rm.model, rm.run.eval_dir()),
+        ("Constant pose (last valid)", &constant, dir.join("baselines").join("constant-pose")),
+        ("Constant velocity (last two valid)", &velocity, dir.join("baselines").join("constant-velocity")),
     ];
-    let mut rows = Vec::new();
-    for (name, m, out_dir) in &methods {
-        let samples = forecast_split(*m, &test, &device, 64, cfg.data.workers)?;
+    let workers = cfg.data.workers;
+    let evaluate = |name: &str, m: &dyn Forecaster, out_dir: &Path| -> anyhow::Result<Scores> {
+        let samples = forecast_split(m, &test, &device, 64, workers)?;
         let scores = score_samples(h, &samples)?;
         let meta = serde_json::json!({"demo": dir.display().to_string()});
         write_eval_files(out_dir, "test", name, h, &samples, &scores, meta)?;
-        rows.push((name.to_string(), scores));
+        Ok(scores)
+    };
+    let mut rows = Vec::new();
+    for (name, m, out_dir) in &methods {
+        rows.push((name.to_string(), evaluate(name, *m, out_dir)?));
+    }
+    // Every trained run; the first seed's rows go into the main table.
+    let mut per_seed: Vec<(String, u64, Scores)> = Vec::new();
+    for tr in &trained {
+        let scores = if tr.dir == run_dir {
+            evaluate(&tr.label, &rm.model, &rm.run.eval_dir())?
+        } else {
+            let other = load_run_model::<Exo2EgoPoseConfig>(&tr.dir, Which::Best, &device)?;
+            evaluate(&tr.label, &other.model, &other.run.eval_dir())?
+        };
+        if tr.seed == seeds[0] {
+            rows.push((tr.label.clone(), scores.clone()));
+        }
+        per_seed.push((tr.label.clone(), tr.seed, scores));
     }
     stage("eval", t);
     times.push(("eval", t.elapsed().as_secs_f64()));
 
-    // 5. Table.
-    let table = format_comparison(&rows);
+    // 5. Tables.
+    let mut table = format_comparison(&rows);
+    if seeds.len() > 1 {
+        table.push_str(&seed_table(&presets.iter().map(|p| p.2).collect::<Vec<_>>(), &seeds, &per_seed));
+    }
     let header = format!(
-        "Synthetic benchmark ({} episodes, {} px), test split, {} samples; Exo2EgoPose tiny after {} steps (checkpoint {}).\n\n",
+        "Synthetic benchmark ({} episodes, {} px), test split, {} samples; trained runs: tiny recipe, {} steps, training seed {} (best checkpoint on val). Baselines: each joint's last valid value in the observed window (constant pose), the velocity of its last two valid values (constant velocity).\n\n",
         bench.manifest.episodes.len(),
         args.image_size,
         rows.first().map_or(0, |r| r.1.samples),
         rm.step,
-        rm.checkpoint.display()
+        seeds[0]
     );
     println!();
     print!("{header}{table}");
@@ -210,15 +267,62 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     Ok(())
 }
 
-/// Prints whether the trained model beats constant pose on test MPJPE.
-fn check_margin(rows: &[(String, hands::metrics::Scores)], dir: &Path) -> anyhow::Result<()> {
-    let get = |name: &str| rows.iter().find(|r| r.0.starts_with(name)).and_then(|r| r.1.mpjpe_mm);
-    if let (Some(m), Some(c)) = (get("Exo2EgoPose"), get("Constant pose")) {
+/// Prints, for every trained row, its MPJPE against the last-valid constant pose and the horizon
+/// steps at which it is better.
+fn check_margin(rows: &[(String, Scores)], dir: &Path) -> anyhow::Result<()> {
+    let Some((_, c)) = rows.iter().find(|r| r.0.starts_with("Constant pose")) else { return Ok(()) };
+    for (name, m) in rows.iter().filter(|r| r.0.starts_with("Exo2EgoPose") || r.0.starts_with("No Exo")) {
+        let (Some(mm), Some(cm)) = (m.mpjpe_mm, c.mpjpe_mm) else { continue };
+        let better: Vec<String> = m
+            .per_horizon_mm
+            .iter()
+            .zip(&c.per_horizon_mm)
+            .enumerate()
+            .filter(|(_, (a, b))| matches!((a, b), (Some(a), Some(b)) if a < b))
+            .map(|(k, _)| (k + 1).to_string())
+            .collect();
         println!(
-            "[demo] Exo2EgoPose test MPJPE {m:.2} mm vs constant pose {c:.2} mm: {:+.1}% ({})",
-            (m - c) / c * 100.0,
+            "[demo] {name}: test MPJPE {mm:.2} mm vs constant pose (last valid) {cm:.2} mm ({:+.1}%); better at horizon steps [{}] of {} ({})",
+            (mm - cm) / cm * 100.0,
+            better.join(", "),
+            m.per_horizon_mm.len(),
             dir.join("table.md").display()
         );
     }
     Ok(())
+}
+
+/// Mean ± sample standard deviation over training seeds of each trained row.
+fn seed_table(labels: &[&str], seeds: &[u64], per_seed: &[(String, u64, Scores)]) -> String {
+    use std::fmt::Write as _;
+    let stats = |v: &[f64]| -> String {
+        let n = v.len() as f64;
+        let mean = v.iter().sum::<f64>() / n;
+        let sd = if v.len() > 1 { (v.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / (n - 1.0)).sqrt() } else { 0.0 };
+        format!("{mean:.2} ± {sd:.2}")
+    };
+    let seeds_text: Vec<String> = seeds.iter().map(u64::to_string).collect();
+    let mut s = String::new();
+    let _ = writeln!(s);
+    let _ = writeln!(s, "Over training seeds {} (mean ± sample std, mm):", seeds_text.join(", "));
+    let _ = writeln!(s);
+    let _ = writeln!(s, "| Method | MPJPE ↓ | MPJVE ↓ | step 1 | step 10 | final-step MPJPE |");
+    let _ = writeln!(s, "|---|---:|---:|---:|---:|---:|");
+    for label in labels {
+        let rows: Vec<&Scores> = per_seed.iter().filter(|r| r.0 == *label).map(|r| &r.2).collect();
+        let col = |f: &dyn Fn(&Scores) -> Option<f64>| -> String {
+            let v: Vec<f64> = rows.iter().filter_map(|r| f(r)).collect();
+            if v.is_empty() { "—".into() } else { stats(&v) }
+        };
+        let _ = writeln!(
+            s,
+            "| {label} | {} | {} | {} | {} | {} |",
+            col(&|r| r.mpjpe_mm),
+            col(&|r| r.mpjve_mm),
+            col(&|r| r.per_horizon_mm.first().copied().flatten()),
+            col(&|r| r.per_horizon_mm.last().copied().flatten()),
+            col(&|r| r.final_mm)
+        );
+    }
+    s
 }
