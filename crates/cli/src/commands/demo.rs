@@ -5,7 +5,8 @@
 //! 3. `train`: Exo2EgoPose `tiny` → `DIR/runs/exo2egopose` (resumed if it exists); with
 //!    `--ablations` also the `tiny-no-exo` row of Table 2 (no Exo supervision, no GLMM: GR-1 with
 //!    the pose head) with the same budget and seed → `DIR/runs/no-exo`; with `--seeds 0,1,2` every
-//!    run once per training seed (`DIR/runs/<name>-seed<S>`), and a mean ± std table;
+//!    run once per training seed (`DIR/runs/<name>-seed<S>`; the run of `--seed` keeps the plain
+//!    name, so an earlier demo is reused), and a mean ± std table;
 //! 4. evaluation on `test` with the fixed protocol of docs/design.md §3 → `DIR/runs/exo2egopose/eval/`,
 //!    and the random, constant-pose and constant-velocity baselines → `DIR/baselines/<name>/`;
 //! 5. the table (Exo2EgoPose against the baselines) → stdout and `DIR/table.md`;
@@ -130,7 +131,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let mut trained = Vec::new();
     for &seed in &seeds {
         for (preset, name, label) in &presets {
-            let run = if args.seeds.is_empty() {
+            let run = if seed == args.seed {
                 dir.join("runs").join(name)
             } else {
                 dir.join("runs").join(format!("{name}-seed{seed}"))
