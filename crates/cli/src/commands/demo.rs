@@ -26,7 +26,7 @@ use train::data::{Dims, FeatureSource, SplitData, open_benchmark};
 use train::evaluate::{forecast_split, format_comparison, score_samples, write_eval_files};
 use train::forecast::{forecast_at, overlay_figure};
 use train::progress::ProgressMode;
-use train::trainer::{TrainOptions, Which, load_run_model, resolve_experiment, train};
+use train::trainer::{TrainError, TrainOptions, Which, load_run_model, resolve_experiment, train};
 
 use super::train::toml_string;
 
@@ -144,14 +144,22 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             layers.extend(args.set.iter().cloned().map(Layer::Set));
             let resolved = resolve_experiment::<Exo2EgoPoseConfig>(preset, &layers)?;
             let resume = run.join("config.toml").is_file();
-            let out = train(&TrainOptions {
+            let out = match train(&TrainOptions {
                 run: run.clone(),
                 config: Some(resolved),
                 resume,
                 progress: ProgressMode::auto(),
                 stop_after_steps: None,
-            })
-            .with_context(|| format!("training {}", run.display()))?;
+            }) {
+                Ok(out) => out,
+                Err(e @ TrainError::ConfigChanged { .. }) => {
+                    return Err(anyhow::Error::new(e).context(format!(
+                        "{} holds a run of an earlier demo with another config: remove it, or use --out for a new demo directory",
+                        run.display()
+                    )));
+                }
+                Err(e) => return Err(anyhow::Error::new(e).context(format!("training {}", run.display()))),
+            };
             println!("[demo] {label} seed {seed}: {} steps ({} per epoch)", out.global_step, out.steps_per_epoch);
             trained.push(Trained { label: label.to_string(), seed, dir: run });
         }
