@@ -315,7 +315,7 @@ fn seed_table(labels: &[&str], seeds: &[u64], per_seed: &[(String, u64, Scores)]
     let _ = writeln!(s);
     let _ = writeln!(s, "Over training seeds {} (mean ± sample std, mm):", seeds_text.join(", "));
     let _ = writeln!(s);
-    let _ = writeln!(s, "| Method | MPJPE ↓ | MPJVE ↓ | step 1 | step 10 | final-step MPJPE |");
+    let _ = writeln!(s, "| Method | MPJPE ↓ | MPJVE ↓ | step 1 | step 10 | abs. MPJPE |");
     let _ = writeln!(s, "|---|---:|---:|---:|---:|---:|");
     for label in labels {
         let rows: Vec<&Scores> = per_seed.iter().filter(|r| r.0 == *label).map(|r| &r.2).collect();
@@ -330,7 +330,7 @@ fn seed_table(labels: &[&str], seeds: &[u64], per_seed: &[(String, u64, Scores)]
             col(&|r| r.mpjve_mm),
             col(&|r| r.per_horizon_mm.first().copied().flatten()),
             col(&|r| r.per_horizon_mm.last().copied().flatten()),
-            col(&|r| r.final_mm)
+            col(&|r| r.mpjpe_abs_mm)
         );
     }
     s
