@@ -42,9 +42,8 @@ impl Forecaster for ConstantVelocity {
                         if lv.seen[q] > 0.5 && lv.prev_seen[q] > 0.5 {
                             let (a, p) = (lv.last_pos[q], lv.prev_pos[q]);
                             let ahead = (t + k) as f32 - a;
-                            for c in 0..3 {
-                                let v = (x[c] - lv.prev_value[q * 3 + c]) / (a - p);
-                                out.push(x[c] + ahead * v);
+                            for (xc, pc) in x.iter().zip(&lv.prev_value[q * 3..q * 3 + 3]) {
+                                out.push(xc + ahead * (xc - pc) / (a - p));
                             }
                         } else {
                             out.extend_from_slice(x);
