@@ -43,7 +43,7 @@ impl Forecaster for ConstantVelocity {
                             let (a, p) = (lv.last_pos[q], lv.prev_pos[q]);
                             let ahead = (t + k) as f32 - a;
                             for (xc, pc) in x.iter().zip(&lv.prev_value[q * 3..q * 3 + 3]) {
-                                out.push(xc + ahead * (xc - pc) / (a - p));
+                                out.push(xc + ahead * ((xc - pc) / (a - p)));
                             }
                         } else {
                             out.extend_from_slice(x);
