@@ -15,6 +15,7 @@ pub mod frozen;
 pub mod loader;
 pub mod mae;
 pub mod preprocess;
+pub mod pretrain;
 pub mod tokenizer;
 pub mod vit;
 
