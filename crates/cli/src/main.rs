@@ -21,6 +21,8 @@ enum Command {
     Synth(commands::synth::Args),
     /// Run the frozen encoders over an episode directory and write a feature cache.
     Extract(commands::extract::Args),
+    /// Train the tiny MAE and DINOv2 self-supervised on a benchmark's frames.
+    PretrainEncoders(commands::pretrain::Args),
     /// Print parameter counts per component and tokens per timestep of a model config.
     ModelInfo(commands::model_info::Args),
     /// Train a model on a benchmark directory (and its feature cache) into a run directory.
@@ -54,6 +56,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Synth(a) => commands::synth::run(a),
         Command::Extract(a) => commands::extract::run(a),
         Command::ModelInfo(a) => commands::model_info::run(a),
+        Command::PretrainEncoders(a) => commands::pretrain::run(a),
         Command::Train(a) => commands::train::run(a),
         Command::Eval(a) => commands::eval::run(a),
         Command::Score(a) => commands::score::run(a),

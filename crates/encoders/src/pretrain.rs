@@ -431,3 +431,21 @@ pub fn pretrain_dinov2(
     std::fs::rename(&tmp, out).map_err(|e| EncoderError::io(out, e))?;
     Ok(PretrainReport { frames: num_frames, losses })
 }
+
+/// The committed `tiny` checkpoints (`crates/encoders/weights/`), made by
+/// `exo2egopose pretrain-encoders --data <synth --episodes 48 --image-size 64 --seed 0> --out
+/// crates/encoders/weights` (defaults: seed 0, 300 + 300 steps): `(MAE, DINOv2)`. An error names
+/// the missing file.
+pub fn committed_tiny_checkpoints() -> Result<(std::path::PathBuf, std::path::PathBuf)> {
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("weights");
+    let (mae, dino) = (dir.join("mae_tiny.safetensors"), dir.join("dinov2_tiny.safetensors"));
+    for p in [&mae, &dino] {
+        if !p.is_file() {
+            return Err(EncoderError::Config(format!(
+                "{} is missing: regenerate it with `exo2egopose pretrain-encoders` (docs/encoders.md) or use --random-encoders",
+                p.display()
+            )));
+        }
+    }
+    Ok((mae, dino))
+}

@@ -51,6 +51,10 @@ pub struct Args {
     /// Number of overlay figures.
     #[arg(long, default_value_t = 3)]
     pub overlays: usize,
+    /// Extract with the tiny encoders' seeded random stand-ins instead of the committed
+    /// pretrained tiny MAE and DINOv2.
+    #[arg(long)]
+    pub random_encoders: bool,
     /// Also train the `tiny-no-exo` preset (Table 2's last row) with the same budget and seed.
     #[arg(long)]
     pub ablations: bool,
@@ -110,6 +114,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         data: data.clone(),
         out: features.clone(),
         preset: Some("tiny".into()),
+        random_encoders: args.random_encoders,
         mae: None,
         dinov2: None,
         clip: None,

@@ -20,10 +20,15 @@ pub struct Args {
     /// Cache directory (created; an existing cache of the same spec is resumed).
     #[arg(long)]
     pub out: PathBuf,
-    /// Encoder sizes: `paper` (CLIP B/32, MAE B/16, DINOv2 B/14) or `tiny` (untrained
-    /// stand-ins). Default: `paper` when a checkpoint is given, else `tiny`.
+    /// Encoder sizes: `paper` (CLIP B/32, MAE B/16, DINOv2 B/14) or `tiny` (MAE and DINOv2
+    /// pretrained on the synthetic benchmark, `crates/encoders/weights/`; CLIP text a random
+    /// stand-in). Default: `paper` when a checkpoint is given, else `tiny`.
     #[arg(long)]
     pub preset: Option<String>,
+    /// With `--preset tiny`: seeded random stand-ins instead of the committed pretrained tiny
+    /// MAE and DINOv2.
+    #[arg(long)]
+    pub random_encoders: bool,
     /// MAE checkpoint: HF safetensors (facebook/vit-mae-base) or `mae_pretrain_vit_base.pth`.
     #[arg(long)]
     pub mae: Option<PathBuf>,
@@ -64,10 +69,16 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     if ids.is_empty() {
         anyhow::bail!("{}: no episodes to extract", args.data.display());
     }
+    // The tiny preset's MAE and DINOv2 default to the committed self-supervised checkpoints.
+    let (mut mae, mut dinov2) = (args.mae.clone(), args.dinov2.clone());
+    if preset == Preset::Tiny && !args.random_encoders && mae.is_none() && dinov2.is_none() {
+        let (m, d) = encoders::pretrain::committed_tiny_checkpoints()?;
+        (mae, dinov2) = (Some(m), Some(d));
+    }
     let settings = EncoderSettings {
         preset,
-        mae: args.mae.clone(),
-        dinov2: args.dinov2.clone(),
+        mae,
+        dinov2,
         clip: args.clip.clone(),
         seed: args.seed,
         dinov2_input: args.dinov2_size,

@@ -1,0 +1,46 @@
+//! `exo2egopose pretrain-encoders` on the demo's benchmark reproduces the committed tiny
+//! checkpoints (`crates/encoders/weights/`) tensor for tensor, and they load through the same
+//! loader as official checkpoints.
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+fn bin() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_exo2egopose"))
+}
+
+fn tensors(path: &Path) -> Vec<(String, Vec<usize>, Vec<u8>)> {
+    let bytes = std::fs::read(path).expect("read");
+    let st = safetensors::SafeTensors::deserialize(&bytes).expect("safetensors");
+    let mut v: Vec<_> =
+        st.tensors().into_iter().map(|(n, t)| (n, t.shape().to_vec(), t.data().to_vec())).collect();
+    v.sort();
+    v
+}
+
+#[test]
+fn pretrain_encoders_reproduces_the_committed_tiny_checkpoints() {
+    let dir = PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join(format!("pretrain-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let data = dir.join("data");
+    let synth = bin()
+        .args(["synth", "--episodes", "48", "--image-size", "64", "--seed", "0", "--out"])
+        .arg(&data)
+        .output()
+        .expect("synth");
+    assert!(synth.status.success(), "{}", String::from_utf8_lossy(&synth.stderr));
+    let out = dir.join("weights");
+    let run = bin().args(["pretrain-encoders", "--data"]).arg(&data).arg("--out").arg(&out).output().expect("run");
+    assert!(run.status.success(), "{}", String::from_utf8_lossy(&run.stderr));
+    let committed = Path::new(env!("CARGO_MANIFEST_DIR")).join("../encoders/weights");
+    for name in ["mae_tiny.safetensors", "dinov2_tiny.safetensors"] {
+        let (a, b) = (tensors(&out.join(name)), tensors(&committed.join(name)));
+        assert!(!a.is_empty());
+        assert!(a == b, "{name}: the command's tensors differ from the committed ones");
+    }
+    // The committed files load as the extractor loads official checkpoints.
+    let dev = encoders::Device::flex();
+    encoders::mae::MaeConfig::tiny().load(&committed.join("mae_tiny.safetensors"), None, &dev).expect("MAE");
+    encoders::dinov2::Dinov2Config::tiny().load(&committed.join("dinov2_tiny.safetensors"), None, &dev).expect("DINOv2");
+    let _ = std::fs::remove_dir_all(&dir);
+}
