@@ -229,12 +229,12 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         table.push_str(&seed_table(&presets.iter().map(|p| p.2).collect::<Vec<_>>(), &seeds, &per_seed));
     }
     let header = format!(
-        "Synthetic benchmark ({} episodes, {} px), test split, {} samples; trained runs: tiny recipe, {} steps, training seed {} (best checkpoint on val). Baselines: each joint's last valid value in the observed window (constant pose), the velocity of its last two valid values (constant velocity).\n\n",
+        "Synthetic benchmark ({} episodes, {} px), test split, {} samples; trained runs: tiny recipe, training seed {}, the checkpoint with the best val MPJPE (step {} for Exo2EgoPose). Baselines: each joint's last valid value in the observed window (constant pose), the velocity of its last two valid values (constant velocity).\n\n",
         bench.manifest.episodes.len(),
         args.image_size,
         rows.first().map_or(0, |r| r.1.samples),
-        rm.step,
-        seeds[0]
+        seeds[0],
+        rm.step
     );
     println!();
     print!("{header}{table}");
