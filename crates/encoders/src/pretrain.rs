@@ -4,7 +4,9 @@
 //! tokens back in place, adds the fixed 2-D sin-cos positions and predicts every patch's pixels,
 //! and the loss is the MSE of the masked patches against per-patch normalised pixels
 //! (`norm_pix_loss`). Deterministic for a seed on CPU: the frame order, the masks and the
-//! initialisation are pure functions of it. The trained encoder is written as a safetensors file
+//! initialisation are pure functions of it (the decoder and head layers draw from burn's
+//! process-wide random state, seeded here, so two pretrainings must not run at once in one
+//! process). The trained encoder is written as a safetensors file
 //! with the Hugging Face tensor names, so `MaeConfig::load` reads it like an official checkpoint.
 
 use std::path::Path;

@@ -9,6 +9,10 @@ use encoders::mae::MaeConfig;
 use encoders::dinov2::Dinov2Config;
 use encoders::pretrain::{DinoPretrainConfig, MaePretrainConfig, pretrain_dinov2, pretrain_mae};
 
+/// burn's random state is process-wide and the decoder and head layers draw from it, so the two
+/// tests (which run on parallel threads) take turns to stay reproducible.
+static BURN_RNG: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
 fn frames() -> Vec<PathBuf> {
     let dir = tempfile::tempdir().expect("tempdir").keep();
     let cfg = datasets::synth::SynthConfig { episodes: 3, seed: 4, image_size: 64, ..Default::default() };
@@ -40,6 +44,7 @@ fn tensors(path: &std::path::Path) -> Vec<(String, Vec<u8>)> {
 
 #[test]
 fn pretraining_lowers_the_loss_loads_and_reproduces() {
+    let _turn = BURN_RNG.lock().unwrap_or_else(std::sync::PoisonError::into_inner);
     let paths = frames();
     let dir = tempfile::tempdir().expect("tempdir");
     let (a, b, c) = (dir.path().join("a.safetensors"), dir.path().join("b.safetensors"), dir.path().join("c.safetensors"));
@@ -64,6 +69,7 @@ fn pretraining_lowers_the_loss_loads_and_reproduces() {
 
 #[test]
 fn dino_self_distillation_loads_and_reproduces() {
+    let _turn = BURN_RNG.lock().unwrap_or_else(std::sync::PoisonError::into_inner);
     let paths = frames();
     let dir = tempfile::tempdir().expect("tempdir");
     let go = |seed: u64, out: &std::path::Path| {
