@@ -30,7 +30,8 @@ fn pretrain_encoders_reproduces_the_committed_tiny_checkpoints() {
         .expect("synth");
     assert!(synth.status.success(), "{}", String::from_utf8_lossy(&synth.stderr));
     let out = dir.join("weights");
-    let run = bin().args(["pretrain-encoders", "--data"]).arg(&data).arg("--out").arg(&out).output().expect("run");
+    let run =
+        bin().args(["pretrain-encoders", "--data"]).arg(&data).arg("--out").arg(&out).output().expect("run");
     assert!(run.status.success(), "{}", String::from_utf8_lossy(&run.stderr));
     let committed = Path::new(env!("CARGO_MANIFEST_DIR")).join("../encoders/weights");
     for name in ["mae_tiny.safetensors", "dinov2_tiny.safetensors"] {
@@ -41,6 +42,8 @@ fn pretrain_encoders_reproduces_the_committed_tiny_checkpoints() {
     // The committed files load as the extractor loads official checkpoints.
     let dev = encoders::Device::flex();
     encoders::mae::MaeConfig::tiny().load(&committed.join("mae_tiny.safetensors"), None, &dev).expect("MAE");
-    encoders::dinov2::Dinov2Config::tiny().load(&committed.join("dinov2_tiny.safetensors"), None, &dev).expect("DINOv2");
+    encoders::dinov2::Dinov2Config::tiny()
+        .load(&committed.join("dinov2_tiny.safetensors"), None, &dev)
+        .expect("DINOv2");
     let _ = std::fs::remove_dir_all(&dir);
 }

@@ -327,7 +327,8 @@ fn model_info_reads_the_model_section_of_an_experiment_file() {
     let file = dir.join("exp.toml");
     std::fs::write(&file, "preset = \"tiny\"\n[train]\nepochs = 2\n[model]\nhidden = 128\n").expect("write");
     let json = |args: &[&str]| -> serde_json::Value {
-        let out = ok(bin().args(["model-info", "--json"]).args(args).output().expect("model-info"), "model-info");
+        let out =
+            ok(bin().args(["model-info", "--json"]).args(args).output().expect("model-info"), "model-info");
         serde_json::from_str(out.trim()).expect("json")
     };
     let base = json(&["--preset", "tiny"]);

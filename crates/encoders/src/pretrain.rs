@@ -139,7 +139,8 @@ impl MaePretrainer {
             }
             shuffle.extend(idx.iter().map(|&i| i as i64));
         }
-        let int = |v: Vec<i64>, shape: [usize; 2]| Tensor::<2, Int>::from_data(TensorData::new(v, shape), &device);
+        let int =
+            |v: Vec<i64>, shape: [usize; 2]| Tensor::<2, Int>::from_data(TensorData::new(v, shape), &device);
         let shuffle = int(shuffle, [b, n]);
         let restore = int(restore, [b, n]);
         // Encoder on CLS + visible patches.
@@ -182,6 +183,52 @@ pub struct PretrainReport {
     pub losses: Vec<f64>,
 }
 
+/// One step's bookkeeping shared by both pretrainings: checks the loss, records and reports it,
+/// and gives the step's learning rate (linear warm-up over the first tenth of the steps).
+struct Steps {
+    name: &'static str,
+    lr: f64,
+    warm: usize,
+    losses: Vec<f64>,
+}
+
+impl Steps {
+    fn new(name: &'static str, lr: f64, steps: usize) -> Self {
+        Steps { name, lr, warm: (steps / 10).max(1), losses: Vec::with_capacity(steps) }
+    }
+
+    fn record(&mut self, step: usize, loss: &Tensor<1>, progress: &mut dyn FnMut(usize, f64)) -> Result<f64> {
+        let value: f64 = loss.clone().into_scalar::<f32>().into();
+        if !value.is_finite() {
+            return Err(EncoderError::Config(format!(
+                "{} pretraining: non-finite loss at step {step}",
+                self.name
+            )));
+        }
+        self.losses.push(value);
+        progress(step, value);
+        Ok(self.lr * ((step + 1) as f64 / self.warm as f64).min(1.0))
+    }
+}
+
+/// Writes `module` to `out` as safetensors with PyTorch / Hugging Face names, through a
+/// temporary sibling and a rename.
+fn save_hf<M: Module>(module: &M, out: &Path) -> Result<()> {
+    let tmp = datasets::fsio::temp_sibling(out);
+    let mut store = SafetensorsStore::from_file(&tmp).with_to_adapter(BurnToPyTorchAdapter).overwrite(true);
+    module
+        .save_into(&mut store)
+        .map_err(|e| EncoderError::Config(format!("writing {}: {e}", out.display())))?;
+    std::fs::rename(&tmp, out).map_err(|e| EncoderError::io(out, e))
+}
+
+fn check_frames(num_frames: usize) -> Result<()> {
+    if num_frames == 0 {
+        return Err(EncoderError::Config("pretraining needs at least one frame".into()));
+    }
+    Ok(())
+}
+
 /// Trains the tiny MAE on `frames` (RGB8 images of any size, preprocessed as for extraction) and
 /// writes the encoder to `out` (safetensors, Hugging Face names). `frames` is read lazily by
 /// index so that large benchmarks need not fit in memory.
@@ -192,9 +239,7 @@ pub fn pretrain_mae(
     out: &Path,
     progress: &mut dyn FnMut(usize, f64),
 ) -> Result<PretrainReport> {
-    if num_frames == 0 {
-        return Err(EncoderError::Config("pretraining needs at least one frame".into()));
-    }
+    check_frames(num_frames)?;
     let device = Device::flex().autodiff();
     let mut model = cfg.init(&device)?;
     let mut opt = AdamWConfig::new().with_weight_decay(0.05).with_beta_2(0.95).init();
@@ -202,8 +247,7 @@ pub fn pretrain_mae(
     let side = cfg.encoder.image_size;
     let n = cfg.encoder.grid() * cfg.encoder.grid();
     let mut rng = SplitMix64::new(cfg.seed ^ 0x6d61_6570);
-    let mut losses = Vec::with_capacity(cfg.steps);
-    let warm = (cfg.steps / 10).max(1);
+    let mut steps = Steps::new("MAE", cfg.lr, cfg.steps);
     for step in 0..cfg.steps {
         let mut px = Vec::with_capacity(cfg.batch * 3 * side * side);
         for _ in 0..cfg.batch {
@@ -214,22 +258,12 @@ pub fn pretrain_mae(
         let noise: Vec<f32> = (0..cfg.batch * n).map(|_| rng.f64() as f32).collect();
         let pixels = Tensor::<4>::from_data(TensorData::new(px, [cfg.batch, 3, side, side]), &device);
         let loss = model.loss(pixels, &noise, cfg.mask_ratio);
-        let value: f64 = loss.clone().into_scalar::<f32>().into();
-        if !value.is_finite() {
-            return Err(EncoderError::Config(format!("MAE pretraining: non-finite loss at step {step}")));
-        }
-        losses.push(value);
-        progress(step, value);
+        let lr = steps.record(step, &loss, progress)?;
         let grads = GradientsParams::from_grads(loss.backward(), &model);
-        let lr = cfg.lr * ((step + 1) as f64 / warm as f64).min(1.0);
         model = opt.step(lr, model, grads);
     }
-    let encoder = model.encoder.valid();
-    let tmp = datasets::fsio::temp_sibling(out);
-    let mut store = SafetensorsStore::from_file(&tmp).with_to_adapter(BurnToPyTorchAdapter).overwrite(true);
-    encoder.save_into(&mut store).map_err(|e| EncoderError::Config(format!("writing {}: {e}", out.display())))?;
-    std::fs::rename(&tmp, out).map_err(|e| EncoderError::io(out, e))?;
-    Ok(PretrainReport { frames: num_frames, losses })
+    save_hf(&model.encoder.valid(), out)?;
+    Ok(PretrainReport { frames: num_frames, losses: steps.losses })
 }
 
 /// Settings of [`pretrain_dinov2`]: DINO self-distillation (Caron et al., ICCV 2021), the
@@ -364,9 +398,7 @@ pub fn pretrain_dinov2(
     progress: &mut dyn FnMut(usize, f64),
 ) -> Result<PretrainReport> {
     use crate::frozen::FrozenEncoder;
-    if num_frames == 0 {
-        return Err(EncoderError::Config("pretraining needs at least one frame".into()));
-    }
+    check_frames(num_frames)?;
     let device = Device::flex().autodiff();
     device.seed(cfg.seed);
     let d = cfg.encoder.hidden_size;
@@ -381,8 +413,7 @@ pub fn pretrain_dinov2(
     let side = cfg.encoder.input_size;
     let pre = PreprocessConfig::imagenet_eval(side);
     let mut rng = SplitMix64::new(cfg.seed ^ 0x6469_6e6f);
-    let mut losses = Vec::with_capacity(cfg.steps);
-    let warm = (cfg.steps / 10).max(1);
+    let mut steps = Steps::new("DINO", cfg.lr, cfg.steps);
     let b = cfg.batch;
     for step in 0..cfg.steps {
         let mut views = [Vec::with_capacity(b * 3 * side * side), Vec::with_capacity(b * 3 * side * side)];
@@ -394,7 +425,8 @@ pub fn pretrain_dinov2(
             }
         }
         let [v1, v2] = views;
-        let px = |v: Vec<f32>, dev: &Device| Tensor::<4>::from_data(TensorData::new(v, [b, 3, side, side]), dev);
+        let px =
+            |v: Vec<f32>, dev: &Device| Tensor::<4>::from_data(TensorData::new(v, [b, 3, side, side]), dev);
         let plain = Device::flex();
         // Teacher targets: centred, sharpened; no gradient.
         let t1 = teacher.forward(px(v1.clone(), &plain));
@@ -407,31 +439,25 @@ pub fn pretrain_dinov2(
         center = center.mul_scalar(cfg.center_momentum) + batch_center.mul_scalar(1.0 - cfg.center_momentum);
         let to_ad = |t: Tensor<2>| Tensor::<2>::from_data(t.into_data(), &device);
         let (p1, p2) = (to_ad(p1), to_ad(p2));
-        let s1 = burn::tensor::activation::log_softmax(student.forward(px(v1, &device)).div_scalar(cfg.student_temp), 1);
-        let s2 = burn::tensor::activation::log_softmax(student.forward(px(v2, &device)).div_scalar(cfg.student_temp), 1);
+        let s1 = burn::tensor::activation::log_softmax(
+            student.forward(px(v1, &device)).div_scalar(cfg.student_temp),
+            1,
+        );
+        let s2 = burn::tensor::activation::log_softmax(
+            student.forward(px(v2, &device)).div_scalar(cfg.student_temp),
+            1,
+        );
         // Each view's student against the other view's teacher.
         let loss = ((p2 * s1).sum_dim(1).mean() + (p1 * s2).sum_dim(1).mean()).neg().div_scalar(2.0);
-        let value: f64 = loss.clone().into_scalar::<f32>().into();
-        if !value.is_finite() {
-            return Err(EncoderError::Config(format!("DINO pretraining: non-finite loss at step {step}")));
-        }
-        losses.push(value);
-        progress(step, value);
+        let lr = steps.record(step, &loss, progress)?;
         let grads = GradientsParams::from_grads(loss.backward(), &student);
-        let lr = cfg.lr * ((step + 1) as f64 / warm as f64).min(1.0);
         student = opt.step(lr, student, grads);
         let mut c = Collect(Vec::new());
         student.valid().visit(&mut c);
         teacher = teacher.map(&mut Ema { student: c.0.into_iter(), momentum: cfg.momentum });
     }
-    let tmp = datasets::fsio::temp_sibling(out);
-    let mut store = SafetensorsStore::from_file(&tmp).with_to_adapter(BurnToPyTorchAdapter).overwrite(true);
-    teacher
-        .backbone
-        .save_into(&mut store)
-        .map_err(|e| EncoderError::Config(format!("writing {}: {e}", out.display())))?;
-    std::fs::rename(&tmp, out).map_err(|e| EncoderError::io(out, e))?;
-    Ok(PretrainReport { frames: num_frames, losses })
+    save_hf(&teacher.backbone, out)?;
+    Ok(PretrainReport { frames: num_frames, losses: steps.losses })
 }
 
 /// The committed `tiny` checkpoints (`crates/encoders/weights/`), made by

@@ -153,7 +153,11 @@ fn interrupted_extraction_resumes() {
     }
     let w = CacheWriter::create_or_resume(dir.path(), spec.clone()).expect("resume");
     assert_eq!(w.removed_temporaries().len(), 1, "the leftover is removed on resume");
-    let left: Vec<_> = std::fs::read_dir(dir.path().join("episodes")).expect("dir").flatten().map(|e| e.file_name()).collect();
+    let left: Vec<_> = std::fs::read_dir(dir.path().join("episodes"))
+        .expect("dir")
+        .flatten()
+        .map(|e| e.file_name())
+        .collect();
     assert_eq!(left, vec![std::ffi::OsString::from("ep0.safetensors")]);
     assert!(w.has_episode("ep0"));
     assert!(!w.has_episode("ep1"));

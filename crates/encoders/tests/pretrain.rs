@@ -5,8 +5,8 @@ use std::path::PathBuf;
 
 use burn::tensor::{Device, Tensor, TensorData};
 use encoders::Frame;
-use encoders::mae::MaeConfig;
 use encoders::dinov2::Dinov2Config;
+use encoders::mae::MaeConfig;
 use encoders::pretrain::{DinoPretrainConfig, MaePretrainConfig, pretrain_dinov2, pretrain_mae};
 
 /// burn's random state is process-wide and the decoder and head layers draw from it, so the two
@@ -47,7 +47,11 @@ fn pretraining_lowers_the_loss_loads_and_reproduces() {
     let _turn = BURN_RNG.lock().unwrap_or_else(std::sync::PoisonError::into_inner);
     let paths = frames();
     let dir = tempfile::tempdir().expect("tempdir");
-    let (a, b, c) = (dir.path().join("a.safetensors"), dir.path().join("b.safetensors"), dir.path().join("c.safetensors"));
+    let (a, b, c) = (
+        dir.path().join("a.safetensors"),
+        dir.path().join("b.safetensors"),
+        dir.path().join("c.safetensors"),
+    );
     let losses = run(&paths, 1, &a);
     let first: f64 = losses[..5].iter().sum::<f64>() / 5.0;
     let last: f64 = losses[losses.len() - 5..].iter().sum::<f64>() / 5.0;

@@ -81,7 +81,8 @@ impl LastValid {
                 }
                 for (h, &wrist) in WRISTS.iter().enumerate() {
                     let joints = h * HAND_JOINTS..(h + 1) * HAND_JOINTS;
-                    let seen: Vec<[f32; 3]> = joints.clone().filter_map(|j| last[j].map(|(p, _)| p)).collect();
+                    let seen: Vec<[f32; 3]> =
+                        joints.clone().filter_map(|j| last[j].map(|(p, _)| p)).collect();
                     if seen.is_empty() {
                         continue;
                     }
@@ -104,7 +105,10 @@ impl LastValid {
     pub fn of(inputs: &Inputs) -> Result<Self, ModelError> {
         let [b, l, _, _] = inputs.pose.dims();
         let read = |t: Tensor<3>| -> Result<Vec<f32>, ModelError> {
-            t.into_data().convert::<f32>().try_to_vec::<f32>().map_err(|e| ModelError::Tensor(format!("{e:?}")))
+            t.into_data()
+                .convert::<f32>()
+                .try_to_vec::<f32>()
+                .map_err(|e| ModelError::Tensor(format!("{e:?}")))
         };
         let pose = read(inputs.pose.clone().reshape([b, l, JOINTS * 3]))?;
         let valid = read(inputs.pose_valid.clone())?;

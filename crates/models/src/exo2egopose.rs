@@ -13,13 +13,13 @@ use burn::module::{Module, Param};
 use burn::nn::Linear;
 use burn::tensor::{Device, Distribution, Tensor};
 
+use crate::anchor::LastValid;
 use crate::backbone::{Backbone, BackboneConfig};
 use crate::derm::{EgoDecoder, EgoDecoderConfig};
 use crate::error::ModelError;
 pub use crate::glmm::GlmmKind;
 use crate::glmm::{Glmm, GlmmConfig, Guidance};
 use crate::layers::linear_default;
-use crate::anchor::LastValid;
 use crate::losses::{LossReport, LossWeights, bce_with_logits, masked_mean, normalise_patches, smooth_l1};
 use crate::perceiver::{Perceiver, PerceiverConfig};
 use crate::pose_encoder::{PoseEncoder, PoseEncoderConfig};
@@ -316,7 +316,8 @@ impl Exo2EgoPoseConfig {
             ));
         }
         if self.ego_recon
-            && (!self.ego_decoder_dim.is_multiple_of(self.ego_decoder_heads) || !self.ego_decoder_dim.is_multiple_of(4))
+            && (!self.ego_decoder_dim.is_multiple_of(self.ego_decoder_heads)
+                || !self.ego_decoder_dim.is_multiple_of(4))
         {
             return err(format!(
                 "ego_decoder_dim {} must be divisible by ego_decoder_heads {} and by 4",

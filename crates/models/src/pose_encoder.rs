@@ -212,8 +212,11 @@ mod tests {
     fn relative_features_are_translation_invariant() {
         let d = Device::flex();
         let pose = Tensor::<4>::random([2, 3, JOINTS, 3], Distribution::Uniform(-0.3, 0.3), &d);
-        let valid = Tensor::<3>::random([2, 3, JOINTS], Distribution::Uniform(0.0, 1.0), &d).greater_elem(0.3).float();
-        let shift = Tensor::<1>::from_data(TensorData::new(vec![0.25f32, -0.1, 0.4], [3]), &d).reshape([1, 1, 1, 3]);
+        let valid = Tensor::<3>::random([2, 3, JOINTS], Distribution::Uniform(0.0, 1.0), &d)
+            .greater_elem(0.3)
+            .float();
+        let shift =
+            Tensor::<1>::from_data(TensorData::new(vec![0.25f32, -0.1, 0.4], [3]), &d).reshape([1, 1, 1, 3]);
         let (j0, w0) = hand_features(pose.clone(), valid.clone());
         let (j1, w1) = hand_features(pose + shift, valid);
         let (a, b) = (host(j0), host(j1));

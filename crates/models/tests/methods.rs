@@ -23,7 +23,9 @@ fn values(t: Tensor<5>) -> Vec<f32> {
 #[test]
 fn constant_pose_repeats_each_position() {
     let pose: Vec<f32> = (0..2 * JOINTS * 3).map(|i| i as f32).collect();
-    let out = ConstantPose::new(3).forward(&inputs(pose.clone(), vec![1.0; 2 * JOINTS], 2), false).expect("forward");
+    let out = ConstantPose::new(3)
+        .forward(&inputs(pose.clone(), vec![1.0; 2 * JOINTS], 2), false)
+        .expect("forward");
     assert_eq!(out.pose.dims(), [1, 2, 3, JOINTS, 3]);
     let p = values(out.pose);
     for t in 0..2 {
@@ -66,9 +68,11 @@ fn random(seed: u64) -> RandomUniform {
 fn random_stays_in_the_fitted_range_and_is_seeded() {
     let x = inputs(vec![0.0; JOINTS * 3], vec![1.0; JOINTS], 1);
     let a = values(random(3).forward(&x, false).expect("fwd").pose);
-    assert!(a.chunks(3).all(|p| (-1.0..=1.0).contains(&p[0])
-        && (0.0..=0.1).contains(&p[1])
-        && (0.5..=0.6).contains(&p[2])));
+    assert!(
+        a.chunks(3).all(|p| (-1.0..=1.0).contains(&p[0])
+            && (0.0..=0.1).contains(&p[1])
+            && (0.5..=0.6).contains(&p[2]))
+    );
     assert_eq!(a, values(random(3).forward(&x, false).expect("fwd").pose));
     assert_ne!(a, values(random(4).forward(&x, false).expect("fwd").pose));
 }
@@ -96,7 +100,9 @@ fn fitted_range_survives_a_checkpoint() {
     let path = dir.join("random.safetensors");
     let fitted = random(1);
     models::checkpoint::save(&fitted, &path).expect("save");
-    let fresh = RandomUniformConfig { seed: 1, ..RandomUniformConfig::default() }.init(&Device::flex()).expect("init");
+    let fresh = RandomUniformConfig { seed: 1, ..RandomUniformConfig::default() }
+        .init(&Device::flex())
+        .expect("init");
     let loaded = models::checkpoint::load(fresh, &path).expect("load");
     assert_eq!(loaded.bounds().expect("bounds"), fitted.bounds().expect("bounds"));
     // A parameterless method round-trips too (a file without tensors).

@@ -433,7 +433,8 @@ fn anchored_head_starts_exactly_at_the_last_valid_baseline() {
     let model = tiny_model(&cfg, &dev);
     let batch = with_gaps(Batch::random(&cfg, 2, &dev));
     let out = model.forward(&batch.inputs, false).expect("forward");
-    let base = models::methods::ConstantPose::new(cfg.horizon).forward(&batch.inputs, false).expect("baseline");
+    let base =
+        models::methods::ConstantPose::new(cfg.horizon).forward(&batch.inputs, false).expect("baseline");
     assert_eq!(max_diff(&out.pose, &base.pose), 0.0);
     // The absolute head does not.
     let abs = tiny_model(&cfg.clone().with_pose_output(models::PoseOutput::Absolute), &dev);

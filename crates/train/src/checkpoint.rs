@@ -317,9 +317,10 @@ fn pause_for_tests(step: usize) {
     let Ok(v) = std::env::var(PAUSE_ENV) else { return };
     let Some((at, ms)) = v.split_once(':') else { return };
     if let (Ok(at), Ok(ms)) = (at.parse::<usize>(), ms.parse::<u64>())
-        && at == step {
-            std::thread::sleep(std::time::Duration::from_millis(ms));
-        }
+        && at == step
+    {
+        std::thread::sleep(std::time::Duration::from_millis(ms));
+    }
 }
 
 fn write_contents<M: Module, W: WeightsIo<M>>(

@@ -118,8 +118,13 @@ fn random_fits_the_training_range_before_its_step() {
     let rm = load_run_model::<RandomUniformConfig>(&run, Which::Last, &Device::flex()).expect("load");
     let (lo, hi) = rm.model.bounds().expect("bounds");
     let bench = open_benchmark(&benchmark().join("data")).expect("bench");
-    let train = SplitData::load(&bench, "train", &FeatureSource::OnTheFly { seed: 0 }, Dims::of(rm.config.model.data_needs()))
-        .expect("train split");
+    let train = SplitData::load(
+        &bench,
+        "train",
+        &FeatureSource::OnTheFly { seed: 0 },
+        Dims::of(rm.config.model.data_needs()),
+    )
+    .expect("train split");
     let stats = train.train_stats();
     assert_eq!((lo, hi), (stats.joints_min_m, stats.joints_max_m));
     assert!(lo.iter().zip(&hi).all(|(a, b)| a < b), "{lo:?} {hi:?}");

@@ -18,8 +18,8 @@ use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use anyhow::Context;
-use models::methods::{ConstantPose, ConstantVelocity, Lengths, RandomUniformConfig};
 use hands::metrics::Scores;
+use models::methods::{ConstantPose, ConstantVelocity, Lengths, RandomUniformConfig};
 use models::{Exo2EgoPoseConfig, Forecaster, Method, MethodConfig};
 use train::config::Layer;
 use train::data::{Dims, FeatureSource, SplitData, open_benchmark};
@@ -165,7 +165,10 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                 }
                 Err(e) => return Err(anyhow::Error::new(e).context(format!("training {}", run.display()))),
             };
-            println!("[demo] {label} seed {seed}: {} steps ({} per epoch)", out.global_step, out.steps_per_epoch);
+            println!(
+                "[demo] {label} seed {seed}: {} steps ({} per epoch)",
+                out.global_step, out.steps_per_epoch
+            );
             trained.push(Trained { label: label.to_string(), seed, dir: run });
         }
     }
@@ -184,7 +187,8 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     // The random baseline's range: the poses of the training split (no features needed).
     let lengths = Lengths { seq_len: cfg.data.window, horizon: cfg.data.horizon };
     let random_cfg = RandomUniformConfig { lengths, seed: args.seed };
-    let train_poses = SplitData::load(&bench, &cfg.data.train_split, &source, Dims::of(random_cfg.data_needs()))?;
+    let train_poses =
+        SplitData::load(&bench, &cfg.data.train_split, &source, Dims::of(random_cfg.data_needs()))?;
     let h = cfg.data.horizon;
     let random = random_cfg.init(&device)?.fit(&train_poses.train_stats());
     let constant = ConstantPose::new(h);
@@ -312,7 +316,11 @@ fn seed_table(labels: &[&str], seeds: &[u64], per_seed: &[(String, u64, Scores)]
     let stats = |v: &[f64]| -> String {
         let n = v.len() as f64;
         let mean = v.iter().sum::<f64>() / n;
-        let sd = if v.len() > 1 { (v.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / (n - 1.0)).sqrt() } else { 0.0 };
+        let sd = if v.len() > 1 {
+            (v.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / (n - 1.0)).sqrt()
+        } else {
+            0.0
+        };
         format!("{mean:.2} ± {sd:.2}")
     };
     let seeds_text: Vec<String> = seeds.iter().map(u64::to_string).collect();

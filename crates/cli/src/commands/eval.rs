@@ -63,15 +63,8 @@ fn run_with<C: MethodConfig>(args: Args) -> anyhow::Result<()> {
     let scores = score_samples(cfg.data.horizon, &samples)?;
     let label = models::methods::label(C::NAME);
     let meta = serde_json::json!({"run": args.run.display().to_string(), "checkpoint": rm.checkpoint.display().to_string(), "step": rm.step});
-    let (sp, fp) = write_eval_files(
-        &rm.run.eval_dir(),
-        &args.split,
-        label,
-        cfg.data.horizon,
-        &samples,
-        &scores,
-        meta,
-    )?;
+    let (sp, fp) =
+        write_eval_files(&rm.run.eval_dir(), &args.split, label, cfg.data.horizon, &samples, &scores, meta)?;
     if args.json {
         println!("{}", serde_json::to_string(&scores_json(&scores))?);
         return Ok(());

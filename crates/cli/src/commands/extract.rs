@@ -99,8 +99,13 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let mut writer = CacheWriter::create_or_resume(&args.out, spec)
         .with_context(|| format!("feature cache {}", args.out.display()))?;
     if !writer.removed_temporaries().is_empty() {
-        let names: Vec<String> = writer.removed_temporaries().iter().map(|p| p.display().to_string()).collect();
-        println!("removed {} temporary file(s) of an interrupted extraction: {}", names.len(), names.join(", "));
+        let names: Vec<String> =
+            writer.removed_temporaries().iter().map(|p| p.display().to_string()).collect();
+        println!(
+            "removed {} temporary file(s) of an interrupted extraction: {}",
+            names.len(),
+            names.join(", ")
+        );
     }
 
     // Episodes still to do (resume skips complete ones).

@@ -74,7 +74,8 @@ fn run_with<C: MethodConfig>(args: Args) -> anyhow::Result<()> {
         .map(PathBuf::from)
         .unwrap_or_else(|| PathBuf::from(&cfg.data.benchmark));
     let source = FeatureSource::from_config(&cfg.data.features, &PathBuf::from(&cfg.data.benchmark));
-    let data = SplitData::from_episodes("forecast", vec![ep], &source, &bench, Dims::of(cfg.model.data_needs()))?;
+    let data =
+        SplitData::from_episodes("forecast", vec![ep], &source, &bench, Dims::of(cfg.model.data_needs()))?;
     let f = forecast_at(&rm.model, &data, 0, args.t, &device)?;
     if args.json {
         let pose = |p: &hands::Pose| p.iter().map(|j| j.to_vec()).collect::<Vec<_>>();

@@ -59,7 +59,8 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         }
     })?;
     let t_mae = t0.elapsed().as_secs_f64();
-    let dino = DinoPretrainConfig { steps: args.dino_steps, seed: args.seed, ..DinoPretrainConfig::default() };
+    let dino =
+        DinoPretrainConfig { steps: args.dino_steps, seed: args.seed, ..DinoPretrainConfig::default() };
     let dino_path = args.out.join("dinov2_tiny.safetensors");
     let every = (dino.steps / 10).max(1);
     let dino_report = pretrain_dinov2(&dino, paths.len(), &read, &dino_path, &mut |s, l| {
@@ -77,8 +78,11 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                    "momentum": dino.momentum, "loss": dino_report.losses},
     });
     let json_path = args.out.join("pretrain.json");
-    datasets::fsio::write_atomic(&json_path, format!("{}\n", serde_json::to_string_pretty(&report)?).as_bytes())
-        .with_context(|| format!("writing {}", json_path.display()))?;
+    datasets::fsio::write_atomic(
+        &json_path,
+        format!("{}\n", serde_json::to_string_pretty(&report)?).as_bytes(),
+    )
+    .with_context(|| format!("writing {}", json_path.display()))?;
     println!(
         "pretrained on {} frames in {t_all:.1} s (MAE {t_mae:.1} s): {}, {}",
         paths.len(),

@@ -166,14 +166,15 @@ fn run_with<C: MethodConfig>(args: Args) -> anyhow::Result<()> {
         Some(resolve_experiment::<C>(&args.preset()?, &args.layers())?)
     };
     if let Some(r) = &resolved
-        && args.dry_run {
-            println!("# resolved config (method `{}`, preset `{}`)", C::NAME, args.preset()?);
-            for (key, origin) in &r.origins {
-                println!("#   {key} from {origin}");
-            }
-            print!("{}", r.toml);
-            return Ok(());
+        && args.dry_run
+    {
+        println!("# resolved config (method `{}`, preset `{}`)", C::NAME, args.preset()?);
+        for (key, origin) in &r.origins {
+            println!("#   {key} from {origin}");
         }
+        print!("{}", r.toml);
+        return Ok(());
+    }
     let out = train(&TrainOptions {
         run: args.out.clone(),
         config: resolved,

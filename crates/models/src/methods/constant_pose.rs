@@ -2,7 +2,6 @@
 //! (`anchor::LastValid`, with its documented fallback for joints not seen yet) over the horizon;
 //! validity logits ±10 from the observed validity. No parameters.
 
-
 use super::{baseline_loss, check_pose, observed_validity_logits};
 use crate::MethodConfig;
 use crate::anchor::LastValid;
@@ -28,7 +27,11 @@ impl Forecaster for ConstantPose {
         let h = self.horizon;
         let anchor = LastValid::of(inputs)?.value_tensor(&inputs.pose.device());
         let pose = anchor.reshape([b, l, 1, j, 3]).expand([b, l, h, j, 3]);
-        Ok(ForecastOutput { pose, validity_logits: observed_validity_logits(inputs, h), aux: AuxOutput::default() })
+        Ok(ForecastOutput {
+            pose,
+            validity_logits: observed_validity_logits(inputs, h),
+            aux: AuxOutput::default(),
+        })
     }
 
     fn loss(&self, batch: &Batch, out: &ForecastOutput) -> Result<LossReport, ModelError> {

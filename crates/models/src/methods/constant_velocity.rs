@@ -53,7 +53,11 @@ impl Forecaster for ConstantVelocity {
             }
         }
         let pose = Tensor::from_data(TensorData::new(out, [b, l, h, j, 3]), &inputs.pose.device());
-        Ok(ForecastOutput { pose, validity_logits: observed_validity_logits(inputs, h), aux: AuxOutput::default() })
+        Ok(ForecastOutput {
+            pose,
+            validity_logits: observed_validity_logits(inputs, h),
+            aux: AuxOutput::default(),
+        })
     }
 
     fn loss(&self, batch: &Batch, out: &ForecastOutput) -> Result<LossReport, ModelError> {

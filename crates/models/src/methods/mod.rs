@@ -134,7 +134,9 @@ pub struct TrainStats {
 
 impl TrainStats {
     /// The statistics of poses in millimetres (`(pose, validity)` per frame).
-    pub fn from_poses<'a>(frames: impl IntoIterator<Item = (&'a [[f32; 3]; JOINTS], &'a [bool; JOINTS])>) -> Self {
+    pub fn from_poses<'a>(
+        frames: impl IntoIterator<Item = (&'a [[f32; 3]; JOINTS], &'a [bool; JOINTS])>,
+    ) -> Self {
         let mut lo = [f32::INFINITY; 3];
         let mut hi = [f32::NEG_INFINITY; 3];
         let mut n = 0u64;
@@ -193,7 +195,11 @@ pub trait Method: Forecaster + Module + Sized {
 pub fn check_pose(inputs: &Inputs) -> Result<[usize; 4], ModelError> {
     let [b, l, j, c] = inputs.pose.dims();
     if j != JOINTS || c != 3 {
-        return Err(ModelError::Shape { name: "pose", got: vec![b, l, j, c], expected: vec![b, l, JOINTS, 3] });
+        return Err(ModelError::Shape {
+            name: "pose",
+            got: vec![b, l, j, c],
+            expected: vec![b, l, JOINTS, 3],
+        });
     }
     Ok([b, l, j, c])
 }
@@ -204,14 +210,22 @@ pub fn check_pose(inputs: &Inputs) -> Result<[usize; 4], ModelError> {
 /// - inputs.pose_valid `[batch, time, 42]` → `[batch, time, horizon, 42]`
 pub fn observed_validity_logits(inputs: &Inputs, horizon: usize) -> Tensor<4> {
     let [b, l, j] = inputs.pose_valid.dims();
-    inputs.pose_valid.clone().mul_scalar(20.0).sub_scalar(10.0).reshape([b, l, 1, j]).expand([b, l, horizon, j])
+    inputs
+        .pose_valid
+        .clone()
+        .mul_scalar(20.0)
+        .sub_scalar(10.0)
+        .reshape([b, l, 1, j])
+        .expand([b, l, horizon, j])
 }
 
 /// The `paper` / `tiny` preset names every baseline accepts (both: window 10, horizon 10).
 pub(crate) fn baseline_preset(name: &str, method: &str) -> Result<(), ModelError> {
     match name {
         "paper" | "tiny" => Ok(()),
-        _ => Err(ModelError::InvalidConfig(format!("{method} has the presets `paper` and `tiny`, not `{name}`"))),
+        _ => Err(ModelError::InvalidConfig(format!(
+            "{method} has the presets `paper` and `tiny`, not `{name}`"
+        ))),
     }
 }
 
@@ -226,7 +240,10 @@ pub(crate) fn check_lengths(seq_len: usize, horizon: usize) -> Result<(), ModelE
 /// The loss of the parameterless baselines: L_P (SmoothL1, β = 1 m, over valid joints of real
 /// timesteps) plus L_va (BCE over every existing future step), each weight 1; it has no gradient
 /// and is logged so that their rows compare with the trained methods' loss curves.
-pub fn baseline_loss(batch: &crate::Batch, out: &crate::ForecastOutput) -> Result<crate::LossReport, ModelError> {
+pub fn baseline_loss(
+    batch: &crate::Batch,
+    out: &crate::ForecastOutput,
+) -> Result<crate::LossReport, ModelError> {
     use crate::losses::{bce_with_logits, masked_mean, smooth_l1};
     let (x, y) = (&batch.inputs, &batch.targets);
     let [b, l, h, j] = y.future_valid.dims();

@@ -11,8 +11,10 @@ use burn::tensor::{Device, Tensor, TensorData};
 use datasets::rng::SplitMix64;
 use serde::{Deserialize, Serialize};
 
-use super::{DataNeeds, Lengths, Method, MethodConfig, TrainStats, baseline_loss, baseline_preset, check_lengths,
-    check_pose};
+use super::{
+    DataNeeds, Lengths, Method, MethodConfig, TrainStats, baseline_loss, baseline_preset, check_lengths,
+    check_pose,
+};
 use crate::error::ModelError;
 use crate::{AuxOutput, Batch, ForecastOutput, Forecaster, Inputs, LossReport};
 

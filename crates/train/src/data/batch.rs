@@ -218,7 +218,6 @@ impl HostBatch {
     }
 }
 
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -234,7 +233,9 @@ mod tests {
         let cfg = datasets::synth::SynthConfig { episodes: 3, seed: 2, image_size: 32, ..Default::default() };
         datasets::synth::generate(&dir, &cfg, &|_, _| {}).expect("synth");
         let bench = open_benchmark(&dir).expect("bench");
-        let needs = <models::Exo2EgoPoseConfig as models::MethodConfig>::data_needs(&models::Exo2EgoPoseConfig::tiny());
+        let needs = <models::Exo2EgoPoseConfig as models::MethodConfig>::data_needs(
+            &models::Exo2EgoPoseConfig::tiny(),
+        );
         let data = SplitData::load(&bench, "train", &FeatureSource::OnTheFly { seed: 0 }, Dims::of(needs))
             .expect("load");
         let dt = data.dims.batch_features().text_dim;
@@ -243,7 +244,8 @@ mod tests {
         for w in &windows {
             let e = &data.episodes[w.episode];
             let ep = &e.episode;
-            let idx: Vec<Option<usize>> = (0..w.valid_len).map(|i| ep.instruction_index_at(w.start + i)).collect();
+            let idx: Vec<Option<usize>> =
+                (0..w.valid_len).map(|i| ep.instruction_index_at(w.start + i)).collect();
             if idx.windows(2).all(|p| p[0] == p[1]) {
                 continue;
             }

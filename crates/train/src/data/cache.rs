@@ -113,7 +113,11 @@ impl Features {
     }
 
     /// The features of `ep` (checked against `dims`), or `None` when the method reads none.
-    pub(crate) fn episode(&self, ep: &Episode, dims: &FeatureDims) -> Result<Option<EpisodeFeatures>, DataError> {
+    pub(crate) fn episode(
+        &self,
+        ep: &Episode,
+        dims: &FeatureDims,
+    ) -> Result<Option<EpisodeFeatures>, DataError> {
         let id = ep.id();
         let (feats, dir) = match self {
             Features::None => return Ok(None),
@@ -136,7 +140,10 @@ impl Features {
                         .collect(),
                     instructions: ep.meta.instructions.iter().map(|i| i.text.clone()).collect(),
                 };
-                (encoders::extract_episode(set, &frames, 32, &encoders::Frame::read, &mut |_| {})?, PathBuf::from(ON_THE_FLY))
+                (
+                    encoders::extract_episode(set, &frames, 32, &encoders::Frame::read, &mut |_| {})?,
+                    PathBuf::from(ON_THE_FLY),
+                )
             }
         };
         check_features(&feats, ep, dims, &dir)?;
@@ -144,7 +151,12 @@ impl Features {
     }
 }
 
-fn check_features(f: &EpisodeFeatures, ep: &Episode, dims: &FeatureDims, dir: &Path) -> Result<(), DataError> {
+fn check_features(
+    f: &EpisodeFeatures,
+    ep: &Episode,
+    dims: &FeatureDims,
+    dir: &Path,
+) -> Result<(), DataError> {
     let n = ep.num_frames();
     let bad = |m: String| {
         Err(DataError::Mismatch { dir: dir.to_path_buf(), message: format!("episode {}: {m}", ep.id()) })
@@ -170,11 +182,12 @@ fn check_features(f: &EpisodeFeatures, ep: &Episode, dims: &FeatureDims, dir: &P
         ));
     }
     if let (Some(x), Some(v)) = (f.exo_mae_cls.first(), ep.meta.exo.first())
-        && x.shape != [v.num_frames, dims.vision_dim] {
-            return bad(format!(
-                "exo.0.mae_cls has shape {:?}, expected [{}, {}]",
-                x.shape, v.num_frames, dims.vision_dim
-            ));
-        }
+        && x.shape != [v.num_frames, dims.vision_dim]
+    {
+        return bad(format!(
+            "exo.0.mae_cls has shape {:?}, expected [{}, {}]",
+            x.shape, v.num_frames, dims.vision_dim
+        ));
+    }
     Ok(())
 }

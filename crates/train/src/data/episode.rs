@@ -79,9 +79,19 @@ pub(crate) fn resize_rgb(img: &datasets::image::RgbImage, side: usize) -> Vec<u8
     out
 }
 
-fn load_episode_data(ep: Episode, features: &Features, dims: Option<&FeatureDims>) -> Result<EpisodeData, DataError> {
-    let mut data =
-        EpisodeData { mae: vec![], dino: vec![], exo_cls: None, text: vec![], ego_pixels: vec![], episode: ep };
+fn load_episode_data(
+    ep: Episode,
+    features: &Features,
+    dims: Option<&FeatureDims>,
+) -> Result<EpisodeData, DataError> {
+    let mut data = EpisodeData {
+        mae: vec![],
+        dino: vec![],
+        exo_cls: None,
+        text: vec![],
+        ego_pixels: vec![],
+        episode: ep,
+    };
     let Some(fd) = dims else { return Ok(data) };
     let ep = &data.episode;
     if let Some(feats) = features.episode(ep, fd)? {
@@ -102,7 +112,12 @@ fn load_episode_data(ep: Episode, features: &Features, dims: Option<&FeatureDims
 
 impl SplitData {
     /// Loads the episodes of `split` with the features `dims` asks for from `source`.
-    pub fn load(bench: &Benchmark, split: &str, source: &FeatureSource, dims: Dims) -> Result<Self, DataError> {
+    pub fn load(
+        bench: &Benchmark,
+        split: &str,
+        source: &FeatureSource,
+        dims: Dims,
+    ) -> Result<Self, DataError> {
         let ids = bench.split(split);
         if ids.is_empty() {
             return Err(DataError::EmptySplit { dir: bench.root.clone(), split: split.to_string() });

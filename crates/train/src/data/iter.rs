@@ -5,9 +5,9 @@ use std::sync::mpsc;
 
 use datasets::window::Window;
 
+use super::DataError;
 use super::batch::HostBatch;
 use super::episode::SplitData;
-use super::DataError;
 
 /// Builds the host batches `batches` (lists of windows) on `workers` threads and hands them to
 /// `consume` **in order** (batch i before batch i+1, whatever the thread count). Worker w builds
@@ -47,4 +47,3 @@ pub fn for_each_batch<E: From<DataError>>(
         Ok(())
     })
 }
-

@@ -49,7 +49,8 @@ impl Loggers {
         let rec = MetricsRecord::new(step, epoch as u64, split, values);
         self.metrics.append(&rec)?;
         progress.metrics.push(rec);
-        let tags: Vec<(String, f32)> = values.iter().map(|(k, x)| (format!("{split}/{k}"), *x as f32)).collect();
+        let tags: Vec<(String, f32)> =
+            values.iter().map(|(k, x)| (format!("{split}/{k}"), *x as f32)).collect();
         let tags: Vec<(&str, f32)> = tags.iter().map(|(k, x)| (k.as_str(), *x)).collect();
         let path = self.tensorboard.path().to_path_buf();
         self.tensorboard.scalars(step, &tags).map_err(|source| io(&path, source))

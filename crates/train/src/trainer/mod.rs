@@ -47,7 +47,9 @@ use crate::seeds::EpochOrder;
 
 pub use loggers::Loggers;
 pub use run_model::{RunModel, Which, load_run_model, run_method};
-pub use setup::{Session, base_experiment, optimizer, parse_experiment, resolve_experiment, validate_experiment};
+pub use setup::{
+    Session, base_experiment, optimizer, parse_experiment, resolve_experiment, validate_experiment,
+};
 
 /// An experiment config with the `[model]` section of method config `C` (Exo2EgoPose by default).
 pub type Experiment<C = Exo2EgoPoseConfig> = ExperimentConfig<C>;
@@ -159,14 +161,15 @@ pub fn train<C: MethodConfig>(opts: &TrainOptions<C>) -> Result<TrainOutcome, Tr
             .collect();
         let stop_at = opts.stop_after_steps;
         let train_data = std::sync::Arc::clone(&s.train_data);
-        let result = for_each_batch(&train_data, &batches, s.cfg.data.workers, |_, hb| -> Result<(), step::Halt> {
-            if stop_at.is_some_and(|n| steps_here >= n) || s.finished() {
-                return Err(step::Halt::Stop);
-            }
-            s.step(epoch, &hb)?;
-            steps_here += 1;
-            Ok(())
-        });
+        let result =
+            for_each_batch(&train_data, &batches, s.cfg.data.workers, |_, hb| -> Result<(), step::Halt> {
+                if stop_at.is_some_and(|n| steps_here >= n) || s.finished() {
+                    return Err(step::Halt::Stop);
+                }
+                s.step(epoch, &hb)?;
+                steps_here += 1;
+                Ok(())
+            });
         match result {
             Ok(()) => {}
             Err(step::Halt::Error(e)) => return Err(e),

@@ -36,7 +36,11 @@ pub struct RunModel<C: MethodConfig = Exo2EgoPoseConfig> {
 }
 
 /// Loads `which` checkpoint of the run at `run` onto `device` (after checking its hashes).
-pub fn load_run_model<C: MethodConfig>(run: &Path, which: Which, device: &Device) -> Result<RunModel<C>, TrainError> {
+pub fn load_run_model<C: MethodConfig>(
+    run: &Path,
+    which: Which,
+    device: &Device,
+) -> Result<RunModel<C>, TrainError> {
     let rd = RunDir::open_existing(run)?;
     let text = rd.read_config()?;
     let config: Experiment<C> = parse_experiment(&text, &rd.config_path())?;
@@ -55,16 +59,24 @@ pub fn load_run_model<C: MethodConfig>(run: &Path, which: Which, device: &Device
     }
     device.seed(0);
     let model = models::checkpoint::load(config.model.init(device)?, &model_file)?;
-    Ok(RunModel { run: rd, config, model, checkpoint: dir, step: state.progress.global_step, device: device.clone() })
+    Ok(RunModel {
+        run: rd,
+        config,
+        model,
+        checkpoint: dir,
+        step: state.progress.global_step,
+        device: device.clone(),
+    })
 }
 
 /// The method a run trains (the `method` key of its `config.toml`; `exo2egopose` when absent).
 pub fn run_method(run: &Path) -> Result<String, TrainError> {
     let rd = RunDir::open_existing(run)?;
     let text = rd.read_config()?;
-    let table: toml::Table = text.parse().map_err(|e: toml::de::Error| crate::config::ConfigError::Deserialize {
-        message: format!("{}: {}", rd.config_path().display(), e.message()),
-    })?;
+    let table: toml::Table =
+        text.parse().map_err(|e: toml::de::Error| crate::config::ConfigError::Deserialize {
+            message: format!("{}: {}", rd.config_path().display(), e.message()),
+        })?;
     match table.get("method") {
         None => Ok("exo2egopose".into()),
         Some(toml::Value::String(m)) => Ok(m.clone()),

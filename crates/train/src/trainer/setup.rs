@@ -176,10 +176,14 @@ impl<C: MethodConfig> Session<C> {
             .map_err(|source| TrainError::Io { path: run.root().to_path_buf(), source })?;
         let windows = train_data.training_windows();
         let plan = SeedPlan::new(cfg.seed);
-        let steps_per_epoch = EpochOrder::new(&plan, 0, windows.len(), cfg.data.batch_size, false).num_batches();
+        let steps_per_epoch =
+            EpochOrder::new(&plan, 0, windows.len(), cfg.data.batch_size, false).num_batches();
         let sched = LrSchedule::from_config(&cfg, steps_per_epoch);
-        let total_steps =
-            if cfg.train.max_steps > 0 { sched.total_steps.min(cfg.train.max_steps) } else { sched.total_steps };
+        let total_steps = if cfg.train.max_steps > 0 {
+            sched.total_steps.min(cfg.train.max_steps)
+        } else {
+            sched.total_steps
+        };
 
         let last_dir = run.last_checkpoint();
         let fresh = |d: &Device| -> Result<C::Method, TrainError> {
@@ -261,15 +265,16 @@ impl<C: MethodConfig> Session<C> {
             let rd = RunDir::open_existing(&opts.run)?;
             let text = rd.read_config()?;
             if let Some(r) = &opts.config
-                && r.toml != text {
-                    let key = r
-                        .toml
-                        .lines()
-                        .zip(text.lines())
-                        .find(|(a, b)| a != b)
-                        .map_or_else(|| "length".to_string(), |(a, b)| format!("given `{a}`, run has `{b}`"));
-                    return Err(TrainError::ConfigChanged { run: opts.run.clone(), key });
-                }
+                && r.toml != text
+            {
+                let key = r
+                    .toml
+                    .lines()
+                    .zip(text.lines())
+                    .find(|(a, b)| a != b)
+                    .map_or_else(|| "length".to_string(), |(a, b)| format!("given `{a}`, run has `{b}`"));
+                return Err(TrainError::ConfigChanged { run: opts.run.clone(), key });
+            }
             let cfg = parse_experiment(&text, &rd.config_path())?;
             return Ok((Some(rd), cfg, text));
         }
@@ -295,7 +300,14 @@ impl<C: MethodConfig> Session<C> {
 
     /// Writes `checkpoints/last` (model, optimiser, progress, config).
     pub fn save_last(&self) -> Result<(), TrainError> {
-        save_checkpoint(&self.last_dir, self.model(), &self.opt, &MethodWeights, &self.progress, &self.cfg_text)?;
+        save_checkpoint(
+            &self.last_dir,
+            self.model(),
+            &self.opt,
+            &MethodWeights,
+            &self.progress,
+            &self.cfg_text,
+        )?;
         Ok(())
     }
 

@@ -42,7 +42,8 @@ impl<C: MethodConfig> Session<C> {
         let out = model.forward(&batch.inputs, true)?;
         let rep = model.loss(&batch, &out)?;
         let v = rep.values();
-        let named: Vec<(&str, f64)> = TERMS.iter().copied().zip([v.total, v.pose, v.validity, v.video, v.frame, v.ego]).collect();
+        let named: Vec<(&str, f64)> =
+            TERMS.iter().copied().zip([v.total, v.pose, v.validity, v.video, v.frame, v.ego]).collect();
         let id = BatchId { epoch, batch: self.progress.step_in_epoch, step, windows: hb.labels.clone() };
         if let Err(e) = check_losses(&named, &id) {
             self.model = Some(model);

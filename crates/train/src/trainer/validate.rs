@@ -17,7 +17,8 @@ impl<C: MethodConfig> Session<C> {
     /// `checkpoints/best` when MPJPE improved (and `train.keep_best` is on).
     pub fn validate(&mut self, epoch: usize) -> Result<Scores, TrainError> {
         let valid = self.model().valid();
-        let samples = forecast_split(&valid, &self.val_data, &self.base_device, VAL_BATCH, self.cfg.data.workers)?;
+        let samples =
+            forecast_split(&valid, &self.val_data, &self.base_device, VAL_BATCH, self.cfg.data.workers)?;
         let sc = score_samples(self.cfg.data.horizon, &samples)?;
         let m = sc.mpjpe_mm.unwrap_or(f64::INFINITY);
         let vals = [
