@@ -37,6 +37,12 @@ enum Command {
     Viz(commands::viz::Args),
     /// The main job: synthetic benchmark → features → train → evaluate → table and images.
     Demo(commands::demo::Args),
+    /// Table 1: train and evaluate every comparison method (same data, budget, seeds).
+    Table1(commands::tables::Args),
+    /// Table 2: train and evaluate every ablation row of Exo2EgoPose.
+    Table2(commands::tables::Args),
+    /// Fig. 6: train and evaluate Exo2EgoPose over a λ_V × λ_F grid; heat maps.
+    Sweep(commands::tables::SweepArgs),
 }
 
 /// Runs the command; an error prints once, as its chain of causes on one line
@@ -63,5 +69,8 @@ fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Forecast(a) => commands::forecast::run(a),
         Command::Demo(a) => commands::demo::run(a),
         Command::Viz(a) => commands::viz::run(a),
+        Command::Table1(a) => commands::tables::run(commands::tables::Table::One, a),
+        Command::Table2(a) => commands::tables::run(commands::tables::Table::Two, a),
+        Command::Sweep(a) => commands::tables::sweep(a),
     }
 }

@@ -31,6 +31,7 @@ impl Batch {
                 pose: track.narrow(1, 0, l),
                 pose_valid: ones([b, l, JOINTS]),
                 step_mask: Tensor::ones([b, l], device),
+                episodes: (0..b as u64).collect(),
             },
             targets: Targets {
                 future_pose,

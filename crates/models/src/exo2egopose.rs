@@ -486,6 +486,30 @@ pub struct Exo2EgoPose {
     pub config: Exo2EgoPoseConfig,
 }
 
+/// The decoded queries of [`Exo2EgoPose::split_queries`].
+#[derive(Debug, Clone)]
+pub struct Decoded {
+    /// Pose queries `[batch, time, T̄, C]`.
+    pub pose: Tensor<4>,
+    /// q'_v `[batch, time, 1, C]` (VER).
+    pub video_query: Option<Tensor<4>>,
+    /// q'_f `[batch, time, T̄, C]` (CFER).
+    pub frames: Option<Tensor<4>>,
+    /// Ego frame queries `[batch, time, N + 1, C]`.
+    pub ego: Option<Tensor<4>>,
+}
+
+/// What [`Exo2EgoPose::modulation_stages`] returns.
+#[derive(Debug, Clone)]
+pub struct ModulationStages {
+    /// Pose queries before GLMM, after the global module, after both: `[batch, time, T̄, C]`.
+    pub stages: [Tensor<4>; 3],
+    /// q'_v `[batch, time, 1, C]` (VER).
+    pub video_query: Option<Tensor<4>>,
+    /// q'_f `[batch, time, T̄, C]` (CFER).
+    pub frame_queries: Option<Tensor<4>>,
+}
+
 /// Trainable parameters per component (`model-info`). Grouping: `text_proj` = the language
 /// Linear; `pose_encoder` = E_P + its token Linear; `perceivers` = both resamplers + the four
 /// visual token Linears; `backbone` = GPT-2 + timestep embedding; `queries` = all query
@@ -659,34 +683,27 @@ impl Exo2EgoPose {
     /// # Shapes
     /// - q: `[batch, time, queries, C]` (backbone output)
     pub fn heads(&self, q: Tensor<4>, aux: bool, anchor: Option<Tensor<4>>) -> ForecastOutput {
+        self.heads_with(q, aux, anchor, |f| f)
+    }
+
+    /// [`Exo2EgoPose::heads`] with `refine` applied to the pose-query features between GLMM and
+    /// the pose head (AR-VRM's analogical-reasoning fusion; the identity for this model).
+    ///
+    /// # Shapes
+    /// - q: `[batch, time, queries, C]`; refine: `[batch, time, T̄, C]` → same
+    pub fn heads_with(
+        &self,
+        q: Tensor<4>,
+        aux: bool,
+        anchor: Option<Tensor<4>>,
+        refine: impl FnOnce(Tensor<4>) -> Tensor<4>,
+    ) -> ForecastOutput {
         let cfg = self.config();
         let [b, l, _, c] = q.dims();
-        let (h, cv) = (cfg.horizon, cfg.vision_dim);
-        let mut at = 0;
-        let mut take = |k: usize| {
-            let t = q.clone().narrow(2, at, k);
-            at += k;
-            t
-        };
-        let qp = take(h);
-        let qv = self.video_query.as_ref().map(|_| take(1));
-        let qf = self.frame_queries.as_ref().map(|_| take(h));
-        let qe = self.ego_queries.as_ref().map(|_| take(cfg.ego_queries()));
-        // DERM projections (eq. 12).
-        let exo_video = match (&self.ver_proj, &qv) {
-            (Some(p), Some(v)) => Some(p.forward(v.clone())), // [b, l, 1, cv]
-            _ => None,
-        };
-        let exo_frames = match (&self.cfer_proj, &qf) {
-            (Some(p), Some(f)) => Some(p.forward(f.clone())), // [b, l, h, cv]
-            _ => None,
-        };
-        let guide = Guidance {
-            video_query: qv.map(|v| v.reshape([b * l, 1, c])),
-            video: exo_video.clone().map(|v| v.reshape([b * l, 1, cv])),
-            frames: exo_frames.clone().map(|f| f.reshape([b * l, h, cv])),
-        };
-        let feats = self.glmm.forward(qp.reshape([b * l, h, c]), &guide).reshape([b, l, h, c]);
+        let h = cfg.horizon;
+        let Decoded { pose: qp, video_query: qv, frames: qf, ego: qe } = self.split_queries(q);
+        let (exo_video, exo_frames, guide) = self.guidance(qv, qf, b * l);
+        let feats = refine(self.glmm.forward(qp.reshape([b * l, h, c]), &guide).reshape([b, l, h, c]));
         let (pose, validity_logits) = self.pose_head.forward(feats.clone());
         let pose = match anchor {
             Some(a) => pose + a.unsqueeze_dim::<5>(2), // [b, l, h, 42, 3] + [b, l, 1, 42, 3]
@@ -706,12 +723,134 @@ impl Exo2EgoPose {
             pose,
             validity_logits,
             aux: AuxOutput {
-                exo_video: exo_video.map(|v| v.reshape([b, l, cv])),
+                exo_video: exo_video.map(|v| v.reshape([b, l, cfg.vision_dim])),
                 exo_frames,
                 ego_frames,
                 pose_features: aux.then_some(feats),
+                plan_kl: None,
             },
         }
+    }
+
+    /// The decoded queries by kind.
+    ///
+    /// # Shapes
+    /// - q: `[batch, time, queries, C]` (backbone output)
+    pub fn split_queries(&self, q: Tensor<4>) -> Decoded {
+        let cfg = self.config();
+        let h = cfg.horizon;
+        let mut at = 0;
+        let mut take = |k: usize| {
+            let t = q.clone().narrow(2, at, k);
+            at += k;
+            t
+        };
+        let pose = take(h);
+        let video_query = self.video_query.as_ref().map(|_| take(1));
+        let frames = self.frame_queries.as_ref().map(|_| take(h));
+        let ego = self.ego_queries.as_ref().map(|_| take(cfg.ego_queries()));
+        Decoded { pose, video_query, frames, ego }
+    }
+
+    /// DERM projections (eq. 12) of the decoded Exo queries and the GLMM guidance made of them
+    /// (`n` = batch·time query groups).
+    ///
+    /// # Shapes
+    /// - output: (q''_v `[batch, time, 1, C_v]`, q''_f `[batch, time, T̄, C_v]`, guidance)
+    pub fn guidance(
+        &self,
+        qv: Option<Tensor<4>>,
+        qf: Option<Tensor<4>>,
+        n: usize,
+    ) -> (Option<Tensor<4>>, Option<Tensor<4>>, Guidance) {
+        let cfg = self.config();
+        let (h, c, cv) = (cfg.horizon, cfg.hidden, cfg.vision_dim);
+        let exo_video = match (&self.ver_proj, &qv) {
+            (Some(p), Some(v)) => Some(p.forward(v.clone())),
+            _ => None,
+        };
+        let exo_frames = match (&self.cfer_proj, &qf) {
+            (Some(p), Some(f)) => Some(p.forward(f.clone())),
+            _ => None,
+        };
+        let guide = Guidance {
+            video_query: qv.map(|v| v.reshape([n, 1, c])),
+            video: exo_video.clone().map(|v| v.reshape([n, 1, cv])),
+            frames: exo_frames.clone().map(|f| f.reshape([n, h, cv])),
+        };
+        (exo_video, exo_frames, guide)
+    }
+
+    /// The pose queries before GLMM, after its global and after its local module, with the
+    /// decoded video- and frame-level Exo queries q'_v, q'_f (inference, no anchor): what the
+    /// paper's Fig. 5 projects (`exo2egopose tsne`).
+    ///
+    /// # Shapes
+    /// - output: stages `[batch, time, T̄, C]` ×3, q'_v `[batch, time, 1, C]`, q'_f `[batch, time, T̄, C]`
+    pub fn modulation_stages(&self, x: &Inputs) -> Result<ModulationStages, ModelError> {
+        let (obs, q) = self.tokens(x)?;
+        let (_, q) = self.backbone.forward(obs, q, &x.step_mask);
+        let [b, l, _, c] = q.dims();
+        let h = self.config.horizon;
+        let d = self.split_queries(q);
+        let (_, _, guide) = self.guidance(d.video_query.clone(), d.frames.clone(), b * l);
+        let stages =
+            self.glmm.forward_stages(d.pose.reshape([b * l, h, c]), &guide).map(|t| t.reshape([b, l, h, c]));
+        Ok(ModulationStages { stages, video_query: d.video_query, frame_queries: d.frames })
+    }
+
+    /// Backbone and heads on given tokens (a method built on this model changes the tokens of
+    /// [`Exo2EgoPose::tokens`] first; see [`Exo2EgoPose::with_obs_token`] and
+    /// [`Exo2EgoPose::with_pose_query_bias`]).
+    ///
+    /// # Shapes
+    /// - obs: `[batch, time, obs, C]`, q: `[batch, time, queries, C]`
+    pub fn run_tokens(
+        &self,
+        x: &Inputs,
+        obs: Tensor<4>,
+        q: Tensor<4>,
+        aux: bool,
+        refine: impl FnOnce(Tensor<4>) -> Tensor<4>,
+    ) -> Result<ForecastOutput, ModelError> {
+        let (_, q) = self.backbone.forward(obs, q, &x.step_mask);
+        Ok(self.heads_with(q, aux, self.anchor(x)?, refine))
+    }
+
+    /// Inserts one extra observation token per timestep right after the language token (with the
+    /// timestep embedding, as every observation token).
+    ///
+    /// # Shapes
+    /// - obs: `[batch, time, obs, C]`, token: `[batch, time, C]` → `[batch, time, obs + 1, C]`
+    pub fn with_obs_token(&self, obs: Tensor<4>, token: Tensor<3>) -> Tensor<4> {
+        let [b, l, no, c] = obs.dims();
+        let token = token.reshape([b, l, 1, c]) + self.timestep_embed.val().reshape([1, l, 1, c]);
+        Tensor::cat(vec![obs.clone().narrow(2, 0, 1), token, obs.narrow(2, 1, no - 1)], 2)
+    }
+
+    /// Adds `bias` of each timestep to that timestep's T̄ pose queries (a per-step conditioning
+    /// only the queries read: no observation token, so no later timestep, sees it).
+    ///
+    /// # Shapes
+    /// - q: `[batch, time, queries, C]`, bias: `[batch, time, C]` → same as q
+    pub fn with_pose_query_bias(&self, q: Tensor<4>, bias: Tensor<3>) -> Tensor<4> {
+        let [b, l, nq, c] = q.dims();
+        let h = self.config.horizon;
+        let pose = q.clone().narrow(2, 0, h) + bias.reshape([b, l, 1, c]);
+        if nq == h { pose } else { Tensor::cat(vec![pose, q.narrow(2, h, nq - h)], 2) }
+    }
+
+    /// A per-timestep summary of the current observation: the mean of its pose-state, MAE CLS
+    /// and DINOv2 CLS tokens (the "perceptual embedding" of MCIL / HULC).
+    ///
+    /// # Shapes
+    /// - obs: `[batch, time, obs, C]` of [`Exo2EgoPose::tokens`] → `[batch, time, C]`
+    pub fn observation_summary(&self, obs: &Tensor<4>) -> Tensor<3> {
+        let [b, l, _, c] = obs.dims();
+        let n = self.config.num_latents;
+        let pick = |i: usize| obs.clone().narrow(2, i, 1);
+        let sum = pick(1) + pick(2 + n) + pick(3 + n);
+        sum.div_scalar(3.0).reshape([b, l, c])
     }
 
     /// Forward with the plain masked backbone (tests and debugging; same result as
@@ -732,8 +871,7 @@ impl Forecaster for Exo2EgoPose {
     /// see [`Inputs`] and [`ForecastOutput`]
     fn forward(&self, inputs: &Inputs, aux: bool) -> Result<ForecastOutput, ModelError> {
         let (obs, q) = self.tokens(inputs)?;
-        let (_, q) = self.backbone.forward(obs, q, &inputs.step_mask);
-        Ok(self.heads(q, aux, self.anchor(inputs)?))
+        self.run_tokens(inputs, obs, q, aux, |f| f)
     }
 
     fn loss(&self, batch: &Batch, out: &ForecastOutput) -> Result<LossReport, ModelError> {
@@ -798,7 +936,8 @@ impl Forecaster for Exo2EgoPose {
             + ego.clone().mul_scalar(w.ego)
             + pose.clone().mul_scalar(w.pose)
             + validity.clone().mul_scalar(w.validity);
-        Ok(LossReport { total, pose, validity, video, frame, ego })
+        let method = zero();
+        Ok(LossReport { total, pose, validity, video, frame, ego, method })
     }
 }
 
@@ -826,6 +965,7 @@ impl crate::MethodConfig for Exo2EgoPoseConfig {
                 ego_grid: self.ego_grid,
                 ego_patch: self.ego_patch_size,
             }),
+            exo_bank: None,
         }
     }
 }

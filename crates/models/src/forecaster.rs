@@ -27,6 +27,9 @@ pub struct Inputs {
     pub pose_valid: Tensor<3>,
     /// 1 for a real timestep, 0 for right padding: `[batch, time]`.
     pub step_mask: Tensor<2>,
+    /// `methods::episode_key` of each window's episode id, or empty when not known. Retrieval methods (AR-VRM) use it to leave a window's own episode out of the
+    /// memory they retrieve from.
+    pub episodes: Vec<u64>,
 }
 
 /// Training targets of a batch.
@@ -75,6 +78,9 @@ pub struct AuxOutput {
     pub ego_frames: Option<Tensor<4>>,
     /// Refined pose-query features fed to the head: `[batch, time, horizon, C]`.
     pub pose_features: Option<Tensor<4>>,
+    /// The latent plan's KL(q ‖ p) per window position (MCIL, HULC; training forward):
+    /// `[batch, time]`.
+    pub plan_kl: Option<Tensor<2>>,
 }
 
 /// What every method returns.
@@ -97,7 +103,14 @@ pub trait Forecaster {
     /// serve training losses may be skipped.
     fn forward(&self, inputs: &Inputs, aux: bool) -> Result<ForecastOutput, ModelError>;
 
-    /// The method's training loss for `output = forward(&batch.inputs, true)`. Parameterless
+    /// The training forward (auxiliary heads on) of `batch`. Methods whose training pass reads
+    /// targets (MCIL's and HULC's plan posteriors see the ground-truth future) override it; the
+    /// default is `forward(&batch.inputs, true)`.
+    fn forward_train(&self, batch: &Batch) -> Result<ForecastOutput, ModelError> {
+        self.forward(&batch.inputs, true)
+    }
+
+    /// The method's training loss for `output = forward_train(batch)`. Parameterless
     /// methods return a report whose `total` has no gradient.
     fn loss(&self, batch: &Batch, output: &ForecastOutput) -> Result<LossReport, ModelError>;
 }

@@ -258,6 +258,17 @@ impl Glmm {
     /// # Shapes
     /// - x: `[n, T̄, C]` → `[n, T̄, C]`
     pub fn forward(&self, x: Tensor<3>, guide: &Guidance) -> Tensor<3> {
+        let [_, _, x] = self.forward_stages(x, guide);
+        x
+    }
+
+    /// The pose queries at every stage: before GLMM, after the global module, after both (the
+    /// three columns of the paper's Fig. 5).
+    ///
+    /// # Shapes
+    /// - x: `[n, T̄, C]` → three `[n, T̄, C]`
+    pub fn forward_stages(&self, x: Tensor<3>, guide: &Guidance) -> [Tensor<3>; 3] {
+        let input = x.clone();
         let mut x = x;
         if let (Some(gmm), Some(cond), Some(v)) = (&self.gmm, &guide.video_query, &guide.video) {
             x = gmm.forward(x, cond.clone(), v.clone());
@@ -265,12 +276,13 @@ impl Glmm {
         if let (Some(layer), Some(v)) = (&self.global_layer, &guide.video) {
             x = layer.forward(x, v.clone());
         }
+        let global = x.clone();
         if let (Some(lmm), Some(f)) = (&self.lmm, &guide.frames) {
             x = lmm.forward(x, f.clone());
         }
         if let (Some(layer), Some(f)) = (&self.local_layer, &guide.frames) {
             x = layer.forward(x, f.clone());
         }
-        x
+        [input, global, x]
     }
 }

@@ -54,6 +54,9 @@ pub struct LossReport {
     pub frame: Tensor<1>,
     /// L_E.
     pub ego: Tensor<1>,
+    /// The method's own term, unweighted (KL of MCIL / HULC, the uncertainty loss of USST;
+    /// zero for the others; its weight is the method's).
+    pub method: Tensor<1>,
 }
 
 /// Host values of a [`LossReport`] (for logs).
@@ -71,6 +74,9 @@ pub struct LossValues {
     pub frame: f64,
     /// L_E.
     pub ego: f64,
+    /// The method's own term.
+    #[serde(default)]
+    pub method: f64,
 }
 
 impl LossReport {
@@ -84,6 +90,7 @@ impl LossReport {
             video: f(&self.video),
             frame: f(&self.frame),
             ego: f(&self.ego),
+            method: f(&self.method),
         }
     }
 }

@@ -13,6 +13,7 @@ fn inputs(pose: Vec<f32>, valid: Vec<f32>, l: usize) -> Inputs {
         pose: Tensor::from_data(TensorData::new(pose, [1, l, JOINTS, 3]), &d),
         pose_valid: Tensor::from_data(TensorData::new(valid, [1, l, JOINTS]), &d),
         step_mask: Tensor::ones([1, l], &d),
+        episodes: vec![],
     }
 }
 
@@ -60,7 +61,12 @@ fn constant_velocity_extrapolates_and_falls_back() {
 
 fn random(seed: u64) -> RandomUniform {
     let cfg = RandomUniformConfig { seed, ..RandomUniformConfig::default() };
-    let stats = TrainStats { joints_min_m: [-1.0, 0.0, 0.5], joints_max_m: [1.0, 0.1, 0.6], valid_joints: 2 };
+    let stats = TrainStats {
+        joints_min_m: [-1.0, 0.0, 0.5],
+        joints_max_m: [1.0, 0.1, 0.6],
+        valid_joints: 2,
+        exo_bank: None,
+    };
     cfg.init(&Device::flex()).expect("init").fit(&stats)
 }
 

@@ -129,3 +129,27 @@ fn random_fits_the_training_range_before_its_step() {
     assert_eq!((lo, hi), (stats.joints_min_m, stats.joints_max_m));
     assert!(lo.iter().zip(&hi).all(|(a, b)| a < b), "{lo:?} {hi:?}");
 }
+
+/// One step of every comparison method of Table 1 through the same trainer, each reloaded from
+/// its run directory with the trainer's validation figure (for AR-VRM this includes its
+/// retrieval bank, fitted before the step and kept in the checkpoint).
+#[test]
+fn comparison_methods_train_one_step_and_reload() {
+    use models::methods::{ArVrmConfig, GcbcConfig, Gr1Config, HulcConfig, McilConfig, UsstConfig};
+    fn check<C: MethodConfig>() {
+        let run = train_one_step::<C>();
+        let m = evaluate_loaded::<C>(&run);
+        assert!((m - val_mpjpe(&run)).abs() < 1e-3, "{}: {m} vs {}", C::NAME, val_mpjpe(&run));
+        let recs = read_metrics(&run.join("metrics.jsonl")).expect("metrics");
+        let rec = recs.iter().find(|r| r.split == "train").expect("train record");
+        let method_term = rec.get("loss_method").expect("loss_method logged");
+        let own_term = matches!(C::NAME, "usst" | "mcil" | "hulc");
+        assert_eq!(method_term > 0.0, own_term, "{}: loss_method {method_term}", C::NAME);
+    }
+    check::<UsstConfig>();
+    check::<GcbcConfig>();
+    check::<McilConfig>();
+    check::<HulcConfig>();
+    check::<Gr1Config>();
+    check::<ArVrmConfig>();
+}

@@ -8,6 +8,7 @@ pub mod model_info;
 pub mod pretrain;
 pub mod score;
 pub mod synth;
+pub mod tables;
 pub mod train;
 pub mod viz;
 
@@ -20,6 +21,12 @@ macro_rules! with_method {
             "constant-pose" => $f::<models::methods::ConstantPoseConfig>($($a),*),
             "constant-velocity" => $f::<models::methods::ConstantVelocityConfig>($($a),*),
             "random" => $f::<models::methods::RandomUniformConfig>($($a),*),
+            "usst" => $f::<models::methods::UsstConfig>($($a),*),
+            "gcbc" => $f::<models::methods::GcbcConfig>($($a),*),
+            "mcil" => $f::<models::methods::McilConfig>($($a),*),
+            "hulc" => $f::<models::methods::HulcConfig>($($a),*),
+            "gr1" => $f::<models::methods::Gr1Config>($($a),*),
+            "ar-vrm" => $f::<models::methods::ArVrmConfig>($($a),*),
             other => anyhow::bail!("unknown method `{other}` (known: {:?})", models::methods::METHODS),
         }
     };

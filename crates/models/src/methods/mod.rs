@@ -1,6 +1,8 @@
 //! Every forecasting method, one file each, behind one interface (docs/design.md §5).
 //!
 //! - [`Exo2EgoPose`](crate::Exo2EgoPose) (`exo2egopose.rs`): the paper's model;
+//! - the comparison methods of Table 1 on the shared backbone ([`shared`]): [`usst`], [`gcbc`],
+//!   [`mcil`], [`hulc`], [`gr1`], [`ar_vrm`] (docs/methods.md);
 //! - [`constant_pose`], [`constant_velocity`], [`random`]: the parameterless sanity baselines and
 //!   random forecasting of Table 1.
 //!
@@ -52,7 +54,12 @@ macro_rules! lengths_only_method {
                 Ok($method { horizon: self.lengths.horizon, config: *self })
             }
             fn data_needs(&self) -> $crate::DataNeeds {
-                $crate::DataNeeds { seq_len: self.lengths.seq_len, horizon: self.lengths.horizon, features: None }
+                $crate::DataNeeds {
+                    seq_len: self.lengths.seq_len,
+                    horizon: self.lengths.horizon,
+                    features: None,
+                    exo_bank: None,
+                }
             }
         }
 
@@ -73,9 +80,16 @@ macro_rules! lengths_only_method {
     };
 }
 
+pub mod ar_vrm;
 pub mod constant_pose;
 pub mod constant_velocity;
+pub mod gcbc;
+pub mod gr1;
+pub mod hulc;
+pub mod mcil;
 pub mod random;
+pub mod shared;
+pub mod usst;
 
 use burn::module::Module;
 use burn::tensor::{Device, Tensor};
@@ -85,12 +99,31 @@ use serde::de::DeserializeOwned;
 use crate::error::ModelError;
 use crate::{Forecaster, Inputs, JOINTS};
 
+pub use ar_vrm::{ArVrm, ArVrmConfig};
 pub use constant_pose::{ConstantPose, ConstantPoseConfig};
 pub use constant_velocity::{ConstantVelocity, ConstantVelocityConfig};
+pub use gcbc::{Gcbc, GcbcConfig};
+pub use gr1::{Gr1, Gr1Config};
+pub use hulc::{Hulc, HulcConfig};
+pub use mcil::{Mcil, McilConfig};
 pub use random::{RandomUniform, RandomUniformConfig};
+pub use shared::TestPlan;
+pub use usst::{Usst, UsstConfig};
 
-/// The method names [`MethodConfig::NAME`] takes, in the order tables list them.
-pub const METHODS: [&str; 4] = ["random", "constant-pose", "constant-velocity", "exo2egopose"];
+/// The method names [`MethodConfig::NAME`] takes, in the order tables list them (Table 1's, then
+/// the sanity baselines the paper lacks).
+pub const METHODS: [&str; 10] = [
+    "random",
+    "usst",
+    "gcbc",
+    "mcil",
+    "hulc",
+    "gr1",
+    "ar-vrm",
+    "exo2egopose",
+    "constant-pose",
+    "constant-velocity",
+];
 
 /// The frozen-feature sizes a method reads (the feature cache must match them).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -119,10 +152,13 @@ pub struct DataNeeds {
     /// Frozen features and ego pixels, or `None` for methods that read poses only (the loader
     /// then needs no feature cache and fills the feature inputs with one zero per entry).
     pub features: Option<FeatureDims>,
+    /// Entries of the retrieval bank of the training split the method fits ([`ExoBank`];
+    /// AR-VRM), or `None`.
+    pub exo_bank: Option<usize>,
 }
 
 /// Statistics of the training split a method may fit before training (`Method::fit`).
-#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+#[derive(Debug, Clone, PartialEq, Default)]
 pub struct TrainStats {
     /// Per-axis minimum of every valid joint of the split, metres (0 when there is none).
     pub joints_min_m: [f32; 3],
@@ -130,6 +166,35 @@ pub struct TrainStats {
     pub joints_max_m: [f32; 3],
     /// Number of valid joints the range is taken over.
     pub valid_joints: u64,
+    /// The retrieval bank, when the method asks for one ([`DataNeeds::exo_bank`]).
+    pub exo_bank: Option<ExoBank>,
+}
+
+/// A retrieval bank of the training split (AR-VRM's memory, docs/methods.md): for evenly spaced
+/// (episode, frame t) pairs, the keys a test window can compute — the mean ego MAE CLS over the
+/// last L frames up to t and the CLIP embedding of the instruction active at t — and as value
+/// the paired exo view's MAE CLS of the frames aligned to t+1 … t+T̄ (the frame-level exo
+/// targets of DERM). Host arrays, row-major.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct ExoBank {
+    /// Entries.
+    pub entries: usize,
+    /// Visual keys `[entries, vision_dim]`.
+    pub vision_keys: Vec<f32>,
+    /// Language keys `[entries, text_dim]` (zeros where no instruction is active).
+    pub text_keys: Vec<f32>,
+    /// Values `[entries, horizon, vision_dim]` (zeros where masked).
+    pub values: Vec<f32>,
+    /// 1 where a value exists (the future frame is in the episode): `[entries, horizon]`.
+    pub value_mask: Vec<f32>,
+    /// [`episode_key`] of each entry's episode.
+    pub episodes: Vec<u64>,
+}
+
+/// The key of an episode in [`ExoBank::episodes`] and [`Inputs::episodes`]: the FNV-1a hash of its
+/// id, shifted to 31 bits so that it is exact in every integer tensor type.
+pub fn episode_key(id: &str) -> u64 {
+    datasets::rng::fnv1a(id.as_bytes()) >> 33
 }
 
 impl TrainStats {
@@ -154,7 +219,7 @@ impl TrainStats {
         if n == 0 {
             (lo, hi) = ([0.0; 3], [0.0; 3]);
         }
-        TrainStats { joints_min_m: lo, joints_max_m: hi, valid_joints: n }
+        TrainStats { joints_min_m: lo, joints_max_m: hi, valid_joints: n, exo_bank: None }
     }
 }
 
@@ -259,7 +324,8 @@ pub fn baseline_loss(
         validity,
         video: zero.clone(),
         frame: zero.clone(),
-        ego: zero,
+        ego: zero.clone(),
+        method: zero,
     })
 }
 
@@ -285,6 +351,12 @@ pub fn label(name: &str) -> &str {
         "random" => "Random",
         "constant-pose" => "Constant pose",
         "constant-velocity" => "Constant velocity",
+        "usst" => "USST",
+        "gcbc" => "GCBC",
+        "mcil" => "MCIL",
+        "hulc" => "HULC",
+        "gr1" => "GR-1",
+        "ar-vrm" => "AR-VRM",
         "exo2egopose" => "Exo2EgoPose",
         other => other,
     }

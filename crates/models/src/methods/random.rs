@@ -43,7 +43,12 @@ impl MethodConfig for RandomUniformConfig {
         Ok(RandomUniform::new(*self, [0.0; 3], [0.0; 3], device))
     }
     fn data_needs(&self) -> DataNeeds {
-        DataNeeds { seq_len: self.lengths.seq_len, horizon: self.lengths.horizon, features: None }
+        DataNeeds {
+            seq_len: self.lengths.seq_len,
+            horizon: self.lengths.horizon,
+            features: None,
+            exo_bank: None,
+        }
     }
 }
 

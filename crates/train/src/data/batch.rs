@@ -38,6 +38,7 @@ impl SplitData {
             let n = ep.num_frames();
             let wp = window_poses(ep, w, dims.spec);
             x.labels.push(format!("{}@{}", ep.id(), w.start));
+            x.episodes.push(models::methods::episode_key(ep.id()));
             for i in 0..w.valid_len {
                 let f = w.start + i;
                 let bl = bi * l + i;
@@ -136,6 +137,8 @@ pub struct HostBatch {
     pub dims: Dims,
     /// `episode@start` of each window (error messages).
     pub labels: Vec<String>,
+    /// `models::methods::episode_key` of each window's episode (`models::Inputs::episodes`).
+    pub episodes: Vec<u64>,
     text: Vec<f32>,
     mae: Vec<f32>,
     dino: Vec<f32>,
@@ -161,6 +164,7 @@ impl HostBatch {
             batch: b,
             dims: *dims,
             labels: Vec::with_capacity(b),
+            episodes: Vec::with_capacity(b),
             text: z(b * l * d.text_dim),
             mae: z(b * l * d.mae_tokens * cv),
             dino: z(b * l * d.dino_tokens * cv),
@@ -198,6 +202,7 @@ impl HostBatch {
                 mae: Tensor::from_data(t(&self.mae, vec![b, l, d.mae_tokens, cv]), device),
                 dino: Tensor::from_data(t(&self.dino, vec![b, l, d.dino_tokens, cv]), device),
                 pose: Tensor::from_data(t(&self.pose, vec![b, l, JOINTS, 3]), device),
+                episodes: self.episodes.clone(),
                 pose_valid: Tensor::from_data(t(&self.pose_valid, vec![b, l, JOINTS]), device),
                 step_mask: Tensor::from_data(t(&self.step_mask, vec![b, l]), device),
             },

@@ -6,6 +6,7 @@ use std::path::Path;
 
 use datasets::window::{Window, training_windows};
 use datasets::{Benchmark, Episode};
+use models::methods::ExoBank;
 use models::{FeatureDims, TrainStats};
 
 use super::cache::{FeatureSource, Features};
@@ -153,11 +154,67 @@ impl SplitData {
         training_windows(&self.num_frames(), self.dims.spec)
     }
 
-    /// The statistics a method may fit before training (`models::Method::fit`).
+    /// The statistics a method may fit before training (`models::Method::fit`), with the
+    /// retrieval bank when the method asks for one (`Dims::exo_bank`).
     pub fn train_stats(&self) -> TrainStats {
-        TrainStats::from_poses(
+        let mut stats = TrainStats::from_poses(
             self.episodes.iter().flat_map(|e| e.episode.poses.iter().zip(&e.episode.valid)),
-        )
+        );
+        stats.exo_bank = self.dims.exo_bank.map(|n| self.exo_bank(n));
+        stats
+    }
+
+    /// The retrieval bank (`models::ExoBank`) of at most `max_entries` entries, evenly spaced over
+    /// every (episode, frame t) of the split whose episode has features and an exo view and
+    /// whose frame t has a successor (a fixed stride over that list, so it is deterministic).
+    pub fn exo_bank(&self, max_entries: usize) -> ExoBank {
+        let mut bank = ExoBank::default();
+        let Some(d) = self.dims.features else { return bank };
+        let (l, h, cv, dt) = (self.dims.spec.len, self.dims.spec.horizon, d.vision_dim, d.text_dim);
+        let candidates: Vec<(usize, usize)> = self
+            .episodes
+            .iter()
+            .enumerate()
+            .filter(|(_, e)| e.has_features() && e.exo_cls.is_some())
+            .flat_map(|(i, e)| (0..e.episode.num_frames().saturating_sub(1)).map(move |t| (i, t)))
+            .collect();
+        if candidates.is_empty() || max_entries == 0 {
+            return bank;
+        }
+        let stride = candidates.len().div_ceil(max_entries);
+        let tok = d.mae_tokens * cv;
+        for &(i, t) in candidates.iter().step_by(stride) {
+            let e = &self.episodes[i];
+            let ep = &e.episode;
+            let n = ep.num_frames();
+            let lo = (t + 1).saturating_sub(l);
+            let mut key = vec![0f32; cv];
+            for f in lo..=t {
+                for (k, v) in key.iter_mut().zip(&e.mae[f * tok..f * tok + cv]) {
+                    *k += v / (t + 1 - lo) as f32;
+                }
+            }
+            bank.vision_keys.extend(key);
+            match ep.instruction_index_at(t) {
+                Some(ii) => bank.text_keys.extend_from_slice(&e.text[ii * dt..(ii + 1) * dt]),
+                None => bank.text_keys.extend(std::iter::repeat_n(0.0, dt)),
+            }
+            let cls = e.exo_cls.as_deref().unwrap_or_default();
+            for k in 0..h {
+                let g = t + 1 + k;
+                if g < n {
+                    let te = ep.exo_time(0, g);
+                    bank.values.extend_from_slice(&cls[te * cv..(te + 1) * cv]);
+                    bank.value_mask.push(1.0);
+                } else {
+                    bank.values.extend(std::iter::repeat_n(0.0, cv));
+                    bank.value_mask.push(0.0);
+                }
+            }
+            bank.episodes.push(models::methods::episode_key(ep.id()));
+            bank.entries += 1;
+        }
+        bank
     }
 }
 

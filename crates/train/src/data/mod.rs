@@ -94,6 +94,8 @@ pub struct Dims {
     pub spec: WindowSpec,
     /// Frozen-feature sizes, or `None` when the method reads poses only.
     pub features: Option<FeatureDims>,
+    /// Entries of the retrieval bank `train_stats` builds (`DataNeeds::exo_bank`).
+    pub exo_bank: Option<usize>,
 }
 
 /// The feature sizes of a batch of a method that reads none: one zero per entry.
@@ -103,7 +105,11 @@ const NO_FEATURES: FeatureDims =
 impl Dims {
     /// The sizes a method needs.
     pub fn of(needs: DataNeeds) -> Self {
-        Dims { spec: WindowSpec { len: needs.seq_len, horizon: needs.horizon }, features: needs.features }
+        Dims {
+            spec: WindowSpec { len: needs.seq_len, horizon: needs.horizon },
+            features: needs.features,
+            exo_bank: needs.exo_bank,
+        }
     }
     /// The feature sizes of a batch (one zero per entry when the method reads no features).
     pub fn batch_features(&self) -> FeatureDims {

@@ -144,7 +144,8 @@ pub struct TrainOutcome {
 }
 
 /// Loss terms in log order.
-pub const TERMS: [&str; 6] = ["loss", "loss_pose", "loss_validity", "loss_video", "loss_frame", "loss_ego"];
+pub const TERMS: [&str; 7] =
+    ["loss", "loss_pose", "loss_validity", "loss_video", "loss_frame", "loss_ego", "loss_method"];
 
 /// Trains (or resumes) a run of any method. See the module docs.
 pub fn train<C: MethodConfig>(opts: &TrainOptions<C>) -> Result<TrainOutcome, TrainError> {

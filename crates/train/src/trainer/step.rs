@@ -39,11 +39,14 @@ impl<C: MethodConfig> Session<C> {
         self.device.seed(self.plan.dropout(step));
         let batch = hb.to_batch(&self.device);
         let Some(model) = self.model.take() else { unreachable!("the model is put back after every step") };
-        let out = model.forward(&batch.inputs, true)?;
+        let out = model.forward_train(&batch)?;
         let rep = model.loss(&batch, &out)?;
         let v = rep.values();
-        let named: Vec<(&str, f64)> =
-            TERMS.iter().copied().zip([v.total, v.pose, v.validity, v.video, v.frame, v.ego]).collect();
+        let named: Vec<(&str, f64)> = TERMS
+            .iter()
+            .copied()
+            .zip([v.total, v.pose, v.validity, v.video, v.frame, v.ego, v.method])
+            .collect();
         let id = BatchId { epoch, batch: self.progress.step_in_epoch, step, windows: hb.labels.clone() };
         if let Err(e) = check_losses(&named, &id) {
             self.model = Some(model);
