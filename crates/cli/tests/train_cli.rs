@@ -207,15 +207,28 @@ fn resume_after_kill_reaches_the_same_weights() {
     let text =
         ok(bin().args(["eval", "--split", "test", "--run"]).arg(&full).output().expect("eval"), "eval");
     assert!(text.contains("| Exo2EgoPose |"), "{text}");
-    let scores: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(full.join("eval/test.json")).expect("scores"))
-            .expect("json");
+    assert!(text.contains("| out of view in 3-5 observed frames | "), "{text}");
+    let eval_line = std::fs::read_to_string(full.join("eval/test.json")).expect("scores");
+    let mut scores: serde_json::Value = serde_json::from_str(&eval_line).expect("json");
     let json = ok(
         bin().args(["score", "--json"]).arg(full.join("eval/test.forecast.json")).output().expect("score"),
         "score",
     );
+    // eval writes the keys of `score --json`, in the same order, then its history split.
+    assert!(eval_line.starts_with(json.trim().trim_end_matches('}')), "{eval_line}\n{json}");
     let rescored: serde_json::Value = serde_json::from_str(json.trim()).expect("score json");
+    let history = scores
+        .as_object_mut()
+        .and_then(|m| m.remove("by_frames_out_of_view"))
+        .expect("eval's split by frames out of view");
     assert_eq!(scores, rescored, "eval's scores and score's differ");
+    let buckets = history.as_object().expect("buckets");
+    assert_eq!(buckets.keys().collect::<Vec<_>>(), ["0", "1-2", "3-5", "6+"]);
+    for group in ["in_view", "out_of_view"] {
+        let hands: u64 = buckets.values().map(|b| b[group]["hands"].as_u64().expect("hands")).sum();
+        assert_eq!(Some(hands), rescored[group]["hands"].as_u64(), "{group}: {history}");
+    }
+    assert_eq!(buckets["0"]["out_of_view"]["hands"], 0, "out of view at t is out of view in a frame");
     let ep = fixture().join("data/episodes");
     let first = std::fs::read_dir(&ep)
         .expect("episodes")

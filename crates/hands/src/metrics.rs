@@ -12,9 +12,19 @@
 //!   the last observation's validity); not root-aligned.
 //! - **Absolute MPJPE**: no alignment, every joint with `gt_valid_k[j]`.
 //! - **Final-step MPJPE**: root-aligned, k = T̄ only; **per-horizon**: root-aligned, one per k.
+//!
+//! The breakdowns (wrist ADE/FDE, in view / out of view, validity precision/recall, by frames out
+//! of view) are in [`breakdown`]; they use the same per-hand error definitions.
 
 use crate::joints::{Hand, NUM_JOINTS, Pose, Validity};
 use serde::{Deserialize, Serialize};
+
+pub mod breakdown;
+
+pub use breakdown::{
+    Breakdown, BreakdownAccumulator, Confusion, GroupScores, HistoryAccumulator, HistoryBucket,
+    OUT_OF_VIEW_BUCKETS,
+};
 
 /// One forecast with its ground truth, with the fields of a forecast-file sample (docs/design.md §3).
 /// (The file reader/writer lives in the `train` crate; it validates every field.)
@@ -26,7 +36,8 @@ pub struct ForecastSample {
     pub t: usize,
     /// Predicted poses, `[horizon][42][3]`, mm.
     pub pred: Vec<Pose>,
-    /// Predicted validity probabilities, `[horizon][42]` (optional; not scored).
+    /// Predicted validity probabilities, `[horizon][42]` (optional; scored only by the validity
+    /// precision / recall of [`Breakdown`]).
     pub pred_valid: Option<Vec<[f32; NUM_JOINTS]>>,
     /// Ground-truth poses, `[horizon][42][3]`, mm.
     pub gt: Vec<Pose>,
@@ -81,6 +92,10 @@ impl Mean {
         self.sum += e;
         self.count += 1;
     }
+    fn merge(&mut self, other: &Mean) {
+        self.sum += other.sum;
+        self.count += other.count;
+    }
     fn get(&self) -> Option<f64> {
         (self.count > 0).then(|| self.sum / self.count as f64)
     }
@@ -96,6 +111,83 @@ fn p64(p: &[f32; 3]) -> [f64; 3] {
 
 fn minus(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
     [a[0] - b[0], a[1] - b[1], a[2] - b[2]]
+}
+
+/// One step of a forecast: (pred, gt, gt validity).
+type Step<'a> = (&'a Pose, &'a Pose, &'a Validity);
+
+/// The arrays of one forecast, checked against the horizon.
+#[derive(Clone, Copy)]
+struct Forecast<'a> {
+    pred: &'a [Pose],
+    gt: &'a [Pose],
+    gt_valid: &'a [Validity],
+    last_obs: &'a Pose,
+    last_obs_valid: &'a Validity,
+}
+
+impl<'a> Forecast<'a> {
+    fn new(
+        horizon: usize,
+        pred: &'a [Pose],
+        gt: &'a [Pose],
+        gt_valid: &'a [Validity],
+        last_obs: &'a Pose,
+        last_obs_valid: &'a Validity,
+    ) -> Result<Self, MetricsError> {
+        for (field, got) in [("pred", pred.len()), ("gt", gt.len()), ("gt_valid", gt_valid.len())] {
+            if got != horizon {
+                return Err(MetricsError::Horizon { field, got, expected: horizon });
+            }
+        }
+        Ok(Forecast { pred, gt, gt_valid, last_obs, last_obs_valid })
+    }
+
+    fn horizon(&self) -> usize {
+        self.pred.len()
+    }
+
+    /// Future step `k` (0-based).
+    fn step(&self, k: usize) -> Step<'a> {
+        (&self.pred[k], &self.gt[k], &self.gt_valid[k])
+    }
+
+    /// The step before future step `k`: the last observation (pred_0 = gt_0 = s_0) for k = 0.
+    fn previous(&self, k: usize) -> Step<'a> {
+        if k == 0 { (self.last_obs, self.last_obs, self.last_obs_valid) } else { self.step(k - 1) }
+    }
+}
+
+/// Root-aligned errors of `hand` at one step: `f` gets the error of every counted joint (the wrist
+/// included, with 0); nothing when the GT wrist is invalid.
+fn aligned_errors(hand: Hand, (p, g, v): Step<'_>, mut f: impl FnMut(f64)) {
+    let w = hand.wrist();
+    if !v[w] {
+        return;
+    }
+    let (pw, gw) = (p64(&p[w]), p64(&g[w]));
+    for j in hand.joints() {
+        if v[j] {
+            f(dist(minus(p64(&p[j]), pw), minus(p64(&g[j]), gw)));
+        }
+    }
+}
+
+/// Velocity errors of `joints` at one step: `f` gets the error of every joint valid at this step
+/// and at the previous one.
+fn velocity_errors(
+    joints: std::ops::Range<usize>,
+    (p, g, v): Step<'_>,
+    (pp, gp, vp): Step<'_>,
+    mut f: impl FnMut(f64),
+) {
+    for j in joints {
+        if v[j] && vp[j] {
+            let dp = minus(p64(&p[j]), p64(&pp[j]));
+            let dg = minus(p64(&g[j]), p64(&gp[j]));
+            f(dist(dp, dg));
+        }
+    }
 }
 
 /// Accumulates pooled sums over samples; [`MetricsAccumulator::finish`] gives the [`Scores`].
@@ -141,49 +233,23 @@ impl MetricsAccumulator {
         last_obs: &Pose,
         last_obs_valid: &Validity,
     ) -> Result<(), MetricsError> {
-        let h = self.horizon;
-        for (field, got) in [("pred", pred.len()), ("gt", gt.len()), ("gt_valid", gt_valid.len())] {
-            if got != h {
-                return Err(MetricsError::Horizon { field, got, expected: h });
-            }
-        }
+        let f = Forecast::new(self.horizon, pred, gt, gt_valid, last_obs, last_obs_valid)?;
         self.samples += 1;
-        for k in 0..h {
-            let (p, g, v) = (&pred[k], &gt[k], &gt_valid[k]);
-            // Root-aligned, per hand.
+        for k in 0..f.horizon() {
+            let step = f.step(k);
             for hand in Hand::BOTH {
-                let w = hand.wrist();
-                if !v[w] {
-                    continue;
-                }
-                let (pw, gw) = (p64(&p[w]), p64(&g[w]));
-                for j in hand.joints() {
-                    if v[j] {
-                        let e = dist(minus(p64(&p[j]), pw), minus(p64(&g[j]), gw));
-                        self.mpjpe.push(e);
-                        self.per_horizon[k].push(e);
-                    }
-                }
+                aligned_errors(hand, step, |e| {
+                    self.mpjpe.push(e);
+                    self.per_horizon[k].push(e);
+                });
             }
-            // Absolute.
+            let (p, g, v) = step;
             for j in 0..NUM_JOINTS {
                 if v[j] {
                     self.abs.push(dist(p64(&p[j]), p64(&g[j])));
                 }
             }
-            // Velocity: displacement from the previous step (the last observation for k = 0).
-            let (pp, gp, vp) = if k == 0 {
-                (last_obs, last_obs, last_obs_valid)
-            } else {
-                (&pred[k - 1], &gt[k - 1], &gt_valid[k - 1])
-            };
-            for j in 0..NUM_JOINTS {
-                if v[j] && vp[j] {
-                    let dp = minus(p64(&p[j]), p64(&pp[j]));
-                    let dg = minus(p64(&g[j]), p64(&gp[j]));
-                    self.mpjve.push(dist(dp, dg));
-                }
-            }
+            velocity_errors(0..NUM_JOINTS, step, f.previous(k), |e| self.mpjve.push(e));
         }
         Ok(())
     }
@@ -195,15 +261,11 @@ impl MetricsAccumulator {
     pub fn merge(&mut self, other: &MetricsAccumulator) {
         assert_eq!(self.horizon, other.horizon, "merging accumulators of different horizons");
         self.samples += other.samples;
-        for (a, b) in
-            [(&mut self.mpjpe, &other.mpjpe), (&mut self.mpjve, &other.mpjve), (&mut self.abs, &other.abs)]
-        {
-            a.sum += b.sum;
-            a.count += b.count;
-        }
+        self.mpjpe.merge(&other.mpjpe);
+        self.mpjve.merge(&other.mpjve);
+        self.abs.merge(&other.abs);
         for (a, b) in self.per_horizon.iter_mut().zip(&other.per_horizon) {
-            a.sum += b.sum;
-            a.count += b.count;
+            a.merge(b);
         }
     }
 

@@ -5,19 +5,24 @@
 //! t is scored against frames t+1..t+T̄ (`datasets::window::eval_samples`). The forecasts become
 //! `hands::metrics::ForecastSample`s in millimetres (each pose in the ego camera of its own frame),
 //! so `eval` and `score` share one metric implementation (pooled means, wrist included in the
-//! root-aligned MPJPE, MPJVE's first displacement from the last observation).
+//! root-aligned MPJPE, MPJVE's first displacement from the last observation). `eval` adds to the
+//! breakdowns of `score` the split by the number of observed frames a hand was out of view
+//! ([`EvalReport`]), which needs the observed window and so is not in the forecast file.
 
+use std::collections::HashMap;
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
 use burn::tensor::Device;
 use datasets::window::{EvalSample, Window, eval_samples};
-use hands::metrics::{ForecastSample, MetricsAccumulator, Scores};
+use hands::metrics::{ForecastSample, HistoryAccumulator, HistoryBucket, MetricsAccumulator, Scores};
 use hands::{NUM_JOINTS, Pose};
 use models::{Forecaster, ModelError};
 
 use crate::data::{DataError, SplitData, for_each_batch};
-use crate::forecast_file::{ForecastFileError, scores_json, write_forecast_file};
+use crate::forecast_file::{
+    FileScores, ForecastFileError, format_breakdown, json_line, score_forecasts, write_forecast_file,
+};
 
 /// Errors of evaluation.
 #[derive(Debug, thiserror::Error)]
@@ -166,15 +171,75 @@ pub fn score_samples(horizon: usize, samples: &[ForecastSample]) -> Result<Score
     Ok(acc.finish())
 }
 
-/// Writes `DIR/<split>.json` (the `score --json` object, plus `method`) and
-/// `DIR/<split>.forecast.json` (the forecast file, `meta` = method, split, run).
+/// What `eval` reports: the `score --json` figures of the forecasts and their split by the
+/// number of observed frames in which each hand was out of view. Serialises as the `score --json`
+/// object with one more key, `by_frames_out_of_view`: `{"0": {"in_view", "out_of_view"}, "1-2":
+/// ..., "3-5": ..., "6+": ...}` (the buckets of `hands::metrics::OUT_OF_VIEW_BUCKETS`).
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct EvalReport {
+    /// The figures `score` computes from the forecast file.
+    #[serde(flatten)]
+    pub file: FileScores,
+    /// One entry per bucket, in bucket order.
+    #[serde(serialize_with = "buckets_by_label")]
+    pub by_frames_out_of_view: Vec<HistoryBucket>,
+}
+
+fn buckets_by_label<S: serde::Serializer>(b: &[HistoryBucket], s: S) -> Result<S::Ok, S::Error> {
+    s.collect_map(b.iter().map(|x| (x.frames, x)))
+}
+
+/// Scores forecasts of the evaluation samples of `data` (as [`forecast_split`] returns them) for
+/// [`EvalReport`]: the `score` figures, and the history split from each sample's observed window
+/// (the last min(t+1, L) frames of its episode, found by episode id and t).
+pub fn report_samples(data: &SplitData, samples: &[ForecastSample]) -> Result<EvalReport, EvalError> {
+    let spec = data.dims.spec;
+    let file = score_forecasts(spec.horizon, samples)?;
+    let index: HashMap<&str, usize> =
+        data.episodes.iter().enumerate().map(|(i, e)| (e.episode.id(), i)).collect();
+    let mut history = HistoryAccumulator::new(spec.horizon);
+    for (i, s) in samples.iter().enumerate() {
+        let name = || format!("sample {i} (episode {} t {})", s.episode, s.t);
+        let &e = index.get(s.episode.as_str()).ok_or_else(|| EvalError::Output {
+            method: name(),
+            message: format!("no episode {:?} in split `{}`", s.episode, data.split),
+        })?;
+        let valid = &data.episodes[e].episode.valid;
+        if s.t >= valid.len() {
+            return Err(EvalError::Output {
+                method: name(),
+                message: format!("t is past the episode's {} frames", valid.len()),
+            });
+        }
+        let w = EvalSample { episode: e, t: s.t }.window(valid.len(), spec);
+        history
+            .add_sample(s, &valid[w.start..w.start + w.valid_len])
+            .map_err(|e| EvalError::Output { method: name(), message: e.to_string() })?;
+    }
+    Ok(EvalReport { file, by_frames_out_of_view: history.finish() })
+}
+
+/// The `eval --json` line and the content of `<split>.json`: the `score --json` keys in their
+/// order, then `by_frames_out_of_view`.
+pub fn report_json_line(report: &EvalReport) -> String {
+    json_line(report)
+}
+
+/// The breakdowns of `score` with one row per history bucket.
+pub fn format_report_breakdown(report: &EvalReport) -> String {
+    format_breakdown(&report.file.breakdown, &report.by_frames_out_of_view)
+}
+
+/// Writes `DIR/<split>.json` ([`report_json_line`]: the `score --json` keys, then
+/// `by_frames_out_of_view`) and `DIR/<split>.forecast.json` (the forecast file, `meta` = method,
+/// split, run).
 pub fn write_eval_files(
     dir: &Path,
     split: &str,
     method: &str,
     horizon: usize,
     samples: &[ForecastSample],
-    scores: &Scores,
+    report: &EvalReport,
     extra_meta: serde_json::Value,
 ) -> Result<(PathBuf, PathBuf), EvalError> {
     std::fs::create_dir_all(dir).map_err(|source| EvalError::Io { path: dir.to_path_buf(), source })?;
@@ -185,7 +250,7 @@ pub fn write_eval_files(
     let forecast = dir.join(format!("{split}.forecast.json"));
     write_forecast_file(&forecast, horizon, Some(&meta), samples)?;
     let scores_path = dir.join(format!("{split}.json"));
-    let text = format!("{}\n", scores_json(scores));
+    let text = format!("{}\n", report_json_line(report));
     datasets::fsio::write_atomic(&scores_path, text.as_bytes())
         .map_err(|source| EvalError::Io { path: scores_path.clone(), source })?;
     Ok((scores_path, forecast))

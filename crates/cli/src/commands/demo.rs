@@ -23,7 +23,7 @@ use models::methods::{ConstantPose, ConstantVelocity, Lengths, RandomUniformConf
 use models::{Exo2EgoPoseConfig, Forecaster, Method, MethodConfig};
 use train::config::Layer;
 use train::data::{Dims, FeatureSource, SplitData, open_benchmark};
-use train::evaluate::{forecast_split, format_comparison, score_samples, write_eval_files};
+use train::evaluate::{forecast_split, format_comparison, report_samples, write_eval_files};
 use train::forecast::{forecast_at, overlay_figure};
 use train::progress::ProgressMode;
 use train::trainer::{TrainError, TrainOptions, Which, load_run_model, resolve_experiment, train};
@@ -201,10 +201,10 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let workers = cfg.data.workers;
     let evaluate = |name: &str, m: &dyn Forecaster, out_dir: &Path| -> anyhow::Result<Scores> {
         let samples = forecast_split(m, &test, &device, 64, workers)?;
-        let scores = score_samples(h, &samples)?;
+        let report = report_samples(&test, &samples)?;
         let meta = serde_json::json!({"demo": dir.display().to_string()});
-        write_eval_files(out_dir, "test", name, h, &samples, &scores, meta)?;
-        Ok(scores)
+        write_eval_files(out_dir, "test", name, h, &samples, &report, meta)?;
+        Ok(report.file.scores)
     };
     let mut rows = Vec::new();
     for (name, m, out_dir) in &methods {

@@ -1,14 +1,17 @@
 //! `exo2egopose eval --run RUN [--split val|test] [--json]`: the fixed protocol of docs/design.md §3 on
-//! a trained run; writes `RUN/eval/<split>.json` (the scores, keys of `score --json`) and
-//! `RUN/eval/<split>.forecast.json` (the forecast file), prints the paper's table.
+//! a trained run; writes `RUN/eval/<split>.json` (the scores: the keys of `score --json`, then
+//! `by_frames_out_of_view`) and `RUN/eval/<split>.forecast.json` (the forecast file), prints the
+//! paper's table and the breakdowns.
 
 use std::path::PathBuf;
 
 use anyhow::Context;
 use models::MethodConfig;
 use train::data::{Dims, FeatureSource, SplitData, open_benchmark};
-use train::evaluate::{forecast_split, format_comparison, score_samples, write_eval_files};
-use train::forecast_file::scores_json;
+use train::evaluate::{
+    forecast_split, format_comparison, format_report_breakdown, report_json_line, report_samples,
+    write_eval_files,
+};
 use train::trainer::{Which, load_run_model, run_method};
 
 use super::with_method;
@@ -22,7 +25,7 @@ pub struct Args {
     /// Split to evaluate.
     #[arg(long, default_value = "test")]
     pub split: String,
-    /// Print the scores as one JSON object (the `score --json` keys).
+    /// Print the scores as one JSON object (the `score --json` keys, then `by_frames_out_of_view`).
     #[arg(long)]
     pub json: bool,
     /// Checkpoint to use: `best` (falls back to `last` when the run has none) or `last`.
@@ -60,15 +63,16 @@ fn run_with<C: MethodConfig>(args: Args) -> anyhow::Result<()> {
     let source = FeatureSource::from_config(&cfg.data.features, &bench_dir);
     let data = SplitData::load(&bench, &args.split, &source, Dims::of(cfg.model.data_needs()))?;
     let samples = forecast_split(&rm.model, &data, &device, args.batch, cfg.data.workers)?;
-    let scores = score_samples(cfg.data.horizon, &samples)?;
+    let report = report_samples(&data, &samples)?;
     let label = models::methods::label(C::NAME);
     let meta = serde_json::json!({"run": args.run.display().to_string(), "checkpoint": rm.checkpoint.display().to_string(), "step": rm.step});
     let (sp, fp) =
-        write_eval_files(&rm.run.eval_dir(), &args.split, label, cfg.data.horizon, &samples, &scores, meta)?;
+        write_eval_files(&rm.run.eval_dir(), &args.split, label, cfg.data.horizon, &samples, &report, meta)?;
     if args.json {
-        println!("{}", serde_json::to_string(&scores_json(&scores))?);
+        println!("{}", report_json_line(&report));
         return Ok(());
     }
+    let scores = &report.file.scores;
     println!(
         "{} on split `{}` ({} samples, checkpoint {} at step {}):",
         args.run.display(),
@@ -78,7 +82,9 @@ fn run_with<C: MethodConfig>(args: Args) -> anyhow::Result<()> {
         rm.step
     );
     println!();
-    print!("{}", format_comparison(&[(label.to_string(), scores)]));
+    print!("{}", format_comparison(&[(label.to_string(), scores.clone())]));
+    println!();
+    print!("{}", format_report_breakdown(&report));
     println!();
     println!("wrote {} and {}", sp.display(), fp.display());
     Ok(())

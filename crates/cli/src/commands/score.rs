@@ -1,10 +1,11 @@
 //! `exo2egopose score FILE [--json]`: scores a forecast file (docs/design.md §3) without a model.
 //!
-//! Prints the paper's table (MPJPE, MPJVE in mm) with absolute MPJPE, the final-step error and the
-//! per-horizon row, or with `--json` exactly `{"samples", "mpjpe_mm", "mpjve_mm", "mpjpe_abs_mm",
-//! "final_mm", "per_horizon_mm"}`. A malformed file is an error naming the sample and the field.
+//! Prints the paper's table (MPJPE, MPJVE in mm) with absolute MPJPE, the final-step error, the
+//! per-horizon row and the breakdowns, or with `--json` exactly `{"samples", "mpjpe_mm", "mpjve_mm",
+//! "mpjpe_abs_mm", "final_mm", "per_horizon_mm", "wrist_ade_mm", "wrist_fde_mm", "in_view",
+//! "out_of_view", "validity_precision", "validity_recall", "validity_f1"}` in that order
+//! (docs/forecast-format.md). A malformed file, or one without samples, is an error naming it.
 
-use anyhow::Context;
 use std::path::PathBuf;
 use train::forecast_file::{format_scores_table, read_forecast_file, score_file, scores_json_line};
 
@@ -24,7 +25,8 @@ pub struct Args {
 /// Runs `score`.
 pub fn run(args: Args) -> anyhow::Result<()> {
     let file = read_forecast_file(&args.file)?;
-    let scores = score_file(&file).with_context(|| format!("scoring {}", args.file.display()))?;
+    let source = args.file.display().to_string();
+    let scores = score_file(&file, &source)?;
     if args.json {
         println!("{}", scores_json_line(&scores));
         return Ok(());
@@ -37,7 +39,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         .unwrap_or_else(|| {
             args.file.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default()
         });
-    println!("{} — {} samples, horizon {}", args.file.display(), scores.samples, file.horizon);
+    println!("{source} — {} samples, horizon {}", scores.scores.samples, file.horizon);
     println!();
     print!("{}", format_scores_table(&name, &scores));
     Ok(())
