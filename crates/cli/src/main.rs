@@ -43,6 +43,8 @@ enum Command {
     Table2(commands::tables::Args),
     /// Fig. 6: train and evaluate Exo2EgoPose over a λ_V × λ_F grid; heat maps.
     Sweep(commands::tables::SweepArgs),
+    /// Fig. 5: t-SNE of the pose queries through GLMM with the Exo guidance of a trained run.
+    Tsne(commands::tsne::Args),
 }
 
 /// Runs the command; an error prints once, as its chain of causes on one line
@@ -72,5 +74,6 @@ fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Table1(a) => commands::tables::run(commands::tables::Table::One, a),
         Command::Table2(a) => commands::tables::run(commands::tables::Table::Two, a),
         Command::Sweep(a) => commands::tables::sweep(a),
+        Command::Tsne(a) => commands::tsne::run(a),
     }
 }

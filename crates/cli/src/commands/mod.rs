@@ -10,6 +10,7 @@ pub mod score;
 pub mod synth;
 pub mod tables;
 pub mod train;
+pub mod tsne;
 pub mod viz;
 
 /// Calls `$f::<C>(args…)` with the method config type `C` of the method named `$name` (one of

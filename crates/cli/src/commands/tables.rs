@@ -226,6 +226,13 @@ pub fn run(table: Table, args: Args) -> anyhow::Result<()> {
         "{} is not a benchmark directory (no manifest.json); generate one with `exo2egopose synth` or `demo`",
         args.data.display()
     );
+    let all_rows = table.rows();
+    let rows: Vec<&Row> =
+        all_rows.iter().filter(|r| args.only.is_empty() || args.only.iter().any(|o| *o == r.key)).collect();
+    if let Some(bad) = args.only.iter().find(|o| !all_rows.iter().any(|r| r.key == **o)) {
+        let keys: Vec<&str> = all_rows.iter().map(|r| r.key.as_str()).collect();
+        anyhow::bail!("{name}: unknown row `{bad}` (rows: {keys:?})");
+    }
     let features = match &args.features {
         Some(f) => f.clone(),
         None => {
@@ -251,13 +258,6 @@ pub fn run(table: Table, args: Args) -> anyhow::Result<()> {
             f
         }
     };
-    let all_rows = table.rows();
-    let rows: Vec<&Row> =
-        all_rows.iter().filter(|r| args.only.is_empty() || args.only.iter().any(|o| *o == r.key)).collect();
-    if let Some(bad) = args.only.iter().find(|o| !all_rows.iter().any(|r| r.key == **o)) {
-        let keys: Vec<&str> = all_rows.iter().map(|r| r.key.as_str()).collect();
-        anyhow::bail!("{name}: unknown row `{bad}` (rows: {keys:?})");
-    }
     let (split, checkpoint) = table.eval();
     let jobs: Vec<Job> = rows
         .iter()
@@ -326,6 +326,39 @@ pub fn run(table: Table, args: Args) -> anyhow::Result<()> {
     let json = serde_json::to_string_pretty(&json)? + "\n";
     datasets::fsio::write_atomic(&out.join(format!("{name}.json")), json.as_bytes())
         .with_context(|| format!("writing {}", out.join(format!("{name}.json")).display()))?;
+    if let Table::Sweep { video, frame } = &table {
+        for (metric, pick) in [("mpjpe", 0usize), ("mpjve", 1)] {
+            let values: Vec<Vec<Option<f64>>> = video
+                .iter()
+                .map(|v| {
+                    frame
+                        .iter()
+                        .map(|f| {
+                            let key = format!("lv{v}-lf{f}");
+                            let (_, per_seed) = results.iter().find(|(r, _)| r.key == key)?;
+                            let xs: Vec<Option<f64>> = per_seed
+                                .iter()
+                                .map(|(_, x)| if pick == 0 { x.mpjpe } else { x.mpjve })
+                                .collect();
+                            mean_std(&xs).map(|m| m.0)
+                        })
+                        .collect()
+                })
+                .collect();
+            let map = train::plot::HeatMap {
+                title: format!("{} (mm) on {split}, mean over seeds", metric.to_uppercase()),
+                x_title: "λ_F".into(),
+                y_title: "λ_V".into(),
+                x_labels: frame.iter().map(|f| format!("{f}")).collect(),
+                y_labels: video.iter().map(|v| format!("{v}")).collect(),
+                values,
+                decimals: 2,
+            };
+            let path = out.join(format!("sweep_{metric}.png"));
+            train::plot::save_png(&map.render(640, 480)?, &path)?;
+            println!("[{name}] heat map: {}", path.display());
+        }
+    }
     println!(
         "[{name}] wall time {:.1} s; {}",
         t_all.elapsed().as_secs_f64(),
