@@ -1,6 +1,7 @@
-//! A built-in 5×7 bitmap font (printable ASCII letters, digits and the punctuation plots use), so
-//! text drawn with [`crate::draw::text`] needs no system fonts. Rows are 5-bit masks, bit 4 the
-//! leftmost column; patterns follow the classic 5×7 dot-matrix character set.
+//! A built-in 5×7 bitmap font (printable ASCII letters, digits and the punctuation plots use, plus
+//! λ for hyper-parameter labels; the en dash and the minus sign look like the hyphen), so text
+//! drawn with [`crate::draw::text`] needs no system fonts. Rows are 5-bit masks, bit 4 the leftmost
+//! column; patterns follow the classic 5×7 dot-matrix character set.
 
 /// Glyph width in font pixels.
 pub const GLYPH_W: usize = 5;
@@ -75,7 +76,7 @@ pub fn glyph(c: char) -> [u8; GLYPH_H] {
         'z' => [0x00, 0x00, 0x1F, 0x02, 0x04, 0x08, 0x1F],
         '.' => [0x00, 0x00, 0x00, 0x00, 0x00, 0x0C, 0x0C],
         ',' => [0x00, 0x00, 0x00, 0x00, 0x0C, 0x04, 0x08],
-        '-' => [0x00, 0x00, 0x00, 0x1F, 0x00, 0x00, 0x00],
+        '-' | '–' | '−' => [0x00, 0x00, 0x00, 0x1F, 0x00, 0x00, 0x00],
         '+' => [0x00, 0x04, 0x04, 0x1F, 0x04, 0x04, 0x00],
         ':' => [0x00, 0x0C, 0x0C, 0x00, 0x0C, 0x0C, 0x00],
         '/' => [0x00, 0x01, 0x02, 0x04, 0x08, 0x10, 0x00],
@@ -88,6 +89,7 @@ pub fn glyph(c: char) -> [u8; GLYPH_H] {
         '=' => [0x00, 0x00, 0x1F, 0x00, 0x1F, 0x00, 0x00],
         '#' => [0x0A, 0x0A, 0x1F, 0x0A, 0x1F, 0x0A, 0x0A],
         '\'' => [0x0C, 0x04, 0x08, 0x00, 0x00, 0x00, 0x00],
+        'λ' => [0x18, 0x04, 0x04, 0x0A, 0x0A, 0x11, 0x11],
         _ => [0x1F, 0x11, 0x11, 0x11, 0x11, 0x11, 0x1F],
     }
 }
@@ -107,5 +109,7 @@ mod tests {
                 assert_ne!(glyph(a), glyph(b), "{a} and {b} look alike");
             }
         }
+        assert_ne!(glyph('λ'), glyph('\u{fffd}'), "λ is not the unknown-character box");
+        assert_eq!(glyph('–'), glyph('-'));
     }
 }

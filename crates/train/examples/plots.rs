@@ -1,8 +1,9 @@
-//! Writes example figures (per-horizon curve, training curves) into a directory, to look at the
-//! plot code's output: `cargo run -p train --example plots -- OUT_DIR`.
+//! Writes example figures (per-horizon curve, training curves, a three-panel scatter plot, a heat
+//! map) into a directory, to look at the plot code's output:
+//! `cargo run -p train --example plots -- OUT_DIR`.
 
 use train::metrics_log::MetricsRecord;
-use train::plot::{per_horizon_plot, save_png, write_training_plots};
+use train::plot::{HeatMap, ScatterPanel, ScatterPlot, per_horizon_plot, save_png, write_training_plots};
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
     let out = std::path::PathBuf::from(std::env::args().nth(1).unwrap_or_else(|| "plots".into()));
@@ -41,5 +42,48 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         println!("{}", p.display());
     }
     println!("{}", out.join("per_horizon.png").display());
+    // Three panels of four groups drawing apart, as in a before/after t-SNE comparison.
+    let groups: Vec<String> = ["pick up", "put down", "open", "close"].map(String::from).to_vec();
+    let panel = |title: &str, gap: f64| {
+        let (mut points, mut labels) = (Vec::new(), Vec::new());
+        for g in 0..4 {
+            let (cx, cy) = ((g % 2) as f64 * gap, (g / 2) as f64 * gap);
+            for i in 0..60 {
+                let (a, r) = (i as f64 * 2.39996, (i as f64 / 60.0).sqrt());
+                points.push([cx + r * a.cos(), cy + r * a.sin()]);
+                labels.push(g);
+            }
+        }
+        ScatterPanel { title: title.into(), points, groups: labels }
+    };
+    let scatter = ScatterPlot {
+        title: "t-SNE of the fused tokens".into(),
+        groups,
+        panels: vec![panel("before modulation", 0.8), panel("after GMM", 2.0), panel("after GMM+LMM", 3.5)],
+        marker_radius: 3,
+    };
+    save_png(&scatter.render(360, 340)?, &out.join("scatter.png"))?;
+    println!("{}", out.join("scatter.png").display());
+    let (lf, lv) = ([0.05, 0.10, 0.15, 0.20, 0.25], [0.5, 1.0, 1.5, 2.0, 2.5]);
+    let heat = HeatMap {
+        title: "MPJPE (mm)".into(),
+        x_title: "λ_F".into(),
+        y_title: "λ_V".into(),
+        x_labels: lf.iter().map(|f| format!("{f:.2}")).collect(),
+        y_labels: lv.iter().map(|v| format!("{v:.1}")).collect(),
+        values: lv
+            .iter()
+            .map(|v| {
+                lf.iter()
+                    .map(|f| {
+                        (*v != 2.5 || *f != 0.05).then(|| 40.0 + 3000.0 * (f - 0.15f64).powi(2) + 2.0 * v)
+                    })
+                    .collect()
+            })
+            .collect(),
+        decimals: 1,
+    };
+    save_png(&heat.render(720, 520)?, &out.join("heatmap.png"))?;
+    println!("{}", out.join("heatmap.png").display());
     Ok(())
 }

@@ -4,8 +4,9 @@
 //! ([`config`]), the learning-rate schedule ([`schedule`]), seeds and data order ([`seeds`]), the
 //! run directory and its logs ([`rundir`], [`metrics_log`], [`tensorboard`], [`progress`]),
 //! checkpoints and bit-exact resume ([`checkpoint`]), the forecast file and scoring
-//! ([`forecast_file`]), plots ([`plot`]), loss guards ([`guard`]) and device parsing
-//! ([`device`]). The training loop that ties a `models::Forecaster` to these pieces builds on them.
+//! ([`forecast_file`]), plots ([`plot`]), t-SNE maps of features ([`tsne`]), loss guards
+//! ([`guard`]) and device parsing ([`device`]). The training loop that ties a `models::Forecaster`
+//! to these pieces builds on them.
 
 pub mod checkpoint;
 pub mod clip;
@@ -24,3 +25,4 @@ pub mod schedule;
 pub mod seeds;
 pub mod tensorboard;
 pub mod trainer;
+pub mod tsne;

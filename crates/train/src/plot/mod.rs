@@ -1,7 +1,15 @@
 //! Plots as PNG with no system fonts (the built-in 5×7 bitmap font of [`datasets::font`]), drawn
 //! on the workspace's one raster type, [`RgbImage`], with [`datasets::draw`]: the per-horizon
-//! error curve (MPJPE against the forecast step k, one line per method) and the training curves
-//! (loss terms and validation MPJPE against the step, from `metrics.jsonl`).
+//! error curve (MPJPE against the forecast step k, one line per method), the training curves
+//! (loss terms and validation MPJPE against the step, from `metrics.jsonl`), labelled scatter
+//! plots in side-by-side panels ([`ScatterPlot`], the t-SNE maps of the paper's Fig. 5) and heat
+//! maps over two hyper-parameters ([`HeatMap`], the λ grid of Fig. 6).
+
+mod heatmap;
+mod scatter;
+
+pub use heatmap::{HeatMap, viridis};
+pub use scatter::{ScatterPanel, ScatterPlot};
 
 use crate::metrics_log::MetricsRecord;
 use datasets::draw::{fill_rect, line_square, text, text_vertical, text_width};
@@ -44,12 +52,28 @@ pub enum PlotError {
     /// Nothing to plot.
     #[error("nothing to plot: {0}")]
     Empty(String),
+    /// Data that does not fit the plot (lengths, group indices).
+    #[error("cannot plot: {0}")]
+    Invalid(String),
 }
 
 /// Writes `img` as a PNG file, atomically (figures use [`PngCompression::Balanced`]).
 pub fn save_png(img: &RgbImage, path: &Path) -> Result<(), PlotError> {
     let bytes = encode_png_with(img, PngCompression::Balanced);
     write_atomic(path, &bytes).map_err(|source| PlotError::Io { path: path.to_path_buf(), source })
+}
+
+/// Draws the one-pixel outline of the rectangle `[x0, x1) × [y0, y1)`.
+pub(crate) fn frame(img: &mut RgbImage, x0: i64, y0: i64, x1: i64, y1: i64, rgb: Rgb) {
+    fill_rect(img, x0, y0, x1, y0 + 1, rgb);
+    fill_rect(img, x0, y1 - 1, x1, y1, rgb);
+    fill_rect(img, x0, y0, x0 + 1, y1, rgb);
+    fill_rect(img, x1 - 1, y0, x1, y1, rgb);
+}
+
+/// Relative luminance (Rec. 709 weights) of a colour, 0 (black) to 1 (white).
+pub(crate) fn luminance(c: Rgb) -> f64 {
+    (0.2126 * f64::from(c[0]) + 0.7152 * f64::from(c[1]) + 0.0722 * f64::from(c[2])) / 255.0
 }
 
 /// One line of a plot.
