@@ -1,8 +1,9 @@
-//! Exact t-SNE (van der Maaten & Hinton, "Visualizing Data using t-SNE", JMLR 9, 2008), for the
-//! 2-D maps of feature spaces (the paper's Fig. 5). O(N²) time and memory per iteration, meant for
-//! up to a few thousand points; single-threaded, so a seed gives the same embedding bit for bit.
+//! Exact t-SNE (van der Maaten & Hinton, "Visualizing Data using t-SNE", JMLR 9, 2008), for 2-D
+//! maps of feature spaces (Fig. 5 of the Exo2EgoPose paper). O(N²) time per iteration and O(N²)
+//! memory, for up to a few thousand points; single-threaded, so a seed gives the same embedding
+//! bit for bit.
 //!
-//! The steps, as in §2–§3 of the paper:
+//! The steps, as in §2–§3 of van der Maaten & Hinton:
 //! 1. conditional probabilities p_{j|i} ∝ exp(−β_i ‖x_i − x_j‖²) (squared Euclidean distances),
 //!    with the precision β_i = 1/(2σ_i²) found per point by bisection so that the perplexity
 //!    2^{H(P_i)} matches the target (eq. 1, §2);
@@ -11,7 +12,7 @@
 //! 4. gradient descent on KL(P‖Q) with the gradient of eq. 5,
 //!    ∂C/∂y_i = 4 Σ_j (p_ij − q_ij)(y_i − y_j)(1 + ‖y_i − y_j‖²)⁻¹,
 //!    momentum 0.5 then 0.8 (§3.4), per-coordinate gains (the delta-bar-delta rule of Jacobs 1988,
-//!    as in §3.4), early exaggeration of P, and a Gaussian start with a small deviation.
+//!    as in §3.4), early exaggeration of P (§3.4), and a Gaussian start with a small deviation.
 //!
 //! The defaults (perplexity 30, 1000 iterations, exaggeration 12 for 250 iterations, momentum
 //! switch at 250) are those of van der Maaten's later reference implementation (bhtsne, 2014); the
@@ -112,7 +113,8 @@ pub struct TsneConfig {
     pub momentum_switch: usize,
     /// Lower bound of the per-coordinate gains. Default 0.01.
     pub min_gain: f64,
-    /// Standard deviation of the isotropic Gaussian start. Default 1e-4 (§3.4).
+    /// Standard deviation of the isotropic Gaussian start. Default 1e-4, as in bhtsne and
+    /// scikit-learn (Algorithm 1 of the paper samples with variance 1e-4, i.e. deviation 1e-2).
     pub init_std: f64,
     /// Seed of the start ([`SplitMix64`]).
     pub seed: u64,
