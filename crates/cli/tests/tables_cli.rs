@@ -58,7 +58,8 @@ fn table1_trains_every_row_and_seed_once_and_reports_mean_and_std() {
         }
     }
     let json: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(out.join("table1.json")).expect("json")).expect("parse");
+        serde_json::from_str(&std::fs::read_to_string(out.join("table1.json")).expect("json"))
+            .expect("parse");
     let rows = json["rows"].as_array().expect("rows");
     assert_eq!(rows.len(), 3);
     let row = |k: &str| rows.iter().find(|r| r["row"] == k).expect("row").clone();
@@ -68,7 +69,8 @@ fn table1_trains_every_row_and_seed_once_and_reports_mean_and_std() {
     assert!(random["mpjpe"]["std"].as_f64().expect("std") > 0.0);
     assert_eq!(row("constant-pose")["mpjpe"]["std"].as_f64(), Some(0.0));
     let gcbc = row("gcbc");
-    let per_seed: Vec<f64> = gcbc["mpjpe_mm"].as_array().expect("per seed").iter().filter_map(|v| v.as_f64()).collect();
+    let per_seed: Vec<f64> =
+        gcbc["mpjpe_mm"].as_array().expect("per seed").iter().filter_map(|v| v.as_f64()).collect();
     assert_eq!(per_seed.len(), 2);
     let mean = (per_seed[0] + per_seed[1]) / 2.0;
     assert!((gcbc["mpjpe"]["mean"].as_f64().expect("mean") - mean).abs() < 1e-9);
@@ -99,7 +101,13 @@ fn tsne_draws_fig5_from_a_trained_run_and_table2_rejects_unknown_rows() {
     );
     let png = dir.join("fig5.png");
     let text = ok(
-        bin().args(["tsne", "--samples", "40", "--run"]).arg(&run).arg("--out").arg(&png).output().expect("tsne"),
+        bin()
+            .args(["tsne", "--samples", "40", "--run"])
+            .arg(&run)
+            .arg("--out")
+            .arg(&png)
+            .output()
+            .expect("tsne"),
         "tsne",
     );
     assert!(text.contains("after GMM + LMM"), "{text}");

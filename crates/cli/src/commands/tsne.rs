@@ -91,12 +91,15 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         let (Some(qv), Some(qf)) = (st.video_query, st.frame_queries) else {
             anyhow::bail!("the model returned no Exo queries");
         };
-        let read = |t: burn::tensor::Tensor<4>| -> anyhow::Result<Vec<f32>> {
-            t.mean_dim(2).into_data().convert::<f32>().try_into_vec::<f32>().map_err(|e| anyhow::anyhow!("{e:?}"))
-        };
         let groups = [st.stages[0].clone(), st.stages[1].clone(), st.stages[2].clone(), qv, qf];
         for (g, t) in groups.into_iter().enumerate() {
-            let v = read(t)?; // [b, l, 1, c]
+            // [b, l, 1, c]
+            let v = t
+                .mean_dim(2)
+                .into_data()
+                .convert::<f32>()
+                .try_into_vec::<f32>()
+                .map_err(|e| anyhow::anyhow!("reading the features: {e:?}"))?;
             let l = spec.len;
             for (bi, s) in chunk.iter().enumerate() {
                 let p = s.position(spec);
@@ -125,7 +128,11 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     }
     let plot = ScatterPlot {
         title: format!("t-SNE of the decoded pose queries and the Exo guidance ({} samples)", n),
-        groups: vec!["pose queries".into(), "global guidance q'_v".into(), "local guidance q'_f (mean)".into()],
+        groups: vec![
+            "pose queries".into(),
+            "global guidance q'_v".into(),
+            "local guidance q'_f (mean)".into(),
+        ],
         panels,
         marker_radius: 2,
     };
@@ -150,9 +157,11 @@ fn centroid_ratio(a: &[f32], b: &[f32], c: usize) -> f64 {
     let (ma, mb) = (mean(a), mean(b));
     let dist = ma.iter().zip(&mb).map(|(x, y)| (x - y).powi(2)).sum::<f64>().sqrt();
     let n = (a.len() / c).max(1) as f64;
-    let spread =
-        (a.chunks(c).map(|r| r.iter().zip(&ma).map(|(v, m)| (f64::from(*v) - m).powi(2)).sum::<f64>()).sum::<f64>()
-            / n)
-            .sqrt();
+    let spread = (a
+        .chunks(c)
+        .map(|r| r.iter().zip(&ma).map(|(v, m)| (f64::from(*v) - m).powi(2)).sum::<f64>())
+        .sum::<f64>()
+        / n)
+        .sqrt();
     dist / spread.max(1e-12)
 }
