@@ -219,3 +219,17 @@ fn gr1_is_the_shared_backbone_with_ego_reconstruction() {
     let bad = Gr1Config { backbone: cfg.backbone.clone().with_ver(true) };
     assert!(bad.validate().is_err(), "Exo modules are Exo2EgoPose's own");
 }
+
+#[test]
+fn invalid_configs_name_the_field() {
+    let mcil = McilConfig { posterior_hidden: 0, ..McilConfig::preset("tiny").unwrap() };
+    let e = mcil.validate().unwrap_err().to_string();
+    assert!(e.contains("mcil: posterior_hidden must be > 0"), "{e}");
+    let hulc = HulcConfig { plan_heads: 3, ..HulcConfig::preset("tiny").unwrap() };
+    assert!(hulc.validate().unwrap_err().to_string().contains("plan_heads"));
+    let ar = ArVrmConfig { bank_size: 4, ..ArVrmConfig::preset("tiny").unwrap() };
+    assert!(ar.validate().unwrap_err().to_string().contains("retrieve_k"));
+    let kl = McilConfig { kl_balance: 1.5, ..McilConfig::preset("tiny").unwrap() };
+    assert!(kl.validate().unwrap_err().to_string().contains("kl_balance"));
+    assert!(GcbcConfig::preset("huge").is_err());
+}

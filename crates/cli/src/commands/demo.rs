@@ -110,19 +110,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
 
     // 2. Features (tiny encoders; an existing cache of the same spec resumes).
     let t = Instant::now();
-    super::extract::run(super::extract::Args {
-        data: data.clone(),
-        out: features.clone(),
-        preset: Some("tiny".into()),
-        random_encoders: args.random_encoders,
-        mae: None,
-        dinov2: None,
-        clip: None,
-        dinov2_size: None,
-        seed: 0,
-        batch: 32,
-        split: None,
-    })?;
+    super::extract::run(super::extract::Args::tiny(data.clone(), features.clone(), args.random_encoders))?;
     stage("extract", t);
     times.push(("extract", t.elapsed().as_secs_f64()));
 

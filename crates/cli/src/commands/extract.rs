@@ -52,6 +52,26 @@ pub struct Args {
     pub split: Option<String>,
 }
 
+impl Args {
+    /// The tiny encoders over every episode of `data` into `out` (the demo's and the tables'
+    /// cache): the committed pretrained tiny MAE and DINOv2, or their seeded random stand-ins.
+    pub fn tiny(data: PathBuf, out: PathBuf, random_encoders: bool) -> Self {
+        Args {
+            data,
+            out,
+            preset: Some("tiny".into()),
+            random_encoders,
+            mae: None,
+            dinov2: None,
+            clip: None,
+            dinov2_size: None,
+            seed: 0,
+            batch: 32,
+            split: None,
+        }
+    }
+}
+
 /// Runs `extract`.
 pub fn run(args: Args) -> anyhow::Result<()> {
     let any_ckpt = args.mae.is_some() || args.dinov2.is_some() || args.clip.is_some();

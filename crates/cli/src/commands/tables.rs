@@ -242,19 +242,7 @@ pub fn run(table: Table, args: Args) -> anyhow::Result<()> {
                 args.preset
             );
             let f = out.join("features");
-            super::extract::run(super::extract::Args {
-                data: args.data.clone(),
-                out: f.clone(),
-                preset: Some("tiny".into()),
-                random_encoders: false,
-                mae: None,
-                dinov2: None,
-                clip: None,
-                dinov2_size: None,
-                seed: 0,
-                batch: 32,
-                split: None,
-            })?;
+            super::extract::run(super::extract::Args::tiny(args.data.clone(), f.clone(), false))?;
             f
         }
     };

@@ -30,7 +30,7 @@ use burn::nn::activation::ActivationConfig;
 use burn::nn::transformer::{TransformerDecoder, TransformerDecoderConfig, TransformerDecoderInput};
 use burn::tensor::{Device, Distribution, Int, Tensor, TensorData};
 
-use super::shared::{check_no_exo, shared_backbone};
+use super::shared::{check_no_exo, check_sizes, shared_backbone};
 use crate::error::ModelError;
 use crate::exo2egopose::{Exo2EgoPose, Exo2EgoPoseConfig};
 use crate::layers::linear_default;
@@ -102,9 +102,15 @@ impl crate::MethodConfig for ArVrmConfig {
         })
     }
     fn validate(&self) -> Result<(), ModelError> {
-        if [self.ar_layers, self.ar_heads, self.ar_ff, self.retrieve_k].contains(&0) {
-            return Err(ModelError::InvalidConfig("ar-vrm: every size must be > 0".into()));
-        }
+        check_sizes(
+            Self::NAME,
+            &[
+                ("ar_layers", self.ar_layers),
+                ("ar_heads", self.ar_heads),
+                ("ar_ff", self.ar_ff),
+                ("retrieve_k", self.retrieve_k),
+            ],
+        )?;
         if self.bank_size < self.retrieve_k {
             return Err(ModelError::InvalidConfig(format!(
                 "ar-vrm: bank_size {} must be ≥ retrieve_k {}",

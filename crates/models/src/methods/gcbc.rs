@@ -12,7 +12,7 @@ use burn::module::Module;
 use burn::nn::Linear;
 use burn::tensor::Device;
 
-use super::shared::{GoalEncoder, check_no_exo, shared_backbone};
+use super::shared::{GoalEncoder, check_no_exo, check_sizes, shared_backbone};
 use crate::error::ModelError;
 use crate::exo2egopose::{Exo2EgoPose, Exo2EgoPoseConfig};
 use crate::layers::linear_default;
@@ -52,9 +52,7 @@ impl crate::MethodConfig for GcbcConfig {
         Ok(GcbcConfig { backbone, goal_hidden, goal_dim: 32 })
     }
     fn validate(&self) -> Result<(), ModelError> {
-        if self.goal_hidden == 0 || self.goal_dim == 0 {
-            return Err(ModelError::InvalidConfig("gcbc: goal_hidden and goal_dim must be > 0".into()));
-        }
+        check_sizes(Self::NAME, &[("goal_hidden", self.goal_hidden), ("goal_dim", self.goal_dim)])?;
         check_no_exo(&self.backbone, Self::NAME)
     }
     fn init(&self, device: &Device) -> Result<Gcbc, ModelError> {

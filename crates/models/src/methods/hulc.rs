@@ -33,8 +33,8 @@ use burn::tensor::{Device, Distribution, Tensor};
 
 use super::mcil::{check_kl, plan_loss};
 use super::shared::{
-    FUTURE_FEATURES, GoalEncoder, TestPlan, categorical_kl, check_no_exo, future_features, one_hot_max,
-    shared_backbone, straight_through_sample,
+    FUTURE_FEATURES, GoalEncoder, TestPlan, categorical_kl, check_no_exo, check_sizes, future_features,
+    one_hot_max, shared_backbone, straight_through_sample,
 };
 use crate::error::ModelError;
 use crate::exo2egopose::{Exo2EgoPose, Exo2EgoPoseConfig};
@@ -121,18 +121,18 @@ impl crate::MethodConfig for HulcConfig {
         })
     }
     fn validate(&self) -> Result<(), ModelError> {
-        let sizes = [
-            self.goal_hidden,
-            self.goal_dim,
-            self.plan_vars,
-            self.plan_classes,
-            self.plan_hidden,
-            self.plan_layers,
-            self.plan_heads,
-        ];
-        if sizes.contains(&0) {
-            return Err(ModelError::InvalidConfig("hulc: every size must be > 0".into()));
-        }
+        check_sizes(
+            Self::NAME,
+            &[
+                ("goal_hidden", self.goal_hidden),
+                ("goal_dim", self.goal_dim),
+                ("plan_vars", self.plan_vars),
+                ("plan_classes", self.plan_classes),
+                ("plan_hidden", self.plan_hidden),
+                ("plan_layers", self.plan_layers),
+                ("plan_heads", self.plan_heads),
+            ],
+        )?;
         if !self.backbone.hidden.is_multiple_of(self.plan_heads) {
             return Err(ModelError::InvalidConfig(format!(
                 "hulc: backbone.hidden {} not divisible by plan_heads {}",

@@ -30,7 +30,7 @@ use burn::nn::{BiLstm, BiLstmConfig, Linear};
 use burn::tensor::{Device, Distribution, Tensor};
 
 use super::shared::{
-    FUTURE_FEATURES, GoalEncoder, ReluMlp, TestPlan, check_no_exo, future_features, gaussian_kl,
+    FUTURE_FEATURES, GoalEncoder, ReluMlp, TestPlan, check_no_exo, check_sizes, future_features, gaussian_kl,
     positive_std, shared_backbone,
 };
 use crate::error::ModelError;
@@ -115,18 +115,18 @@ impl crate::MethodConfig for McilConfig {
         })
     }
     fn validate(&self) -> Result<(), ModelError> {
-        let sizes = [
-            self.goal_hidden,
-            self.goal_dim,
-            self.posterior_hidden,
-            self.posterior_layers,
-            self.prior_hidden,
-            self.prior_layers,
-            self.plan_dim,
-        ];
-        if sizes.contains(&0) {
-            return Err(ModelError::InvalidConfig("mcil: every size must be > 0".into()));
-        }
+        check_sizes(
+            Self::NAME,
+            &[
+                ("goal_hidden", self.goal_hidden),
+                ("goal_dim", self.goal_dim),
+                ("posterior_hidden", self.posterior_hidden),
+                ("posterior_layers", self.posterior_layers),
+                ("prior_hidden", self.prior_hidden),
+                ("prior_layers", self.prior_layers),
+                ("plan_dim", self.plan_dim),
+            ],
+        )?;
         check_kl(self.kl_weight, self.kl_balance, Self::NAME)?;
         check_no_exo(&self.backbone, Self::NAME)
     }

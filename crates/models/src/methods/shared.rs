@@ -40,6 +40,14 @@ pub fn check_no_exo(cfg: &Exo2EgoPoseConfig, method: &str) -> Result<(), ModelEr
     cfg.validate()
 }
 
+/// Checks that every named size of a method's config is positive.
+pub fn check_sizes(method: &str, sizes: &[(&str, usize)]) -> Result<(), ModelError> {
+    match sizes.iter().find(|(_, v)| *v == 0) {
+        Some((name, _)) => Err(ModelError::InvalidConfig(format!("{method}: {name} must be > 0"))),
+        None => Ok(()),
+    }
+}
+
 /// How a latent plan is chosen at test time.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 #[serde(rename_all = "lowercase")]
