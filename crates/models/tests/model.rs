@@ -357,7 +357,18 @@ fn checkpoint_round_trip_with_pytorch_names() {
     std::fs::create_dir_all(&dir).expect("temp dir");
     let path = dir.join("model.safetensors");
     models::checkpoint::save(&model, &path).expect("save");
+    let first = std::fs::read(&path).expect("read");
     models::checkpoint::save(&model, &path).expect("overwrite");
+    // The same weights give the same bytes (the header is canonical), and the file is still a
+    // valid safetensors file with both metadata keys.
+    for _ in 0..3 {
+        models::checkpoint::save(&model, &path).expect("save again");
+        assert!(std::fs::read(&path).expect("read") == first, "checkpoint bytes differ between saves");
+    }
+    let st = safetensors::SafeTensors::read_metadata(&first).expect("safetensors").1;
+    let meta = st.metadata().as_ref().expect("metadata");
+    assert_eq!(meta.get(models::checkpoint::METHOD_KEY).map(String::as_str), Some("exo2egopose"));
+    assert!(meta.contains_key(models::checkpoint::CONFIG_KEY));
     let other = tiny_model(&cfg, &device(10));
     let loaded = models::checkpoint::load(other, &path).expect("load");
     let batch = Batch::random(&cfg, 1, &dev);
