@@ -18,7 +18,12 @@ fn tensors(path: &Path) -> Vec<(String, Vec<usize>, Vec<u8>)> {
     v
 }
 
+/// Bit-exact only on a CPU whose matrix kernels round as those of the machine that made the
+/// committed files (an AVX-512 x86-64): the gemm crate picks its SIMD kernel by CPU feature, so on
+/// an AVX2-only CPU the losses differ from the 4th step in the 7th digit and the weights diverge.
+/// Run with `cargo test -p exo2egopose --test pretrain_cli -- --ignored` (≈ 1–4 min).
 #[test]
+#[ignore = "bit-exact reproduction depends on the CPU's SIMD kernels; see the doc comment"]
 fn pretrain_encoders_reproduces_the_committed_tiny_checkpoints() {
     let dir = PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join(format!("pretrain-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
@@ -39,11 +44,16 @@ fn pretrain_encoders_reproduces_the_committed_tiny_checkpoints() {
         assert!(!a.is_empty());
         assert!(a == b, "{name}: the command's tensors differ from the committed ones");
     }
-    // The committed files load as the extractor loads official checkpoints.
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// The committed files load as the extractor loads official checkpoints.
+#[test]
+fn committed_tiny_checkpoints_load_as_official_ones() {
+    let committed = Path::new(env!("CARGO_MANIFEST_DIR")).join("../encoders/weights");
     let dev = encoders::Device::flex();
     encoders::mae::MaeConfig::tiny().load(&committed.join("mae_tiny.safetensors"), None, &dev).expect("MAE");
     encoders::dinov2::Dinov2Config::tiny()
         .load(&committed.join("dinov2_tiny.safetensors"), None, &dev)
         .expect("DINOv2");
-    let _ = std::fs::remove_dir_all(&dir);
 }
