@@ -19,7 +19,7 @@ use crate::derm::{EgoDecoder, EgoDecoderConfig};
 use crate::error::ModelError;
 pub use crate::glmm::GlmmKind;
 use crate::glmm::{Glmm, GlmmConfig, Guidance};
-use crate::layers::linear_default;
+use crate::layers::{l2_normalise, linear_default};
 use crate::losses::{LossReport, LossWeights, bce_with_logits, masked_mean, normalise_patches, smooth_l1};
 use crate::perceiver::{Perceiver, PerceiverConfig};
 use crate::pose_encoder::{PoseEncoder, PoseEncoderConfig};
@@ -645,8 +645,7 @@ impl Exo2EgoPose {
         let (l, c, cv, n) = (cfg.seq_len, cfg.hidden, cfg.vision_dim, cfg.num_latents);
         // Language: L2-normalised as GR-1 (idempotent on CLIP's normalised output; zeros stay
         // zeros), the instruction active at each timestep.
-        let norm = x.text.clone().powi_scalar(2).sum_dim(2).sqrt().add_scalar(1e-6);
-        let text = self.text_proj.forward(x.text.clone().div(norm)); // [b, l, c]
+        let text = self.text_proj.forward(l2_normalise(x.text.clone())); // [b, l, c]
         let text = text.reshape([b, l, 1, c]);
         let pose = self.pose_proj.forward(self.pose_encoder.forward(x.pose.clone(), x.pose_valid.clone()));
         let pose = pose.reshape([b, l, 1, c]);

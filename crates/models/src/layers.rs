@@ -133,3 +133,9 @@ pub fn sincos_2d(dim: usize, grid: usize) -> Vec<f32> {
     }
     out
 }
+
+/// `x / (‖x‖₂ + 1e-6)` along the last axis (zero rows stay zero).
+pub fn l2_normalise<const D: usize>(x: Tensor<D>) -> Tensor<D> {
+    let norm = x.clone().powi_scalar(2).sum_dim(D - 1).sqrt().add_scalar(1e-6);
+    x.div(norm)
+}

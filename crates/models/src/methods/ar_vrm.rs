@@ -33,7 +33,7 @@ use burn::tensor::{Device, Distribution, Int, Tensor, TensorData};
 use super::shared::{check_no_exo, check_sizes, shared_backbone};
 use crate::error::ModelError;
 use crate::exo2egopose::{Exo2EgoPose, Exo2EgoPoseConfig};
-use crate::layers::linear_default;
+use crate::layers::{l2_normalise, linear_default};
 use crate::{Batch, ForecastOutput, Forecaster, Inputs, LossReport, TrainStats};
 
 /// Config of [`ArVrm`].
@@ -196,11 +196,6 @@ impl crate::Method for ArVrm {
     }
 }
 
-fn unit_rows(x: Tensor<2>) -> Tensor<2> {
-    let norm = x.clone().powi_scalar(2).sum_dim(1).sqrt().add_scalar(1e-6);
-    x.div(norm)
-}
-
 impl ArVrm {
     /// The indices of the retrieved bank entries of every window position.
     ///
@@ -215,10 +210,10 @@ impl ArVrm {
         let counts = Tensor::<1>::from_floats(counts.as_slice(), &device).reshape([1, l, 1]);
         let vision = cls.cumsum(1).div(counts).reshape([b * l, cv]);
         let text = x.text.clone().detach().reshape([b * l, x.text.dims()[2]]);
-        let bank_v = unit_rows(self.bank_vision.val().detach());
-        let bank_t = unit_rows(self.bank_text.val().detach());
+        let bank_v = l2_normalise(self.bank_vision.val().detach());
+        let bank_t = l2_normalise(self.bank_text.val().detach());
         let mut sim =
-            unit_rows(vision).matmul(bank_v.transpose()) + unit_rows(text).matmul(bank_t.transpose());
+            l2_normalise(vision).matmul(bank_v.transpose()) + l2_normalise(text).matmul(bank_t.transpose());
         let n = self.config.bank_size;
         let empty = self.bank_filled.val().detach().neg().add_scalar(1.0).mul_scalar(-1e9);
         sim = sim + empty.reshape([1, n]);

@@ -209,9 +209,8 @@ impl Mcil {
     /// - output `[batch, time]`
     pub fn kl(&self, q: &Gaussian, p: &Gaussian) -> Tensor<2> {
         let a = self.config.kl_balance;
-        let kl = |mq: Tensor<3>, sq: Tensor<3>, mp: Tensor<3>, sp: Tensor<3>| gaussian_kl(mq, sq, mp, sp);
-        let prior_side = kl(q.0.clone().detach(), q.1.clone().detach(), p.0.clone(), p.1.clone());
-        let post_side = kl(q.0.clone(), q.1.clone(), p.0.clone().detach(), p.1.clone().detach());
+        let prior_side = gaussian_kl(q.0.clone().detach(), q.1.clone().detach(), p.0.clone(), p.1.clone());
+        let post_side = gaussian_kl(q.0.clone(), q.1.clone(), p.0.clone().detach(), p.1.clone().detach());
         let v = prior_side.mul_scalar(a) + post_side.mul_scalar(1.0 - a);
         let [b, l, _] = v.dims();
         v.reshape([b, l])

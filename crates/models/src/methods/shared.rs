@@ -19,7 +19,7 @@ use burn::tensor::{Device, Distribution, Tensor};
 
 use crate::error::ModelError;
 use crate::exo2egopose::Exo2EgoPoseConfig;
-use crate::layers::linear_default;
+use crate::layers::{l2_normalise, linear_default};
 use crate::{JOINTS, Targets};
 
 /// The shared backbone of preset `name` (`paper` or `tiny`): [`Exo2EgoPoseConfig`] without Exo
@@ -90,8 +90,7 @@ impl GoalEncoder {
     /// # Shapes
     /// - text: `[batch, time, text_dim]` → `[batch, time, goal_dim]`
     pub fn forward(&self, text: Tensor<3>) -> Tensor<3> {
-        let norm = text.clone().powi_scalar(2).sum_dim(2).sqrt().add_scalar(1e-6);
-        let x = relu(self.fc1.forward(text.div(norm)));
+        let x = relu(self.fc1.forward(l2_normalise(text)));
         let x = relu(self.fc2.forward(x));
         self.norm.forward(self.fc3.forward(x))
     }
@@ -192,12 +191,4 @@ pub fn straight_through_sample(logits: Tensor<3>) -> Tensor<3> {
     let gumbel = u.log().neg().log().neg();
     let hard = one_hot_max(logits.detach() + gumbel);
     hard + probs.clone() - probs.detach()
-}
-
-/// Mean of `x` over the real timesteps.
-///
-/// # Shapes
-/// - x: `[batch, time]`, step_mask: `[batch, time]` → `[1]`
-pub fn mean_over_steps(x: Tensor<2>, step_mask: Tensor<2>) -> Tensor<1> {
-    crate::losses::masked_mean(x, step_mask)
 }
