@@ -13,6 +13,7 @@ pub mod font;
 pub mod format;
 pub mod fsio;
 pub mod image;
+pub mod prepare;
 pub mod rng;
 pub mod synth;
 pub mod window;
