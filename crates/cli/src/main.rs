@@ -19,6 +19,8 @@ struct Cli {
 enum Command {
     /// Generate the synthetic ego-exo benchmark (deterministic from a seed).
     Synth(commands::synth::Args),
+    /// Turn a real benchmark's download (AssemblyHands, Ego-Exo4D, EgoMe) into the episode format.
+    Prepare(commands::prepare::Args),
     /// Run the frozen encoders over an episode directory and write a feature cache.
     Extract(commands::extract::Args),
     /// Train the tiny MAE and DINOv2 self-supervised on a benchmark's frames.
@@ -62,6 +64,7 @@ fn main() -> std::process::ExitCode {
 fn run(cli: Cli) -> anyhow::Result<()> {
     match cli.command {
         Command::Synth(a) => commands::synth::run(a),
+        Command::Prepare(a) => commands::prepare::run(a),
         Command::Extract(a) => commands::extract::run(a),
         Command::ModelInfo(a) => commands::model_info::run(a),
         Command::PretrainEncoders(a) => commands::pretrain::run(a),

@@ -305,15 +305,10 @@ impl Benchmark {
     }
 }
 
+/// Parses a metadata file; an error names the key path of the offending value
+/// (`ego.intrinsics.width`, `instructions[2].start`), never only a line and column.
 fn parse_json<T: serde::de::DeserializeOwned>(path: &Path, text: &str) -> Result<T> {
-    serde_json::from_str(text).map_err(|e| {
-        // serde names the offending key in its message (e.g. "missing field `fps`").
-        let mut err = DatasetError::new(path, format!("invalid JSON: {e}"));
-        if let Some(name) = e.to_string().split('`').nth(1) {
-            err = err.field(name);
-        }
-        err
-    })
+    crate::prepare::json::parse_json(path, text.as_bytes())
 }
 
 fn validate_manifest(path: &Path, m: &Manifest) -> Result<()> {

@@ -93,3 +93,18 @@ pub fn encode_png_with(img: &RgbImage, compression: PngCompression) -> Vec<u8> {
 pub fn write_png(path: &Path, img: &RgbImage) -> Result<()> {
     write_atomic(path, &encode_png(img)).map_err(|e| DatasetError::io(path, e))
 }
+
+/// Encodes an image as baseline JPEG at `quality` (1–100).
+pub fn encode_jpeg(img: &RgbImage, quality: u8) -> Vec<u8> {
+    let mut out = Vec::new();
+    let mut enc = ::image::codecs::jpeg::JpegEncoder::new_with_quality(&mut out, quality.clamp(1, 100));
+    // Encoding into a Vec cannot fail for a consistent image; a mismatch is an internal bug.
+    enc.encode(&img.data, img.width, img.height, ::image::ExtendedColorType::Rgb8)
+        .expect("JPEG data length matches width × height × 3");
+    out
+}
+
+/// Writes an image as JPEG (quality 90), atomically.
+pub fn write_jpeg(path: &Path, img: &RgbImage) -> Result<()> {
+    write_atomic(path, &encode_jpeg(img, 90)).map_err(|e| DatasetError::io(path, e))
+}

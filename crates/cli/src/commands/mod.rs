@@ -5,6 +5,7 @@ pub mod eval;
 pub mod extract;
 pub mod forecast;
 pub mod model_info;
+pub mod prepare;
 pub mod pretrain;
 pub mod score;
 pub mod synth;

@@ -58,7 +58,10 @@ pub fn parse_csv(path: &Path, text: &str) -> Result<Vec<Record>> {
                 at_field_start = false;
             }
             '"' => {
-                return Err(DatasetError::new(path, format!("line {line}: a quote inside an unquoted field")));
+                return Err(DatasetError::new(
+                    path,
+                    format!("line {line}: a quote inside an unquoted field"),
+                ));
             }
             ',' => {
                 fields.push(std::mem::take(&mut field));
@@ -92,8 +95,9 @@ pub fn parse_csv(path: &Path, text: &str) -> Result<Vec<Record>> {
 /// Reads and parses a CSV file.
 pub fn read_csv(path: &Path) -> Result<Vec<Record>> {
     let bytes = std::fs::read(path).map_err(|e| DatasetError::io(path, e))?;
-    let text = String::from_utf8(bytes)
-        .map_err(|e| DatasetError::new(path, format!("not UTF-8 text (byte {})", e.utf8_error().valid_up_to())))?;
+    let text = String::from_utf8(bytes).map_err(|e| {
+        DatasetError::new(path, format!("not UTF-8 text (byte {})", e.utf8_error().valid_up_to()))
+    })?;
     parse_csv(path, &text)
 }
 
@@ -101,8 +105,11 @@ impl Record {
     /// The field at `col`, or an error naming the line and the column's name.
     pub fn get(&self, path: &Path, col: usize, name: &str) -> Result<&str> {
         self.fields.get(col).map(String::as_str).ok_or_else(|| {
-            DatasetError::new(path, format!("line {}: has {} fields, no column {col}", self.line, self.fields.len()))
-                .field(name)
+            DatasetError::new(
+                path,
+                format!("line {}: has {} fields, no column {col}", self.line, self.fields.len()),
+            )
+            .field(name)
         })
     }
 
@@ -111,7 +118,8 @@ impl Record {
     pub fn int(&self, path: &Path, col: usize, name: &str) -> Result<usize> {
         let s = self.get(path, col, name)?.trim();
         s.parse::<usize>().map_err(|_| {
-            DatasetError::new(path, format!("line {}: `{s}` is not a non-negative integer", self.line)).field(name)
+            DatasetError::new(path, format!("line {}: `{s}` is not a non-negative integer", self.line))
+                .field(name)
         })
     }
 }

@@ -50,7 +50,8 @@ fn image_ext(p: &Path) -> Option<&'static str> {
 }
 
 /// Writes the frames of one camera into `dir/<sub>/000000.<ext>` …, checking each frame's size
-/// against `size` (width, height). Returns the extension used. `episode` and `field` name the
+/// against `size` (width, height); `(0, 0)` means "not stated": every frame must then have the
+/// size of the first. Returns the extension used and the frame size. `episode` and `field` name the
 /// camera in errors (e.g. `ego.frames`).
 pub fn write_frames(
     frames: &[FrameSrc],
@@ -59,7 +60,7 @@ pub fn write_frames(
     sub: &str,
     episode: &str,
     field: &str,
-) -> Result<String> {
+) -> Result<(String, (u32, u32))> {
     let out = dir.join(sub);
     std::fs::create_dir_all(&out).map_err(|e| DatasetError::io(&out, e))?;
     let err = |p: &Path, t: usize, m: String| DatasetError::new(p, m).episode(episode).frame(t).field(field);
@@ -72,11 +73,18 @@ pub fn write_frames(
         .collect();
     let copy_ext = files.and_then(|e| e.first().copied().filter(|x| e.iter().all(|y| y == x)));
     let ext = copy_ext.unwrap_or("png");
-    let check = |p: &Path, t: usize, (w, h): (u32, u32)| {
+    let stated = size != (0, 0);
+    let mut size = size;
+    let mut check = |p: &Path, t: usize, (w, h): (u32, u32)| {
+        if size == (0, 0) {
+            size = (w, h);
+        }
         if (w, h) == size {
             Ok(())
-        } else {
+        } else if stated {
             Err(err(p, t, format!("frame is {w}×{h}, the camera says {}×{}", size.0, size.1)))
+        } else {
+            Err(err(p, t, format!("frame is {w}×{h}, the camera's first frame is {}×{}", size.0, size.1)))
         }
     };
     // Videos: decode every needed frame of each video with one ffmpeg call.
@@ -128,7 +136,7 @@ pub fn write_frames(
     if scratch.exists() {
         std::fs::remove_dir_all(&scratch).map_err(|e| DatasetError::io(&scratch, e))?;
     }
-    Ok(ext.to_string())
+    Ok((ext.to_string(), size))
 }
 
 /// Decodes frames `lo..=hi` of `video` into `out/<index:06>.png` with ffmpeg.
@@ -181,14 +189,23 @@ mod tests {
         let d = tmp("copy");
         let a = d.join("a.png");
         write_png(&a, &RgbImage::filled(4, 3, [9, 9, 9])).expect("png");
-        let ext = write_frames(&[FrameSrc::File(a.clone()), FrameSrc::File(a.clone())], (4, 3), &d, "ego", "e", "ego")
-            .expect("writes");
-        assert_eq!(ext, "png");
+        let ext = write_frames(
+            &[FrameSrc::File(a.clone()), FrameSrc::File(a.clone())],
+            (4, 3),
+            &d,
+            "ego",
+            "e",
+            "ego",
+        )
+        .expect("writes");
+        assert_eq!(ext, ("png".to_string(), (4, 3)));
         assert_eq!(std::fs::read(d.join("ego/000001.png")).expect("copied"), std::fs::read(&a).expect("src"));
-        let e = write_frames(&[FrameSrc::File(a.clone())], (5, 3), &d, "ego2", "e", "ego.frames").expect_err("size");
+        let e = write_frames(&[FrameSrc::File(a.clone())], (5, 3), &d, "ego2", "e", "ego.frames")
+            .expect_err("size");
         assert_eq!((e.frame, e.field.as_deref()), (Some(0), Some("ego.frames")));
         assert!(e.message.contains("4×3") && e.message.contains("5×3"), "{e}");
-        let e = write_frames(&[FrameSrc::File(d.join("missing.jpg"))], (4, 3), &d, "ego3", "e", "ego").expect_err("missing");
+        let e = write_frames(&[FrameSrc::File(d.join("missing.jpg"))], (4, 3), &d, "ego3", "e", "ego")
+            .expect_err("missing");
         assert!(e.to_string().contains("missing.jpg"), "{e}");
     }
 
@@ -199,8 +216,15 @@ mod tests {
         std::fs::write(&v, b"not a video").expect("write");
         // SAFETY of the test: no other test of this crate reads the variable.
         temp_env_ffmpeg(&d.join("no-such-ffmpeg"), || {
-            let e = write_frames(&[FrameSrc::Video { path: v.clone(), index: 0 }], (4, 3), &d, "exo", "e", "exo[0].frames")
-                .expect_err("no ffmpeg");
+            let e = write_frames(
+                &[FrameSrc::Video { path: v.clone(), index: 0 }],
+                (4, 3),
+                &d,
+                "exo",
+                "e",
+                "exo[0].frames",
+            )
+            .expect_err("no ffmpeg");
             assert!(e.message.contains("needs the `ffmpeg` program"), "{e}");
         });
     }

@@ -11,8 +11,8 @@
 //! compact typed records.
 
 use crate::error::{DatasetError, Result};
-use serde::de::{self, DeserializeOwned, Deserializer};
 use serde::Deserialize;
+use serde::de::{self, DeserializeOwned, Deserializer};
 use std::io::{BufReader, Read};
 use std::path::Path;
 
@@ -34,13 +34,27 @@ fn from_reader<T: DeserializeOwned, R: Read>(path: &Path, r: NanFilter<R>) -> Re
     Ok(value)
 }
 
-/// The error of a failed deserialisation, with its key path as the field.
+/// The error of a failed deserialisation, with its key path as the field. A missing or unknown
+/// key is named in full: the path of its object plus the key (`ego.intrinsics.fx`).
 fn located(path: &Path, e: serde_path_to_error::Error<serde_json::Error>) -> DatasetError {
-    let key = e.path().to_string();
+    let mut key = e.path().to_string();
+    if key == "." {
+        key.clear();
+    }
     let inner = e.into_inner();
-    let what = if inner.is_syntax() || inner.is_eof() || inner.is_io() { "invalid JSON" } else { "invalid value" };
+    let text = inner.to_string();
+    for prefix in ["missing field `", "unknown field `"] {
+        if let Some(rest) = text.strip_prefix(prefix)
+            && let Some(name) = rest.split('`').next()
+            && !key.ends_with(name)
+        {
+            key = if key.is_empty() { name.to_string() } else { format!("{key}.{name}") };
+        }
+    }
+    let what =
+        if inner.is_syntax() || inner.is_eof() || inner.is_io() { "invalid JSON" } else { "invalid value" };
     let err = DatasetError::new(path, format!("{what}: {inner}"));
-    if key.is_empty() || key == "." { err } else { err.field(key) }
+    if key.is_empty() { err } else { err.field(key) }
 }
 
 /// A [`Read`] adapter that replaces the bare tokens `NaN`, `Infinity` and `-Infinity` outside
@@ -293,14 +307,15 @@ mod tests {
         let e = parse_json::<Top>(Path::new("j.json"), br#"{"annotations": {"seq": {"1": {}}}}"#)
             .expect_err("missing key");
         assert!(e.message.contains("missing field `world_coord`"), "{e}");
-        assert_eq!(e.field.as_deref(), Some("annotations.seq.1"), "{e}");
+        assert_eq!(e.field.as_deref(), Some("annotations.seq.1.world_coord"), "{e}");
         let e = parse_json::<Top>(Path::new("j.json"), br#"{"annotations": }"#).expect_err("syntax");
         assert!(e.message.starts_with("invalid JSON"), "{e}");
     }
 
     #[test]
     fn loose_bools_and_flat_numbers() {
-        let v: Vec<LooseBool> = parse_json(Path::new("x"), br#"[true, "0", "1", 0, 1, "False"]"#).expect("parses");
+        let v: Vec<LooseBool> =
+            parse_json(Path::new("x"), br#"[true, "0", "1", 0, 1, "False"]"#).expect("parses");
         assert_eq!(v.iter().map(|b| b.0).collect::<Vec<_>>(), [true, false, true, false, true, false]);
         assert!(parse_json::<Vec<LooseBool>>(Path::new("x"), br#"["maybe"]"#).is_err());
         let f: FlatNumbers = parse_json(Path::new("x"), b"[1, [0], 1.0]").expect("parses");

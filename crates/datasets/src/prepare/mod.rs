@@ -45,7 +45,8 @@ pub struct ExoDraft {
     pub name: String,
     /// The view's frames.
     pub frames: Vec<FrameSrc>,
-    /// The view's image size (width, height), checked on every frame.
+    /// The view's image size (width, height), checked on every frame; `(0, 0)` when the source does
+    /// not state it (every frame must then have the first frame's size).
     pub size: (u32, u32),
     /// Intrinsics, where known.
     pub intrinsics: Option<Intrinsics>,
@@ -89,9 +90,11 @@ impl Draft {
         if n == 0 {
             return Err("no frames".into());
         }
-        for (what, len) in
-            [("validity", self.valid.len()), ("extrinsics", self.extrinsics.len()), ("ego frames", self.ego_frames.len())]
-        {
+        for (what, len) in [
+            ("validity", self.valid.len()),
+            ("extrinsics", self.extrinsics.len()),
+            ("ego frames", self.ego_frames.len()),
+        ] {
             if len != n {
                 return Err(format!("{len} {what} for {n} poses"));
             }
@@ -277,6 +280,8 @@ pub struct Written {
     pub unchanged: usize,
     /// Whether the manifest was written (false for a shard, or when it was already current).
     pub manifest_written: bool,
+    /// The report, with the found counts (a shard's counts only its own episodes).
+    pub report: Report,
 }
 
 /// The record kept next to a written episode and in shard files.
@@ -326,7 +331,10 @@ pub fn write_benchmark(
     let mut seen = std::collections::BTreeSet::new();
     for d in &drafts {
         if d.id.is_empty() || d.id.contains(['/', '\\']) || d.id.starts_with('.') {
-            return Err(DatasetError::new(out, format!("episode id `{}` is not a plain directory name", d.id)));
+            return Err(DatasetError::new(
+                out,
+                format!("episode id `{}` is not a plain directory name", d.id),
+            ));
         }
         if !seen.insert(d.id.as_str()) {
             return Err(DatasetError::new(out, format!("two episodes have the id `{}`", d.id)).episode(&d.id));
@@ -353,7 +361,10 @@ pub fn write_benchmark(
                 })
             })
             .collect();
-        handles.into_iter().map(|h| h.join().unwrap_or_else(|_| Err(DatasetError::new(out, "a writer thread panicked")))).collect()
+        handles
+            .into_iter()
+            .map(|h| h.join().unwrap_or_else(|_| Err(DatasetError::new(out, "a writer thread panicked"))))
+            .collect()
     });
     let mut records = BTreeMap::new();
     let mut written = 0;
@@ -365,26 +376,31 @@ pub fn write_benchmark(
     }
     let unchanged = records.len() - written;
     if opts.shard.count > 1 {
+        for r in records.values() {
+            let c = report.splits.entry(r.split.clone()).or_default();
+            c.found += 1;
+            c.frames += r.num_frames;
+        }
         let file = ShardFile {
             benchmark: benchmark.into(),
             fps,
             shard: opts.shard.index,
             of: opts.shard.count,
             source,
-            report,
+            report: report.clone(),
             episodes: records,
         };
         let dir = out.join(SHARDS_DIR);
         std::fs::create_dir_all(&dir).map_err(|e| DatasetError::io(&dir, e))?;
         let path = dir.join(format!("{}-of-{}.json", opts.shard.index, opts.shard.count));
         write_json_if_changed(&path, &file)?;
-        return Ok(Written { written, unchanged, manifest_written: false });
+        return Ok(Written { written, unchanged, manifest_written: false, report });
     }
     // Episodes of an earlier run that this input no longer produces are left out of the manifest
     // and removed, so the directory always matches its manifest.
     remove_stale(out, &records)?;
     let manifest_written = finish(out, benchmark, fps, &records, &mut report, source)?;
-    Ok(Written { written, unchanged, manifest_written })
+    Ok(Written { written, unchanged, manifest_written, report })
 }
 
 fn remove_stale(out: &Path, keep: &BTreeMap<String, EpisodeRecord>) -> Result<()> {
@@ -430,7 +446,8 @@ fn finish(
         write_manifest(out, &manifest)?;
     }
     write_json_if_changed(&out.join(REPORT_FILE), report)?;
-    let sums: BTreeMap<&String, &BTreeMap<String, String>> = records.iter().map(|(k, r)| (k, &r.files)).collect();
+    let sums: BTreeMap<&String, &BTreeMap<String, String>> =
+        records.iter().map(|(k, r)| (k, &r.files)).collect();
     write_json_if_changed(&out.join(CHECKSUMS_FILE), &sums)?;
     Ok(changed)
 }
@@ -461,11 +478,12 @@ fn write_one(out: &Path, fps: f64, d: &Draft) -> Result<(EpisodeRecord, bool)> {
     let result = (|| {
         std::fs::create_dir_all(&staged).map_err(|e| DatasetError::io(&staged, e))?;
         let size = (d.intrinsics.width, d.intrinsics.height);
-        let ext = write_frames(&d.ego_frames, size, &staged, "ego", &d.id, "ego.frames")?;
+        let (ext, _) = write_frames(&d.ego_frames, size, &staged, "ego", &d.id, "ego.frames")?;
         let mut exo = Vec::new();
         for (v, x) in d.exo.iter().enumerate() {
             let sub = format!("exo{v}");
-            let xext = write_frames(&x.frames, x.size, &staged, &sub, &d.id, &format!("exo[{v}].frames"))?;
+            let (xext, _) =
+                write_frames(&x.frames, x.size, &staged, &sub, &d.id, &format!("exo[{v}].frames"))?;
             exo.push(ExoCamera {
                 name: x.name.clone(),
                 frames: sub,
@@ -545,16 +563,26 @@ pub fn merge_shards(out: &Path) -> Result<Report> {
         if s.of != n || s.benchmark != first.benchmark || s.fps != first.fps || s.source != first.source {
             return Err(DatasetError::new(
                 p,
-                format!("belongs to another run than {} (benchmark, fps, options or shard count differ)", first_path.display()),
+                format!(
+                    "belongs to another run than {} (benchmark, fps, options or shard count differ)",
+                    first_path.display()
+                ),
             ));
         }
         if s.shard == 0 || s.shard > n || have[s.shard - 1] {
-            return Err(DatasetError::new(p, format!("shard {} of {n} is out of range or repeated", s.shard)).field("shard"));
+            return Err(DatasetError::new(
+                p,
+                format!("shard {} of {n} is out of range or repeated", s.shard),
+            )
+            .field("shard"));
         }
         have[s.shard - 1] = true;
     }
     if let Some(k) = have.iter().position(|h| !h) {
-        return Err(DatasetError::new(&dir, format!("shard {}-of-{n}.json is missing; run `--shard {}/{n}` first", k + 1, k + 1)));
+        return Err(DatasetError::new(
+            &dir,
+            format!("shard {}-of-{n}.json is missing; run `--shard {}/{n}` first", k + 1, k + 1),
+        ));
     }
     let mut records = BTreeMap::new();
     let mut report = first.report.clone();
@@ -595,7 +623,8 @@ pub fn merge_shards(out: &Path) -> Result<Report> {
     let manifest = make_manifest(&first.benchmark, first.fps, list, first.source.clone());
     write_manifest(out, &manifest)?;
     write_json_if_changed(&out.join(REPORT_FILE), &report)?;
-    let sums: BTreeMap<&String, &BTreeMap<String, String>> = records.iter().map(|(k, r)| (k, &r.files)).collect();
+    let sums: BTreeMap<&String, &BTreeMap<String, String>> =
+        records.iter().map(|(k, r)| (k, &r.files)).collect();
     write_json_if_changed(&out.join(CHECKSUMS_FILE), &sums)?;
     Ok(report)
 }
@@ -616,7 +645,12 @@ pub fn seeded_half(ids: &[String], seed: u64) -> (Vec<String>, Vec<String>) {
 
 /// Frame indices of a `src_fps` timeline that sample `[first, last]` at `fps`: `first`,
 /// `first + step`, …, with `step = src_fps / fps` (which must be a whole number ≥ 1).
-pub fn resample(first: usize, last: usize, src_fps: f64, fps: f64) -> std::result::Result<Vec<usize>, String> {
+pub fn resample(
+    first: usize,
+    last: usize,
+    src_fps: f64,
+    fps: f64,
+) -> std::result::Result<Vec<usize>, String> {
     let step = src_fps / fps;
     if !(step.is_finite() && step >= 1.0 && (step - step.round()).abs() < 1e-9) {
         return Err(format!("--fps {fps} must divide the source rate {src_fps}"));

@@ -1,0 +1,89 @@
+//! `prepare assemblyhands` through the binary on a fixture in the real schemas: the report it
+//! prints, a rerun that writes nothing, and a prepared benchmark that `extract`, `train` and
+//! `eval` accept like any other.
+
+#[path = "../../datasets/tests/support/assemblyhands.rs"]
+#[allow(dead_code)]
+mod assemblyhands;
+
+use std::process::{Command, Output};
+
+fn bin() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_exo2egopose"))
+}
+
+fn ok(out: Output, what: &str) -> String {
+    let text = format!("{}{}", String::from_utf8_lossy(&out.stdout), String::from_utf8_lossy(&out.stderr));
+    assert!(out.status.success(), "{what} failed:\n{text}");
+    text
+}
+
+#[test]
+fn prepared_assemblyhands_trains_and_evaluates() {
+    let f = assemblyhands::write_fixture("cli");
+    let out = f.root.join("bench");
+    let prepare = || {
+        bin()
+            .args(["prepare", "assemblyhands", "--src"])
+            .arg(&f.src)
+            .arg("--out")
+            .arg(&out)
+            .arg("--exo-frames")
+            .arg(&f.exo)
+            .output()
+            .expect("prepare")
+    };
+    let text = ok(prepare(), "prepare");
+    assert!(text.contains("7 episodes written, 0 unchanged"), "{text}");
+    assert!(text.contains("dropped      1: no frame of the segment has a valid hand"), "{text}");
+    let text = ok(prepare(), "prepare again");
+    assert!(text.contains("0 episodes written, 7 unchanged"), "{text}");
+
+    // The long val segments [310, 345] and [350, 385] have 18 frames each, enough for evaluation
+    // samples (training validates on val, so one must be there).
+    let manifest: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(out.join("manifest.json")).expect("manifest")).expect("json");
+    let split_of = |span: &str| {
+        let e = manifest["episodes"]
+            .as_array()
+            .expect("episodes")
+            .iter()
+            .find(|e| e["id"].as_str().is_some_and(|id| id.contains(span)));
+        e.expect("the long segment")["split"].as_str().expect("split").to_string()
+    };
+    let splits = [split_of("_000310-000345_"), split_of("_000350-000385_")];
+    assert!(splits.iter().any(|s| s == "val"), "{splits:?}");
+    let split = "val";
+    let features = f.root.join("features");
+    ok(
+        bin()
+            .args(["extract", "--preset", "tiny", "--data"])
+            .arg(&out)
+            .arg("--out")
+            .arg(&features)
+            .output()
+            .expect("extract"),
+        "extract",
+    );
+    let run = f.root.join("run");
+    ok(
+        bin()
+            .args(["train", "--preset", "tiny", "--data"])
+            .arg(&out)
+            .arg("--features")
+            .arg(&features)
+            .arg("--out")
+            .arg(&run)
+            .args(["--set", "train.max_steps=2", "--set", "data.batch_size=2", "--set", "train.eval_every=0"])
+            .output()
+            .expect("train"),
+        "train",
+    );
+    let text =
+        ok(bin().args(["eval", "--run"]).arg(&run).args(["--split", split]).output().expect("eval"), "eval");
+    let scores: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(run.join("eval").join("val.json")).expect("scores"))
+            .expect("json");
+    assert!(scores["samples"].as_u64().expect("samples") >= 8, "{text}");
+    assert!(scores["mpjpe_mm"].as_f64().expect("mpjpe").is_finite(), "{text}");
+}
