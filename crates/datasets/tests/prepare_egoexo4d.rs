@@ -1,5 +1,5 @@
 //! The Ego-Exo4D reader on fixtures in the real schemas: the committed example of
-//! datasets.md §7.3 (manual labels, and the processed GT of the same frames), and generated takes
+//! the example records of docs/datasets.md (manual labels, and the processed GT of the same frames), and generated takes
 //! with dense automatic labels, train and val, written by the tests. Checks the episodes the
 //! benchmark reader accepts, the world→camera poses in mm and the joint permutation computed by
 //! hand, the window and drop rules, the seeded exo view and val/test half, a no-op rerun, and one
@@ -48,7 +48,7 @@ fn near(a: [f64; 3], b: [f64; 3]) -> bool {
 }
 
 // ---------------------------------------------------------------------------------------------
-// The committed §7.3 example.
+// The committed example records of docs/datasets.md.
 
 const EX_UID: &str = "0df55687-74be-4dbf-aebe-fe0951b17ecf";
 const EX_TAKE: &str = "upenn_0710_Guitar_1_6";

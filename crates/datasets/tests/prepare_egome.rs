@@ -1,4 +1,4 @@
-//! The EgoMe-pose reader on a small fixture in EgoMe's annotation schema (datasets.md §7.4, four
+//! The EgoMe-pose reader on a small fixture in EgoMe's annotation schema (the example record of docs/datasets.md, four
 //! pairs over train/val/test, one of them a FALSE imitation, one step too sparsely labelled) with
 //! pose files in the reader's documented format and PNG frames written here: the benchmark it
 //! writes opens and loads, the stored values are the fixture's, a rerun writes nothing, and each
@@ -20,7 +20,7 @@ const SRC_FPS: f64 = 30.0;
 const W: u32 = 32;
 const H: u32 = 24;
 
-/// The pair of datasets.md §7.4, in train; its second step is labelled on half of its frames.
+/// The example pair of docs/datasets.md, in train; its second step is labelled on half of its frames.
 const A: &str = "JS3-R3-20240827_TRUE_240827161617";
 /// An erroneous imitation, in train.
 const B: &str = "JS3-R3-20240827_FALSE_240827170000";

@@ -3,7 +3,7 @@
 //!
 //! # What is read
 //!
-//! Under the download root `SRC` (layout of `/work/shared/reference/datasets.md` §3.1, from
+//! Under the download root `SRC` (layout in `docs/datasets.md`, from
 //! `facebookresearch/Ego4d:ego4d/internal/download/manifest_gen.py` and the loaders of
 //! `EGO4D/ego-exo4d-egopose`):
 //!
@@ -12,21 +12,21 @@
 //!   exo cameras) and `frame_aligned_videos.<cam>.<stream>.relative_path`.
 //! - `annotations/splits.json`: `split_to_take_uids.{train,val}` and `take_uid_to_benchmark`; a
 //!   take is used when it is in `train` or `val` and its benchmarks contain `"ego_pose"`
-//!   (`handpose/data_preparation/utils/utils.py`, datasets.md §3.1). The `test` hand annotations
+//!   (`handpose/data_preparation/utils/utils.py`). The `test` hand annotations
 //!   are private, so the takes of `test` are not read.
-//! - `annotations/ego_pose/<split>/hand/{annotation|automatic}/<take_uid>.json` (datasets.md §3.2):
+//! - `annotations/ego_pose/<split>/hand/{annotation|automatic}/<take_uid>.json` :
 //!   a dict frame number → a list holding one object whose `annotation3D` maps a joint name
 //!   (`right_wrist`, `left_index_2`, …) to `{x, y, z, num_views_for_3d}` in world coordinates,
 //!   metres. A missing joint is an absent key; a frame without `annotation3D` has no annotation.
-//! - `annotations/ego_pose/<split>/camera_pose/<take_uid>.json` (datasets.md §3.3, the camera-first
+//! - `annotations/ego_pose/<split>/camera_pose/<take_uid>.json` (the camera-first
 //!   layout every loader reads, not the frame-first one of the docs): for the Aria camera a 3×3
 //!   `camera_intrinsics` of the undistorted 512×512 image and `camera_extrinsics`, frame → 3×4
 //!   world→camera `[R | t]` (metres). The exo entries are not read (their layout is unverified).
-//! - `annotations/atomic_descriptions_{train,val}.json` (datasets.md §3.8): per take a list of
+//! - `annotations/atomic_descriptions_{train,val}.json` : per take a list of
 //!   annotations (one annotator's pass), each with `rejected` and `descriptions[]` of `text` and
 //!   `timestamp` (seconds from the start of the take).
 //! - Optionally the processed `ego_pose_gt_anno_{train,val}_public.json` of the egopose data
-//!   preparation (`handpose/data_preparation/main.py --steps gt_anno`, datasets.md §3.5) instead
+//!   preparation (`handpose/data_preparation/main.py --steps gt_anno`) instead
 //!   of the raw hand files ([`Options::processed`]): take → frame → `{right,left}_hand_3d` (21×3,
 //!   Aria camera, metres, wrist first, bare `NaN` for an invalid joint, `[]` for an absent hand)
 //!   and `{right,left}_hand_valid_3d`. A joint counts when it is flagged valid; the file is read
