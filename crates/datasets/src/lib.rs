@@ -10,6 +10,7 @@
 pub mod draw;
 pub mod error;
 pub mod font;
+pub mod forecast_file;
 pub mod format;
 pub mod fsio;
 pub mod image;

@@ -15,7 +15,7 @@ pub mod data;
 pub mod device;
 pub mod evaluate;
 pub mod forecast;
-pub mod forecast_file;
+pub use datasets::forecast_file;
 pub mod guard;
 pub mod metrics_log;
 pub mod plot;

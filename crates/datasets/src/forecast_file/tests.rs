@@ -503,7 +503,7 @@ fn truncated_file_is_a_syntax_error() {
     let e = parse_forecast_str(&text[..text.len() / 2], "cut.json").expect_err("truncated");
     assert!(matches!(e, ForecastFileError::Syntax { .. }), "{e}");
     assert_eq!(e.to_string(), "cut.json: not valid JSON");
-    let chain = datasets::error_chain(&e);
+    let chain = crate::error_chain(&e);
     assert!(
         chain.starts_with("cut.json: not valid JSON: ") && chain.len() > e.to_string().len() + 2,
         "{chain}"
@@ -516,5 +516,5 @@ fn missing_file_is_an_io_error_naming_it() {
     assert!(e.to_string().contains("/nonexistent/forecast.json"), "{e}");
     // The cause is the error's source, shown once in the chain.
     let io = std::fs::read("/nonexistent/forecast.json").expect_err("missing").to_string();
-    assert_eq!(datasets::error_chain(&e), format!("/nonexistent/forecast.json: {io}"));
+    assert_eq!(crate::error_chain(&e), format!("/nonexistent/forecast.json: {io}"));
 }

@@ -16,7 +16,7 @@
 //! recognised so that the error names where they are. The writer is atomic (temporary file +
 //! rename). `docs/forecast-format.md` is the user-facing description.
 
-use datasets::fsio::write_atomic_with;
+use crate::fsio::write_atomic_with;
 use hands::metrics::{
     Breakdown, BreakdownAccumulator, ForecastSample, GroupScores, HistoryBucket, MetricsAccumulator,
     MetricsError, Scores, breakdown::VALIDITY_THRESHOLD,
