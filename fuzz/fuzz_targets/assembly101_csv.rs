@@ -2,14 +2,15 @@
 //! segment parsing): the fixture's `validation.csv` edited, then the whole reader run.
 #![no_main]
 
-use exo2egopose_fuzz::assemblyhands::{Fixture, write_fixture};
+use exo2egopose_fuzz::assemblyhands::{Fixture, write_fixture_upto};
 use libfuzzer_sys::fuzz_target;
 use std::sync::OnceLock;
 
 fn fixture() -> &'static (Fixture, Vec<Vec<u8>>) {
     static F: OnceLock<(Fixture, Vec<Vec<u8>>)> = OnceLock::new();
     F.get_or_init(|| {
-        let f = write_fixture("fuzz-csv");
+        let f = write_fixture_upto("fuzz-csv", 580);
+        exo2egopose_fuzz::compact_json(&f.src.join("annotations"));
         let csv = std::fs::read(f.src.join("fine-grained-annotations/validation.csv")).expect("csv");
         (f, vec![csv])
     })

@@ -2,7 +2,7 @@
 //! one of them edited, then the whole reader run on the fixture.
 #![no_main]
 
-use exo2egopose_fuzz::assemblyhands::{Fixture, VAL_SEQ, ann, write_fixture};
+use exo2egopose_fuzz::assemblyhands::{Fixture, VAL_SEQ, ann, write_fixture_upto};
 use libfuzzer_sys::fuzz_target;
 use std::path::PathBuf;
 use std::sync::OnceLock;
@@ -10,7 +10,8 @@ use std::sync::OnceLock;
 fn fixture() -> &'static (Fixture, Vec<PathBuf>, Vec<Vec<u8>>) {
     static F: OnceLock<(Fixture, Vec<PathBuf>, Vec<Vec<u8>>)> = OnceLock::new();
     F.get_or_init(|| {
-        let f = write_fixture("fuzz-json");
+        let f = write_fixture_upto("fuzz-json", 580);
+        exo2egopose_fuzz::compact_json(&f.src.join("annotations"));
         let paths = vec![
             ann(&f.src, "val", "ego_data"),
             ann(&f.src, "val", "joint_3d"),

@@ -52,3 +52,17 @@ pub fn copy_tree(from: &Path, to: &Path) {
         }
     }
 }
+
+/// Rewrites every `.json` file below `dir` without whitespace (the fuzzed reader spends its time
+/// in the parser, and whitespace is most of a pretty-printed fixture).
+pub fn compact_json(dir: &Path) {
+    for e in std::fs::read_dir(dir).expect("read dir").flatten() {
+        let p = e.path();
+        if p.is_dir() {
+            compact_json(&p);
+        } else if p.extension().is_some_and(|x| x == "json") {
+            let v: serde_json::Value = serde_json::from_slice(&std::fs::read(&p).expect("read")).expect("json");
+            std::fs::write(&p, serde_json::to_vec(&v).expect("json")).expect("write");
+        }
+    }
+}

@@ -2,21 +2,12 @@
 //! prints, a rerun that writes nothing, and a prepared benchmark that `extract`, `train` and
 //! `eval` accept like any other.
 
+mod common;
+use common::*;
+
 #[path = "../../datasets/tests/support/assemblyhands.rs"]
 #[allow(dead_code)]
 mod assemblyhands;
-
-use std::process::{Command, Output};
-
-fn bin() -> Command {
-    Command::new(env!("CARGO_BIN_EXE_exo2egopose"))
-}
-
-fn ok(out: Output, what: &str) -> String {
-    let text = format!("{}{}", String::from_utf8_lossy(&out.stdout), String::from_utf8_lossy(&out.stderr));
-    assert!(out.status.success(), "{what} failed:\n{text}");
-    text
-}
 
 #[test]
 fn prepared_assemblyhands_trains_and_evaluates() {

@@ -2,12 +2,10 @@
 //! checkpoints (`crates/encoders/weights/`) tensor for tensor, and they load through the same
 //! loader as official checkpoints.
 
-use std::path::{Path, PathBuf};
-use std::process::Command;
+mod common;
+use common::*;
 
-fn bin() -> Command {
-    Command::new(env!("CARGO_BIN_EXE_exo2egopose"))
-}
+use std::path::{Path, PathBuf};
 
 fn tensors(path: &Path) -> Vec<(String, Vec<usize>, Vec<u8>)> {
     let bytes = std::fs::read(path).expect("read");

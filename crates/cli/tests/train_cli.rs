@@ -2,25 +2,12 @@
 //! benchmark: resume after `kill -9` reaches bit-identical weights, and bad config keys, a missing
 //! data directory, a stale feature cache and a NaN loss are clear errors.
 
+mod common;
+use common::*;
+
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
+use std::process::Command;
 use std::sync::OnceLock;
-
-fn bin() -> Command {
-    Command::new(env!("CARGO_BIN_EXE_exo2egopose"))
-}
-
-fn ok(out: Output, what: &str) -> String {
-    let text = format!("{}{}", String::from_utf8_lossy(&out.stdout), String::from_utf8_lossy(&out.stderr));
-    assert!(out.status.success(), "{what} failed:\n{text}");
-    text
-}
-
-fn err(out: Output, what: &str) -> String {
-    let text = String::from_utf8_lossy(&out.stderr).into_owned();
-    assert!(!out.status.success(), "{what} should fail");
-    text
-}
 
 /// A 6-episode 32 px benchmark with its tiny feature cache, made once per test binary.
 fn fixture() -> &'static Path {

@@ -19,7 +19,7 @@ use std::path::Path;
 /// Parses `path` into `T`, mapping non-finite tokens to `null`.
 pub fn read_json<T: DeserializeOwned>(path: &Path) -> Result<T> {
     let file = std::fs::File::open(path).map_err(|e| DatasetError::io(path, e))?;
-    from_reader(path, NanFilter::new(BufReader::with_capacity(1 << 20, file)))
+    from_reader(path, NanFilter::new(file))
 }
 
 /// Parses JSON text into `T` (as [`read_json`] does a file); `path` names the source in errors.
@@ -28,7 +28,8 @@ pub fn parse_json<T: DeserializeOwned>(path: &Path, text: &[u8]) -> Result<T> {
 }
 
 fn from_reader<T: DeserializeOwned, R: Read>(path: &Path, r: NanFilter<R>) -> Result<T> {
-    let mut de = serde_json::Deserializer::from_reader(r);
+    // serde_json reads byte by byte: a buffer in front keeps that cheap.
+    let mut de = serde_json::Deserializer::from_reader(BufReader::with_capacity(1 << 16, r));
     let value = serde_path_to_error::deserialize(&mut de).map_err(|e| located(path, e))?;
     de.end().map_err(|e| DatasetError::new(path, format!("invalid JSON: {e}")))?;
     Ok(value)

@@ -58,7 +58,11 @@ pub fn extrinsic(seq: &str, f: usize) -> [[f64; 4]; 3] {
 
 /// Annotated 60 fps frames of both sequences (every second frame).
 pub fn frames() -> impl Iterator<Item = usize> {
-    (540..=800).step_by(2)
+    frames_upto(800)
+}
+
+fn frames_upto(last: usize) -> impl Iterator<Item = usize> {
+    (540..=last).step_by(2)
 }
 
 pub struct Fixture {
@@ -91,6 +95,12 @@ pub fn ann(src: &Path, split: &str, what: &str) -> PathBuf {
 /// Frame 566 of the val sequence keeps only 9 valid right-hand joints (the filter removes the
 /// hand); frame 562 has no extrinsic; frame 558 has no ego image.
 pub fn write_fixture(name: &str) -> Fixture {
+    write_fixture_upto(name, 800)
+}
+
+/// The fixture with annotations up to 60 fps frame `last` only (segments beyond it have no valid
+/// hand): smaller files, for fuzzing.
+pub fn write_fixture_upto(name: &str, last: usize) -> Fixture {
     let root = tmp(name);
     let src = root.join("src");
     let exo = root.join("exo-frames");
@@ -99,7 +109,7 @@ pub fn write_fixture(name: &str) -> Fixture {
         let mut anns = Vec::new();
         let mut j3d = serde_json::Map::new();
         let mut ext = serde_json::Map::new();
-        for (i, f) in frames().enumerate() {
+        for (i, f) in frames_upto(last).enumerate() {
             let key = format!("{f:06}");
             let mut jv: Vec<u8> = [vec![1u8; 21], vec![0u8; 21]].concat();
             if seq == VAL_SEQ && f == 566 {
@@ -133,7 +143,7 @@ pub fn write_fixture(name: &str) -> Fixture {
         );
         // Two exo cameras with extracted frames (video frame i = annotation frame 540 + 2i).
         for cam in ["C10119_rgb", "C10404_rgb"] {
-            for i in 0..=130 {
+            for i in 0..=(last - 540) / 2 {
                 let p = exo.join(seq).join(cam).join(format!("{i:06}.png"));
                 std::fs::create_dir_all(p.parent().expect("parent")).expect("dirs");
                 datasets::image::write_png(&p, &RgbImage::filled(32, 18, [i as u8, 0, 0])).expect("png");
