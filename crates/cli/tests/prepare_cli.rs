@@ -78,3 +78,68 @@ fn prepared_assemblyhands_trains_and_evaluates() {
     assert!(scores["samples"].as_u64().expect("samples") >= 8, "{text}");
     assert!(scores["mpjpe_mm"].as_f64().expect("mpjpe").is_finite(), "{text}");
 }
+
+#[test]
+fn extract_shards_into_separate_caches_merge_by_copying() {
+    let f = assemblyhands::write_fixture("cli-shards");
+    let data = f.root.join("bench");
+    ok(
+        bin()
+            .args(["prepare", "assemblyhands", "--src"])
+            .arg(&f.src)
+            .arg("--out")
+            .arg(&data)
+            .arg("--exo-frames")
+            .arg(&f.exo)
+            .output()
+            .expect("prepare"),
+        "prepare",
+    );
+    let extract = |out: &std::path::Path, shard: Option<&str>| {
+        let mut c = bin();
+        c.args(["extract", "--preset", "tiny", "--data"]).arg(&data).arg("--out").arg(out);
+        if let Some(s) = shard {
+            c.args(["--shard", s]);
+        }
+        ok(c.output().expect("extract"), "extract")
+    };
+    let (a, b, whole) = (f.root.join("cache-a"), f.root.join("cache-b"), f.root.join("cache-whole"));
+    let ta = extract(&a, Some("1/2"));
+    let tb = extract(&b, Some("2/2"));
+    let count = |t: &str| {
+        t.split("extracted ").nth(1).and_then(|r| r.split(' ').next()).and_then(|n| n.parse::<usize>().ok())
+    };
+    assert_eq!(count(&ta).expect("count") + count(&tb).expect("count"), 7, "{ta}\n{tb}");
+    for e in std::fs::read_dir(b.join("episodes")).expect("episodes").flatten() {
+        std::fs::copy(e.path(), a.join("episodes").join(e.file_name())).expect("copy");
+    }
+    let t = extract(&a, None);
+    assert!(t.contains("extracted 0 episodes (7 already in the cache)"), "{t}");
+    extract(&whole, None);
+    let manifest = |d: &std::path::Path| -> serde_json::Value {
+        serde_json::from_slice(&std::fs::read(d.join("manifest.json")).expect("manifest")).expect("json")
+    };
+    assert_eq!(manifest(&a), manifest(&whole));
+    // The same tensors (the files' metadata maps are not in a fixed order, so bytes may differ).
+    for e in std::fs::read_dir(whole.join("episodes")).expect("episodes").flatten() {
+        let (x, y) = (
+            std::fs::read(e.path()).expect("whole"),
+            std::fs::read(a.join("episodes").join(e.file_name())).expect("merged"),
+        );
+        let (x, y) = (
+            safetensors::SafeTensors::deserialize(&x).expect("st"),
+            safetensors::SafeTensors::deserialize(&y).expect("st"),
+        );
+        let mut names = x.names();
+        names.sort();
+        assert_eq!(names.len(), y.names().len());
+        for n in names {
+            assert_eq!(
+                x.tensor(n).expect("x").data(),
+                y.tensor(n).expect("y").data(),
+                "{n} of {:?}",
+                e.file_name()
+            );
+        }
+    }
+}

@@ -321,6 +321,33 @@ fn episode_path(dir: &Path, id: &str) -> PathBuf {
     dir.join("episodes").join(format!("{id}.safetensors"))
 }
 
+/// The manifest entry of an episode file written with the spec `digest` for episode `id`, or
+/// `None` when the file belongs to another spec or episode (it is then left alone, and rewritten
+/// if that episode is extracted). A file that is not a readable feature file is an error.
+fn adoptable(path: &Path, id: &str, digest: &str) -> Result<Option<EpisodeEntry>> {
+    let bytes = std::fs::read(path).map_err(|e| EncoderError::io(path, e))?;
+    let bad = |m: String| EncoderError::Cache { path: path.to_path_buf(), message: m };
+    let (_, meta) =
+        SafeTensors::read_metadata(&bytes).map_err(|e| bad(format!("not a safetensors file: {e}")))?;
+    let md = meta.metadata().clone().unwrap_or_default();
+    if md.get("spec_sha256").map(String::as_str) != Some(digest)
+        || md.get("episode").map(String::as_str) != Some(id)
+    {
+        return Ok(None);
+    }
+    let st = SafeTensors::deserialize(&bytes).map_err(|e| bad(format!("not a safetensors file: {e}")))?;
+    let frames = |name: &str| -> Result<usize> {
+        let t = st.tensor(name).map_err(|e| bad(format!("tensor `{name}`: {e}")))?;
+        Ok(t.shape().first().copied().unwrap_or(0))
+    };
+    let views = st.names().iter().filter(|n| n.starts_with("exo.") && n.ends_with(".mae_cls")).count();
+    Ok(Some(EpisodeEntry {
+        ego_frames: frames("ego.mae")?,
+        exo_frames: (0..views).map(|v| frames(&format!("exo.{v}.mae_cls"))).collect::<Result<_>>()?,
+        instructions: frames("text.clip")?,
+    }))
+}
+
 /// Writer side: creates or reopens a cache for `spec` and writes episodes atomically.
 #[derive(Debug)]
 pub struct CacheWriter {
@@ -331,8 +358,8 @@ pub struct CacheWriter {
 
 impl CacheWriter {
     /// Creates `dir` or reopens it to resume. An existing cache with another spec is an error
-    /// ([`EncoderError::StaleCache`]); episode files left by an interrupted run whose spec digest
-    /// matches are adopted; temporary files an interrupted write left (the project's
+    /// ([`EncoderError::StaleCache`]); episode files of this spec that the manifest does not list
+    /// (an interrupted run, or another `extract --shard` into the same directory) are adopted; temporary files an interrupted write left (the project's
     /// temporary-name pattern, `datasets::fsio::is_temp_name`) are removed
     /// ([`CacheWriter::removed_temporaries`]).
     pub fn create_or_resume(dir: &Path, spec: CacheSpec) -> Result<Self> {
@@ -353,6 +380,23 @@ impl CacheWriter {
         let removed = datasets::fsio::remove_temp_entries(dir).map_err(|e| EncoderError::io(dir, e))?;
         // Drop manifest entries whose file vanished.
         manifest.episodes.retain(|id, _| episode_path(dir, id).exists());
+        // Adopt complete episode files of this spec that the manifest does not list (written by a
+        // run killed before its manifest update, or by another shard into the same directory).
+        let digest = manifest.spec.digest();
+        for entry in std::fs::read_dir(&ep_dir).map_err(|e| EncoderError::io(&ep_dir, e))? {
+            let path = entry.map_err(|e| EncoderError::io(&ep_dir, e))?.path();
+            let Some(id) =
+                path.file_name().and_then(|n| n.to_str()).and_then(|n| n.strip_suffix(".safetensors"))
+            else {
+                continue;
+            };
+            if manifest.episodes.contains_key(id) {
+                continue;
+            }
+            if let Some(e) = adoptable(&path, id, &digest)? {
+                manifest.episodes.insert(id.to_string(), e);
+            }
+        }
         let w = CacheWriter { dir: dir.to_path_buf(), manifest, removed };
         w.save_manifest()?;
         Ok(w)

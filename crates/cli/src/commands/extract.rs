@@ -47,6 +47,10 @@ pub struct Args {
     /// Frames per forward pass.
     #[arg(long, default_value_t = 32)]
     pub batch: usize,
+    /// Only the episodes of shard K of N (by episode id, as `prepare --shard`): several machines
+    /// can fill one cache directory; a last `extract` without `--shard` lists every episode.
+    #[arg(long, value_parser = |s: &str| s.parse::<datasets::prepare::Shard>())]
+    pub shard: Option<datasets::prepare::Shard>,
     /// Only the episodes of this split (default: every episode of the manifest).
     #[arg(long)]
     pub split: Option<String>,
@@ -68,6 +72,7 @@ impl Args {
             seed: 0,
             batch: 32,
             split: None,
+            shard: None,
         }
     }
 }
@@ -85,6 +90,10 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let ids: Vec<String> = match &args.split {
         Some(s) => bench.split(s).to_vec(),
         None => bench.manifest.episodes.iter().map(|e| e.id.clone()).collect(),
+    };
+    let ids: Vec<String> = match args.shard {
+        Some(shard) => ids.into_iter().filter(|id| shard.owns(id)).collect(),
+        None => ids,
     };
     if ids.is_empty() {
         anyhow::bail!("{}: no episodes to extract", args.data.display());
