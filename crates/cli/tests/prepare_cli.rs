@@ -6,7 +6,6 @@ mod common;
 use common::*;
 
 #[path = "../../datasets/tests/support/assemblyhands.rs"]
-#[allow(dead_code)]
 mod assemblyhands;
 
 #[test]

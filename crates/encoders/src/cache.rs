@@ -460,6 +460,8 @@ impl CacheWriter {
         md.insert("episode".to_string(), f.episode.clone());
         md.insert("instructions".to_string(), serde_json::to_string(&f.instructions).unwrap_or_default());
         let bytes = safetensors::serialize(views, Some(md)).map_err(|e| bad(e.to_string()))?;
+        // Canonical header: the same features give the same bytes.
+        let bytes = datasets::fsio::canonical_safetensors(&bytes).map_err(bad)?;
         write_atomic(&path, &bytes).map_err(|e| EncoderError::io(&path, e))?;
         self.manifest.episodes.insert(
             f.episode.clone(),

@@ -40,29 +40,16 @@ pub fn save<M: Method>(model: &M, path: &Path) -> Result<(), ModelError> {
     canonicalise_header(path)
 }
 
-/// Rewrites the JSON header of the safetensors file at `path` with its keys sorted (tensor
-/// entries and the `__metadata__` map, whose order otherwise follows a hash map's and changes from
-/// one save to the next), padded with spaces to a multiple of 8 bytes as the format asks. The data
-/// section is unchanged (its offsets are relative to its start).
+/// Rewrites the safetensors file at `path` with its header canonical
+/// ([`datasets::fsio::canonical_safetensors`]: keys sorted, so the same weights and config give
+/// the same bytes).
 pub fn canonicalise_header(path: &Path) -> Result<(), ModelError> {
     let bytes = std::fs::read(path).map_err(|e| ck_err(path, e))?;
-    let bad = |m: &str| ck_err(path, format!("not a safetensors file: {m}"));
-    let n = bytes.get(..8).ok_or_else(|| bad("shorter than 8 bytes"))?;
-    let n = u64::from_le_bytes(n.try_into().map_err(|_| bad("header length"))?) as usize;
-    let header = bytes.get(8..8 + n).ok_or_else(|| bad("header past the end"))?;
-    // serde_json's map is ordered by key (no `preserve_order`), so this sorts every object.
-    let value: serde_json::Value = serde_json::from_slice(header).map_err(|e| ck_err(path, e))?;
-    let mut text = serde_json::to_vec(&value).map_err(|e| ck_err(path, e))?;
-    while !text.len().is_multiple_of(8) {
-        text.push(b' ');
-    }
-    if text == header {
+    let out = datasets::fsio::canonical_safetensors(&bytes)
+        .map_err(|m| ck_err(path, format!("not a safetensors file: {m}")))?;
+    if out == bytes {
         return Ok(());
     }
-    let mut out = Vec::with_capacity(8 + text.len() + bytes.len() - 8 - n);
-    out.extend_from_slice(&(text.len() as u64).to_le_bytes());
-    out.extend_from_slice(&text);
-    out.extend_from_slice(&bytes[8 + n..]);
     std::fs::write(path, out).map_err(|e| ck_err(path, e))
 }
 

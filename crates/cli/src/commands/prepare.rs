@@ -252,7 +252,7 @@ fn write(common: &Common, read: impl FnOnce() -> datasets::Result<Prepared>) -> 
         if tty {
             eprint!("\r[prepare {name}] {done}/{total} episodes");
             let _ = std::io::stderr().flush();
-        } else if done == total || done % 100 == 0 {
+        } else if done == total || done.is_multiple_of(100) {
             eprintln!("[prepare {name}] {done}/{total} episodes");
         }
     };

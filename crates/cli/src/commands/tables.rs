@@ -228,7 +228,7 @@ pub fn run(table: Table, args: Args) -> anyhow::Result<()> {
     );
     let all_rows = table.rows();
     let rows: Vec<&Row> =
-        all_rows.iter().filter(|r| args.only.is_empty() || args.only.iter().any(|o| *o == r.key)).collect();
+        all_rows.iter().filter(|r| args.only.is_empty() || args.only.contains(&r.key)).collect();
     if let Some(bad) = args.only.iter().find(|o| !all_rows.iter().any(|r| r.key == **o)) {
         let keys: Vec<&str> = all_rows.iter().map(|r| r.key.as_str()).collect();
         anyhow::bail!("{name}: unknown row `{bad}` (rows: {keys:?})");
