@@ -11,7 +11,7 @@ cargo fuzz build -O
 for target in $(cargo fuzz list); do
     mkdir -p "corpus/$target"
     log="$(mktemp)"
-    cargo fuzz run -O "$target" "corpus/$target" -- -max_total_time="$seconds" -max_len=4096 >"$log" 2>&1 || {
+    cargo fuzz run -O "$target" "corpus/$target" -- -max_total_time="$seconds" -max_len=4096 -len_control=0 >"$log" 2>&1 || {
         tail -40 "$log"
         echo "fuzz target $target FAILED"
         exit 1
