@@ -668,9 +668,12 @@ fn build_split(
             instructions: vec![Instruction { text: seg.text.clone(), start: 0, end: n - 1 }],
         });
     }
-    for seg in segments.iter().filter(|s| !seqs.contains(&s.seq)) {
-        let _ = seg;
-        report.count(format!("{split}: action segments of sequences without AssemblyHands annotation"), 1);
+    let outside = segments.iter().filter(|s| !seqs.contains(&s.seq)).count() as u64;
+    if outside > 0 {
+        report.count(
+            format!("{split}: action segments of sequences without AssemblyHands annotation"),
+            outside,
+        );
     }
     Ok(())
 }

@@ -104,7 +104,7 @@
 //! A take whose frame-aligned video is missing is dropped likewise.
 
 use super::frames::FrameSrc;
-use super::json::{LooseBool, read_json};
+use super::json::{LooseBool, nan_hint, read_json};
 use super::{Draft, ExoDraft, Prepared, Report, seeded_half};
 use crate::error::{DatasetError, Result};
 use crate::format::{Alignment, Instruction};
@@ -312,18 +312,6 @@ struct ProcessedFrame {
 // ---------------------------------------------------------------------------------------------
 // Parsing helpers.
 
-/// [`read_json`], with a hint where a `NaN` token stood for a number.
-fn read_typed<T: DeserializeOwned>(path: &Path) -> Result<T> {
-    read_json(path).map_err(nan_hint)
-}
-
-fn nan_hint(mut e: DatasetError) -> DatasetError {
-    if e.message.contains("invalid type: null") {
-        e.message.push_str(" (a `NaN` or `Infinity` token reads as null; a number is needed here)");
-    }
-    e
-}
-
 /// `prefix` followed by a key path of serde_path_to_error.
 fn join_path(prefix: &str, sub: &str) -> String {
     if sub.is_empty() || sub == "." {
@@ -456,7 +444,7 @@ fn grid_residue(frames: impl Iterator<Item = usize>, step: usize) -> usize {
 }
 
 fn read_hand_file(path: &Path, opts: &Options, step: usize, tally: &mut Tally) -> Result<HandTrack> {
-    let raw: BTreeMap<String, Vec<HandFrame>> = read_typed(path)?;
+    let raw: BTreeMap<String, Vec<HandFrame>> = read_json(path)?;
     let mut keyed = Vec::with_capacity(raw.len());
     for (key, objects) in raw {
         let f = frame_number(path, &key, &key)?;
@@ -527,7 +515,7 @@ fn read_hand_file(path: &Path, opts: &Options, step: usize, tally: &mut Tally) -
 type ProcessedTake = BTreeMap<usize, (Pose, Validity)>;
 
 fn read_processed(path: &Path, opts: &Options, tally: &mut Tally) -> Result<BTreeMap<String, ProcessedTake>> {
-    let raw: BTreeMap<String, BTreeMap<String, ProcessedFrame>> = read_typed(path)?;
+    let raw: BTreeMap<String, BTreeMap<String, ProcessedFrame>> = read_json(path)?;
     let mut out = BTreeMap::new();
     for (uid, frames) in raw {
         let mut take = BTreeMap::new();
@@ -592,7 +580,7 @@ fn read_processed(path: &Path, opts: &Options, tally: &mut Tally) -> Result<BTre
 }
 
 fn read_camera_file(path: &Path, cam: &str) -> Result<CameraTrack> {
-    let mut top: BTreeMap<String, serde_json::Value> = read_typed(path)?;
+    let mut top: BTreeMap<String, serde_json::Value> = read_json(path)?;
     let entry = top.remove(cam).ok_or_else(|| {
         let have: Vec<&String> = top.keys().filter(|k| k.as_str() != "metadata").collect();
         DatasetError::new(path, format!("no entry for the take's ego camera `{cam}` (entries: {have:?})"))
@@ -660,7 +648,7 @@ fn read_camera_file(path: &Path, cam: &str) -> Result<CameraTrack> {
 }
 
 fn read_takes(path: &Path) -> Result<BTreeMap<String, Take>> {
-    let raw: Vec<TakeEntry> = read_typed(path)?;
+    let raw: Vec<TakeEntry> = read_json(path)?;
     let mut out = BTreeMap::new();
     for (i, t) in raw.into_iter().enumerate() {
         let cameras = t.capture.map(|c| c.cameras).unwrap_or_default();
@@ -824,7 +812,7 @@ pub fn read(src: &Path, opts: &Options) -> Result<Prepared> {
     let takes_path = src.join("takes.json");
     let splits_path = src.join("annotations").join("splits.json");
     let takes = read_takes(&takes_path)?;
-    let splits: SplitsFile = read_typed(&splits_path)?;
+    let splits: SplitsFile = read_json(&splits_path)?;
 
     // The takes of the hand benchmark, in split order.
     let mut used: Vec<(&Take, &'static str)> = Vec::new();
@@ -857,7 +845,7 @@ pub fn read(src: &Path, opts: &Options) -> Result<Prepared> {
     let mut atomic: BTreeMap<String, (PathBuf, Vec<AtomicAnnotation>)> = BTreeMap::new();
     for split in ["train", "val"] {
         let path = src.join("annotations").join(format!("atomic_descriptions_{split}.json"));
-        let file: AtomicFile = read_typed(&path)?;
+        let file: AtomicFile = read_json(&path)?;
         for (uid, anns) in file.annotations {
             if atomic.contains_key(&uid) {
                 return Err(DatasetError::new(

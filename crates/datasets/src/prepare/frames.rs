@@ -214,7 +214,6 @@ mod tests {
         let d = tmp("ffmpeg");
         let v = d.join("v.mp4");
         std::fs::write(&v, b"not a video").expect("write");
-        // SAFETY of the test: no other test of this crate reads the variable.
         temp_env_ffmpeg(&d.join("no-such-ffmpeg"), || {
             let e = write_frames(
                 &[FrameSrc::Video { path: v.clone(), index: 0 }],

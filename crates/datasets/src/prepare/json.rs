@@ -58,6 +58,15 @@ fn located(path: &Path, e: serde_path_to_error::Error<serde_json::Error>) -> Dat
     if key.is_empty() { err } else { err.field(key) }
 }
 
+/// Adds a hint to an error where a `null` stood for a number: in these files that is usually a
+/// bare `NaN` or `Infinity` token ([`NanFilter`]).
+pub fn nan_hint(mut e: DatasetError) -> DatasetError {
+    if e.message.contains("invalid type: null") {
+        e.message.push_str(" (a `NaN` or `Infinity` token reads as null; a number is needed here)");
+    }
+    e
+}
+
 /// A [`Read`] adapter that replaces the bare tokens `NaN`, `Infinity` and `-Infinity` outside
 /// strings by `null`. Anything else passes through unchanged, so invalid JSON stays invalid.
 pub struct NanFilter<R> {

@@ -111,6 +111,18 @@ impl Draft {
     /// skipped. Frame files enter by path, size and modification time (not content, so checking
     /// millions of frames stays cheap).
     fn fingerprint(&self) -> String {
+        // Per-frame arrays as raw bytes (formatting millions of numbers would dominate a rerun).
+        let mut arrays: Vec<u8> = Vec::with_capacity(self.poses.len() * NUM_JOINTS * 13);
+        for (p, v) in self.poses.iter().zip(&self.valid) {
+            for j in 0..NUM_JOINTS {
+                arrays.push(v[j] as u8);
+                let c = if v[j] { p[j] } else { [0.0; 3] };
+                c.iter().for_each(|x| arrays.extend_from_slice(&x.to_le_bytes()));
+            }
+        }
+        for e in &self.extrinsics {
+            e.to_3x4().iter().flatten().for_each(|x| arrays.extend_from_slice(&x.to_le_bytes()));
+        }
         let mut h: Vec<u8> = Vec::new();
         let mut put = |s: &str| {
             h.extend_from_slice(&(s.len() as u64).to_le_bytes());
@@ -119,17 +131,6 @@ impl Draft {
         put(&self.id);
         put(&self.split);
         put(&format!("{:?}", self.intrinsics));
-        for (p, v) in self.poses.iter().zip(&self.valid) {
-            for j in 0..NUM_JOINTS {
-                if v[j] {
-                    put(&format!("{j}:{:?}", p[j]));
-                }
-            }
-            put("|");
-        }
-        for e in &self.extrinsics {
-            put(&format!("{:?}", e.to_3x4()));
-        }
         let stamp = |f: &FrameSrc| {
             let meta = std::fs::metadata(f.path()).ok();
             let stamp = meta.as_ref().map(|m| {
@@ -150,6 +151,7 @@ impl Draft {
         for i in &self.instructions {
             put(&format!("{}:{}:{}", i.start, i.end, i.text));
         }
+        h.extend_from_slice(&arrays);
         sha256_hex(&h)
     }
 }
@@ -376,11 +378,7 @@ pub fn write_benchmark(
     }
     let unchanged = records.len() - written;
     if opts.shard.count > 1 {
-        for r in records.values() {
-            let c = report.splits.entry(r.split.clone()).or_default();
-            c.found += 1;
-            c.frames += r.num_frames;
-        }
+        count_found(&mut report, &records);
         let file = ShardFile {
             benchmark: benchmark.into(),
             fps,
@@ -426,18 +424,12 @@ fn finish(
     report: &mut Report,
     source: serde_json::Value,
 ) -> Result<bool> {
-    for c in report.splits.values_mut() {
-        c.found = 0;
-        c.frames = 0;
-    }
+    count_found(report, records);
     // Episodes in id order, as a merge of shards lists them.
-    let mut entries = Vec::new();
-    for (id, r) in records {
-        let c = report.splits.entry(r.split.clone()).or_default();
-        c.found += 1;
-        c.frames += r.num_frames;
-        entries.push(EpisodeEntry { id: id.clone(), split: r.split.clone(), num_frames: r.num_frames });
-    }
+    let entries = records
+        .iter()
+        .map(|(id, r)| EpisodeEntry { id: id.clone(), split: r.split.clone(), num_frames: r.num_frames })
+        .collect();
     let manifest = make_manifest(benchmark, fps, entries, source);
     let path = out.join(crate::format::MANIFEST_FILE);
     let new = serde_json::to_vec_pretty(&manifest).map_err(|e| DatasetError::new(&path, e.to_string()))?;
@@ -450,6 +442,19 @@ fn finish(
         records.iter().map(|(k, r)| (k, &r.files)).collect();
     write_json_if_changed(&out.join(CHECKSUMS_FILE), &sums)?;
     Ok(changed)
+}
+
+/// Sets the found counts of `report` from the written episodes.
+fn count_found(report: &mut Report, records: &BTreeMap<String, EpisodeRecord>) {
+    for c in report.splits.values_mut() {
+        c.found = 0;
+        c.frames = 0;
+    }
+    for r in records.values() {
+        let c = report.splits.entry(r.split.clone()).or_default();
+        c.found += 1;
+        c.frames += r.num_frames;
+    }
 }
 
 fn write_json_if_changed<T: Serialize>(path: &Path, value: &T) -> Result<()> {
@@ -608,24 +613,7 @@ pub fn merge_shards(out: &Path) -> Result<Report> {
         }
     }
     // Every shard reads the whole source, so each one's expected counts are the full ones.
-    let entries: Vec<(&String, &EpisodeRecord)> = records.iter().collect();
-    for c in report.splits.values_mut() {
-        c.found = 0;
-        c.frames = 0;
-    }
-    let mut list = Vec::new();
-    for (id, r) in entries {
-        let c = report.splits.entry(r.split.clone()).or_default();
-        c.found += 1;
-        c.frames += r.num_frames;
-        list.push(EpisodeEntry { id: id.clone(), split: r.split.clone(), num_frames: r.num_frames });
-    }
-    let manifest = make_manifest(&first.benchmark, first.fps, list, first.source.clone());
-    write_manifest(out, &manifest)?;
-    write_json_if_changed(&out.join(REPORT_FILE), &report)?;
-    let sums: BTreeMap<&String, &BTreeMap<String, String>> =
-        records.iter().map(|(k, r)| (k, &r.files)).collect();
-    write_json_if_changed(&out.join(CHECKSUMS_FILE), &sums)?;
+    finish(out, &first.benchmark, first.fps, &records, &mut report, first.source.clone())?;
     Ok(report)
 }
 
