@@ -150,6 +150,28 @@ pub fn remove_temp_entries(root: &Path) -> io::Result<Vec<PathBuf>> {
     Ok(removed)
 }
 
+/// The bytes of a safetensors file with its JSON header canonical: every object's keys sorted
+/// (the tensor entries and the `__metadata__` map, whose order otherwise follows a hash map's and
+/// changes from one write to the next), padded with spaces to a multiple of 8 bytes as the format
+/// asks. The data section is unchanged (its offsets are relative to its start), so the same
+/// tensors and metadata always give the same bytes.
+pub fn canonical_safetensors(bytes: &[u8]) -> Result<Vec<u8>, String> {
+    let n = bytes.get(..8).ok_or("shorter than 8 bytes")?;
+    let n = u64::from_le_bytes(n.try_into().map_err(|_| "header length")?) as usize;
+    let header = bytes.get(8..8usize.saturating_add(n)).ok_or("header past the end")?;
+    // serde_json's map is ordered by key (no `preserve_order`), so this sorts every object.
+    let value: serde_json::Value = serde_json::from_slice(header).map_err(|e| e.to_string())?;
+    let mut text = serde_json::to_vec(&value).map_err(|e| e.to_string())?;
+    while !text.len().is_multiple_of(8) {
+        text.push(b' ');
+    }
+    let mut out = Vec::with_capacity(8 + text.len() + bytes.len() - 8 - n);
+    out.extend_from_slice(&(text.len() as u64).to_le_bytes());
+    out.extend_from_slice(&text);
+    out.extend_from_slice(&bytes[8 + n..]);
+    Ok(out)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -279,26 +301,4 @@ mod tests {
         assert_eq!(sha256_file(&p).expect("hash"), sha256_hex(b"abc"));
         assert!(sha256_file(&dir.path().join("missing")).is_err());
     }
-}
-
-/// The bytes of a safetensors file with its JSON header canonical: every object's keys sorted
-/// (the tensor entries and the `__metadata__` map, whose order otherwise follows a hash map's and
-/// changes from one write to the next), padded with spaces to a multiple of 8 bytes as the format
-/// asks. The data section is unchanged (its offsets are relative to its start), so the same
-/// tensors and metadata always give the same bytes.
-pub fn canonical_safetensors(bytes: &[u8]) -> Result<Vec<u8>, String> {
-    let n = bytes.get(..8).ok_or("shorter than 8 bytes")?;
-    let n = u64::from_le_bytes(n.try_into().map_err(|_| "header length")?) as usize;
-    let header = bytes.get(8..8usize.saturating_add(n)).ok_or("header past the end")?;
-    // serde_json's map is ordered by key (no `preserve_order`), so this sorts every object.
-    let value: serde_json::Value = serde_json::from_slice(header).map_err(|e| e.to_string())?;
-    let mut text = serde_json::to_vec(&value).map_err(|e| e.to_string())?;
-    while !text.len().is_multiple_of(8) {
-        text.push(b' ');
-    }
-    let mut out = Vec::with_capacity(8 + text.len() + bytes.len() - 8 - n);
-    out.extend_from_slice(&(text.len() as u64).to_le_bytes());
-    out.extend_from_slice(&text);
-    out.extend_from_slice(&bytes[8 + n..]);
-    Ok(out)
 }
