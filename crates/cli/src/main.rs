@@ -4,6 +4,8 @@
 //! `run` function; this file only dispatches.
 
 mod commands;
+#[cfg(feature = "rerun")]
+mod recording;
 
 use clap::{Parser, Subcommand};
 
@@ -31,6 +33,8 @@ enum Command {
     Train(commands::train::Args),
     /// Evaluate a trained run on a split with the fixed protocol; writes scores and forecasts.
     Eval(commands::eval::Args),
+    /// Redraw a run's training figures (loss terms, validation error) from its metrics.jsonl.
+    Plots(commands::plots::Args),
     /// Score a forecast file (no model needed).
     Score(commands::score::Args),
     /// Forecast the next poses of one episode at one time from a trained run.
@@ -45,6 +49,10 @@ enum Command {
     Table2(commands::tables::Args),
     /// Fig. 6: train and evaluate Exo2EgoPose over a λ_V × λ_F grid; heat maps.
     Sweep(commands::tables::SweepArgs),
+    /// Speed and memory on this machine: training step, forward, streaming, encoders.
+    Bench(commands::bench::Args),
+    /// Feed an episode to the streaming forecaster frame by frame; per-frame latency.
+    Stream(commands::stream::Args),
     /// Fig. 5: t-SNE of the pose queries through GLMM with the Exo guidance of a trained run.
     Tsne(commands::tsne::Args),
 }
@@ -70,6 +78,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
         Command::PretrainEncoders(a) => commands::pretrain::run(a),
         Command::Train(a) => commands::train::run(a),
         Command::Eval(a) => commands::eval::run(a),
+        Command::Plots(a) => commands::plots::run(a),
         Command::Score(a) => commands::score::run(a),
         Command::Forecast(a) => commands::forecast::run(a),
         Command::Demo(a) => commands::demo::run(a),
@@ -78,5 +87,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Table2(a) => commands::tables::run(commands::tables::Table::Two, a),
         Command::Sweep(a) => commands::tables::sweep(a),
         Command::Tsne(a) => commands::tsne::run(a),
+        Command::Bench(a) => commands::bench::run(a),
+        Command::Stream(a) => commands::stream::run(a),
     }
 }

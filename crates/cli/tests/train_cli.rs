@@ -1,5 +1,6 @@
 //! End-to-end tests of `train`, `eval` and `forecast` through the binary, on a small synthetic
-//! benchmark: resume after `kill -9` reaches bit-identical weights, and bad config keys, a missing
+//! benchmark: resume after `kill -9` reaches bit-identical weights, two identical runs write
+//! byte-identical files (but for the documented wall-clock fields), and bad config keys, a missing
 //! data directory, a stale feature cache and a NaN loss are clear errors.
 
 mod common;
@@ -79,8 +80,7 @@ fn train_cmd(run: &Path) -> Command {
     c
 }
 
-/// The tensors of `checkpoints/last/model.safetensors` by name, as raw bytes (the file's metadata
-/// map is written in hash order, so whole files are not compared).
+/// The tensors of `checkpoints/last/model.safetensors` by name, as raw bytes.
 fn weights(run: &Path) -> std::collections::BTreeMap<String, Vec<u8>> {
     let b = std::fs::read(run.join("checkpoints/last/model.safetensors")).expect("weights");
     let n = u64::from_le_bytes(b[..8].try_into().expect("header length")) as usize;
@@ -238,6 +238,93 @@ fn resume_after_kill_reaches_the_same_weights() {
     );
     assert!(text.contains("t+10"), "{text}");
     assert!(png.is_file());
+}
+
+/// Every file below `root`, by path relative to it.
+fn files_below(root: &Path) -> std::collections::BTreeMap<PathBuf, PathBuf> {
+    let mut out = std::collections::BTreeMap::new();
+    let mut stack = vec![root.to_path_buf()];
+    while let Some(d) = stack.pop() {
+        for e in std::fs::read_dir(&d).expect("read_dir").flatten() {
+            let p = e.path();
+            if p.is_dir() {
+                stack.push(p);
+            } else {
+                out.insert(p.strip_prefix(root).expect("below root").to_path_buf(), p);
+            }
+        }
+    }
+    out
+}
+
+/// A JSON document (or JSON Lines) without the fields docs/training.md lists as wall-clock ones:
+/// `created_utc` and `samples_per_s` anywhere, and in `meta.json` the command line (it names the
+/// run directory).
+fn without_clock_fields(text: &str) -> Vec<serde_json::Value> {
+    fn strip(v: &mut serde_json::Value) {
+        match v {
+            serde_json::Value::Object(m) => {
+                m.remove("created_utc");
+                m.remove("samples_per_s");
+                m.remove("command");
+                m.values_mut().for_each(strip);
+            }
+            serde_json::Value::Array(a) => a.iter_mut().for_each(strip),
+            _ => {}
+        }
+    }
+    let docs: Vec<serde_json::Value> = match serde_json::from_str(text) {
+        Ok(v) => vec![v],
+        Err(_) => text.lines().map(|l| serde_json::from_str(l).expect("a JSON line")).collect(),
+    };
+    docs.into_iter()
+        .map(|mut v| {
+            strip(&mut v);
+            v
+        })
+        .collect()
+}
+
+#[test]
+fn identical_runs_write_identical_files() {
+    let dir = fixture().join("twice");
+    let runs = [dir.join("a"), dir.join("b")];
+    for run in &runs {
+        ok(train_cmd(run).args(["--set", "train.eval_every=1"]).output().expect("train"), "train");
+        ok(bin().args(["eval", "--split", "val", "--run"]).arg(run).output().expect("eval"), "eval");
+    }
+    // The checkpoints, by hash.
+    for which in ["last", "best"] {
+        let hash = |run: &Path| {
+            datasets::fsio::sha256_file(&run.join("checkpoints").join(which).join("model.safetensors"))
+                .expect("hash")
+        };
+        assert_eq!(hash(&runs[0]), hash(&runs[1]), "checkpoints/{which}/model.safetensors differ");
+    }
+    // Every file: the same set, and the same bytes but for the documented wall-clock parts.
+    let (a, b) = (files_below(&runs[0]), files_below(&runs[1]));
+    let names = |m: &std::collections::BTreeMap<PathBuf, PathBuf>| -> Vec<PathBuf> {
+        m.keys().filter(|k| !k.starts_with("tb")).cloned().collect()
+    };
+    assert_eq!(names(&a), names(&b));
+    for n in ["plots/train_loss.png", "plots/val_error.png", "plots/per_horizon_val.png", "eval/val.json"] {
+        assert!(a.contains_key(Path::new(n)), "{n} was not written");
+    }
+    // TensorBoard event files carry wall times by format: one per run, named after its start.
+    assert_eq!(a.keys().filter(|k| k.starts_with("tb")).count(), 1);
+    let run_names: Vec<String> = runs.iter().map(|r| r.display().to_string()).collect();
+    for name in names(&a) {
+        let (x, y) = (std::fs::read(&a[&name]).expect("read"), std::fs::read(&b[&name]).expect("read"));
+        let ext = name.extension().and_then(|e| e.to_str()).unwrap_or("");
+        if ext == "json" || ext == "jsonl" {
+            // Forecast and score files name their run; the rest must match as written.
+            let (x, y) = (String::from_utf8(x).expect("utf-8"), String::from_utf8(y).expect("utf-8"));
+            let (x, y) = (x.replace(&run_names[0], "RUN"), y.replace(&run_names[1], "RUN"));
+            assert_eq!(without_clock_fields(&x), without_clock_fields(&y), "{} differs", name.display());
+        } else {
+            assert!(x == y, "{} differs between two identical runs", name.display());
+        }
+    }
 }
 
 #[test]

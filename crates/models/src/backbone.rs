@@ -241,6 +241,60 @@ impl Backbone {
         self.ln_f.forward(x).reshape([b, l, nq, c])
     }
 
+    /// One more timestep of observation tokens on top of the per-layer keys/values `kv` of the
+    /// timesteps before it (streaming): each new token attends to every cached token and to the
+    /// tokens of its own timestep up to itself — the rows [`Backbone::observe`] computes for the
+    /// last timestep of a window with no padding. Appends the new keys/values to `kv` (an empty
+    /// `kv` starts a window).
+    ///
+    /// # Shapes
+    /// - obs: `[batch, obs, C]` (token embeddings incl. timestep embedding); `kv`: per layer
+    ///   `[batch, heads, cached, head_dim]`
+    pub fn observe_step(&self, obs: Tensor<3>, kv: &mut Vec<(Tensor<4>, Tensor<4>)>) {
+        let [b, no, _] = obs.dims();
+        let cached = kv.first().map_or(0, |(k, _)| k.dims()[2]);
+        let device = obs.device();
+        // Key j (of cached + no) is later than new token i when j > cached + i.
+        let mask = Tensor::<2, Bool>::tril_mask([no, cached + no], cached as i64, &device)
+            .reshape([1, 1, no, cached + no])
+            .expand([b, self.n_head, no, cached + no]);
+        let mut x = self.embed(obs);
+        let fresh = kv.is_empty();
+        for (i, block) in self.h.iter().enumerate() {
+            let (q, k, v) = block.qkv(x.clone());
+            let (k, v) = if fresh {
+                (k, v)
+            } else {
+                let (ck, cv) = &kv[i];
+                (Tensor::cat(vec![ck.clone(), k], 2), Tensor::cat(vec![cv.clone(), v], 2))
+            };
+            let ctx = sdpa(q, k.clone(), v.clone(), Some(mask.clone()));
+            if fresh {
+                kv.push((k, v));
+            } else {
+                kv[i] = (k, v);
+            }
+            x = block.finish(x, ctx);
+        }
+    }
+
+    /// The queries of the newest timestep: they attend to every key of `kv` (all observation
+    /// tokens of the window so far, none padding), as [`Backbone::read_queries`] does for the
+    /// last timestep of a window.
+    ///
+    /// # Shapes
+    /// - queries: `[batch, queries, C]`; `kv`: per layer `[batch, heads, keys, head_dim]`
+    /// - output: `[batch, queries, C]` (after `ln_f`)
+    pub fn read_latest(&self, queries: Tensor<3>, kv: &[(Tensor<4>, Tensor<4>)]) -> Tensor<3> {
+        let mut x = self.embed(queries);
+        for (block, (k, v)) in self.h.iter().zip(kv) {
+            let q = block.q_only(x.clone());
+            let ctx = sdpa(q, k.clone(), v.clone(), None);
+            x = block.finish(x, ctx);
+        }
+        self.ln_f.forward(x)
+    }
+
     /// Split form: [`Backbone::observe`] then [`Backbone::read_queries`].
     ///
     /// # Shapes

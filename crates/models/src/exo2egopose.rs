@@ -609,16 +609,26 @@ impl Exo2EgoPose {
     /// # Shapes
     /// - output: `[batch, time, 42, 3]`
     pub fn anchor(&self, x: &Inputs) -> Result<Option<Tensor<4>>, ModelError> {
-        let (Some(rel), Some(abs)) = (&self.anchor_relative, &self.anchor_absolute) else { return Ok(None) };
-        let lv = LastValid::of(x)?;
-        let device = x.pose.device();
+        if self.anchor_relative.is_none() {
+            return Ok(None);
+        }
+        Ok(self.anchor_of(&LastValid::of(x)?, &x.pose.device()))
+    }
+
+    /// [`Exo2EgoPose::anchor`] from last valid values already on the host (`None` for
+    /// `pose_output = "absolute"`).
+    ///
+    /// # Shapes
+    /// - output: `[batch, time, 42, 3]`
+    pub fn anchor_of(&self, lv: &LastValid, device: &Device) -> Option<Tensor<4>> {
+        let (Some(rel), Some(abs)) = (&self.anchor_relative, &self.anchor_absolute) else { return None };
         let [b, l] = lv.dims;
-        let unseen = lv.seen_tensor(&device).neg().add_scalar(1.0).reshape([b, l, JOINTS, 1]);
-        let hand = lv.hand_seen_tensor(&device).reshape([b, l, JOINTS, 1]);
+        let unseen = lv.seen_tensor(device).neg().add_scalar(1.0).reshape([b, l, JOINTS, 1]);
+        let hand = lv.hand_seen_tensor(device).reshape([b, l, JOINTS, 1]);
         let rel = rel.val().reshape([1, 1, JOINTS, 3]);
         let abs = abs.val().reshape([1, 1, JOINTS, 3]);
         let fill = hand.clone() * rel + hand.neg().add_scalar(1.0) * abs; // [b, l, 42, 3]
-        Ok(Some(lv.value_tensor(&device) + unseen * fill))
+        Some(lv.value_tensor(device) + unseen * fill)
     }
 
     /// Checks every input shape against the config.
@@ -642,13 +652,30 @@ impl Exo2EgoPose {
     pub fn tokens(&self, x: &Inputs) -> Result<(Tensor<4>, Tensor<4>), ModelError> {
         let b = self.check_inputs(x)?;
         let cfg = self.config();
-        let (l, c, cv, n) = (cfg.seq_len, cfg.hidden, cfg.vision_dim, cfg.num_latents);
+        let (l, c) = (cfg.seq_len, cfg.hidden);
+        let (text, visual) = self.frame_tokens(x);
+        let pose = self.pose_tokens(x.pose.clone(), x.pose_valid.clone());
+        let obs = Self::assemble(text, pose, visual) + self.timestep_embed.val().reshape([1, l, 1, c]);
+        let q = self.query_tokens();
+        let nq = q.dims()[0];
+        let q = q.reshape([1, 1, nq, c]).expand([b, l, nq, c]);
+        Ok((obs, q))
+    }
+
+    /// The observation tokens of each timestep that depend on that timestep's inputs alone
+    /// (language, and the MAE and DINOv2 latents and CLS tokens), without the timestep embedding;
+    /// any number of timesteps (streaming caches them per frame).
+    ///
+    /// # Shapes
+    /// - output: (text `[batch, time, 1, C]`, visual `[batch, time, 2N+2, C]`: MAE latents, MAE CLS,
+    ///   DINOv2 CLS, DINOv2 latents)
+    pub fn frame_tokens(&self, x: &Inputs) -> (Tensor<4>, Tensor<4>) {
+        let cfg = self.config();
+        let [b, l, _] = x.text.dims();
+        let (c, cv, n) = (cfg.hidden, cfg.vision_dim, cfg.num_latents);
         // Language: L2-normalised as GR-1 (idempotent on CLIP's normalised output; zeros stay
         // zeros), the instruction active at each timestep.
-        let text = self.text_proj.forward(l2_normalise(x.text.clone())); // [b, l, c]
-        let text = text.reshape([b, l, 1, c]);
-        let pose = self.pose_proj.forward(self.pose_encoder.forward(x.pose.clone(), x.pose_valid.clone()));
-        let pose = pose.reshape([b, l, 1, c]);
+        let text = self.text_proj.forward(l2_normalise(x.text.clone())).reshape([b, l, 1, c]);
         let visual = |feats: &Tensor<4>, p: usize, pr: &Perceiver, patch: &Linear, cls: &Linear| {
             let cls_tok = cls.forward(feats.clone().narrow(2, 0, 1)); // [b, l, 1, c]
             let patches = feats.clone().narrow(2, 1, p).reshape([b * l, p, cv]);
@@ -664,16 +691,41 @@ impl Exo2EgoPose {
             &self.dino_patch_proj,
             &self.dino_cls_proj,
         );
-        let obs = Tensor::cat(vec![text, pose, mae_lat, mae_cls, dino_cls, dino_lat], 2);
-        let obs = obs + self.timestep_embed.val().reshape([1, l, 1, c]);
+        (text, Tensor::cat(vec![mae_lat, mae_cls, dino_cls, dino_lat], 2))
+    }
+
+    /// The pose-state token of each timestep: the pose encoder reads the states of a causal
+    /// window inside the model's window (left-padded with its first state), so it depends on
+    /// where the window starts.
+    ///
+    /// # Shapes
+    /// - pose: `[batch, time, 42, 3]`, valid: `[batch, time, 42]` → `[batch, time, 1, C]`
+    pub fn pose_tokens(&self, pose: Tensor<4>, valid: Tensor<3>) -> Tensor<4> {
+        let [b, l, _, _] = pose.dims();
+        self.pose_proj.forward(self.pose_encoder.forward(pose, valid)).reshape([b, l, 1, self.config.hidden])
+    }
+
+    /// The observation tokens in their order (language, pose state, visual), without the timestep
+    /// embedding.
+    ///
+    /// # Shapes
+    /// - text `[batch, time, 1, C]`, pose `[batch, time, 1, C]`, visual `[batch, time, 2N+2, C]` →
+    ///   `[batch, time, 2N+4, C]`
+    pub fn assemble(text: Tensor<4>, pose: Tensor<4>, visual: Tensor<4>) -> Tensor<4> {
+        Tensor::cat(vec![text, pose, visual], 2)
+    }
+
+    /// The query embeddings of one timestep: T̄ pose queries, then (as configured) the video
+    /// query, T̄ frame queries and N + 1 ego queries.
+    ///
+    /// # Shapes
+    /// - output: `[queries, C]`
+    pub fn query_tokens(&self) -> Tensor<2> {
         let mut q = vec![self.pose_query.val() + self.pose_query_offsets.val()];
         for p in [&self.video_query, &self.frame_queries, &self.ego_queries].into_iter().flatten() {
             q.push(p.val());
         }
-        let q = Tensor::cat(q, 0);
-        let nq = q.dims()[0];
-        let q = q.reshape([1, 1, nq, c]).expand([b, l, nq, c]);
-        Ok((obs, q))
+        Tensor::cat(q, 0)
     }
 
     /// Heads on the decoded queries: DERM projections, GLMM, pose head and (if `aux`) the ego

@@ -27,6 +27,7 @@ pub mod methods;
 pub mod perceiver;
 pub mod pose_encoder;
 pub mod pose_head;
+pub mod streaming;
 
 pub use error::ModelError;
 pub use exo2egopose::{Exo2EgoPose, Exo2EgoPoseConfig, GlmmKind, ParamCounts, PoseOutput};

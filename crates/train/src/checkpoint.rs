@@ -257,6 +257,51 @@ impl ModuleMapper for IdRestorer<'_> {
     }
 }
 
+/// Numbers the float parameters of `model` 1, 2, … in visit order. burn draws parameter ids at
+/// random, and the optimiser state is keyed by them: a new run numbers its model, so that two
+/// identical runs write identical optimiser files (a resumed run takes the ids of its checkpoint,
+/// [`restore_param_ids`]).
+pub fn number_param_ids<M: Module>(model: M) -> M {
+    struct Numberer(u64);
+    impl ModuleMapper for Numberer {
+        fn map_float<const D: usize>(&mut self, mut param: Param<Tensor<D>>) -> Param<Tensor<D>> {
+            self.0 += 1;
+            param.id = ParamId::from(self.0);
+            param
+        }
+    }
+    model.map(&mut Numberer(0))
+}
+
+/// burn's optimiser record (burnpack) with its tensors in name order: the record lists them in
+/// the order of a hash map, which differs between processes. Scalars and metadata are already
+/// sorted maps.
+fn canonical_burnpack(bytes: Bytes) -> Result<Bytes, String> {
+    let reader = burn_pack::Reader::from_bytes(bytes).map_err(|e| format!("{e:?}"))?;
+    let scalars = reader.scalars().clone();
+    let metadata = reader.metadata().clone();
+    let mut tensors = Vec::new();
+    for t in reader.into_tensors().map_err(|e| format!("{e:?}"))? {
+        let (name, dtype, shape, param_id, data) = t.into_parts().map_err(|e| format!("{e:?}"))?;
+        tensors.push((name, dtype, shape, param_id, data));
+    }
+    tensors.sort_by(|a, b| a.0.cmp(&b.0));
+    let tensors = tensors
+        .into_iter()
+        .map(|(name, dtype, shape, param_id, data)| {
+            burn_pack::Tensor::new(name, dtype, shape, param_id, data)
+        })
+        .collect();
+    let mut writer = burn_pack::Writer::new(tensors);
+    for (k, v) in &scalars {
+        writer = writer.with_scalar(k, *v);
+    }
+    for (k, v) in &metadata {
+        writer = writer.with_metadata(k, v);
+    }
+    writer.into_bytes().map_err(|e| format!("{e:?}"))
+}
+
 /// Gives the parameters of `model` the ids of `saved` (same visit order), after checking that
 /// count and shapes agree.
 pub fn restore_param_ids<M: Module>(
@@ -338,7 +383,9 @@ fn write_contents<M: Module, W: WeightsIo<M>>(
     let optim_path = dir.join(OPTIM_FILE);
     let bytes = optimizer
         .into_bytes()
-        .map_err(|e| CheckpointError::Optimizer { path: optim_path.clone(), message: format!("{e:?}") })?;
+        .map_err(|e| format!("{e:?}"))
+        .and_then(canonical_burnpack)
+        .map_err(|message| CheckpointError::Optimizer { path: optim_path.clone(), message })?;
     write_atomic(&optim_path, &bytes).map_err(io_err(&optim_path))?;
     let config_path = dir.join(CONFIG_FILE);
     write_atomic(&config_path, config_toml.as_bytes()).map_err(io_err(&config_path))?;

@@ -232,24 +232,23 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     print!("{header}{table}");
     std::fs::write(dir.join("table.md"), format!("{header}{table}"))
         .with_context(|| format!("writing {}", dir.join("table.md").display()))?;
+    // The per-horizon curves of every row but Random (hundreds of mm: it would flatten the rest).
+    let curves: Vec<(&str, &[Option<f64>])> = rows
+        .iter()
+        .filter(|r| r.0 != "Random")
+        .map(|r| (r.0.as_str(), r.1.per_horizon_mm.as_slice()))
+        .collect();
+    let mut plot = train::plot::per_horizon_plot(&curves);
+    plot.title = "MPJPE per forecast step, test split (Random left out)".into();
+    train::plot::save_png(&plot.render(900, 560)?, &dir.join("per_horizon.png"))?;
 
     // 6. Overlays: test samples spread over the episodes, with both hands valid at t.
     let t = Instant::now();
     let ov_dir = dir.join("overlays");
     std::fs::create_dir_all(&ov_dir).with_context(|| format!("creating {}", ov_dir.display()))?;
     let mut written = Vec::new();
-    let n_ep = test.episodes.len();
-    for i in 0..args.overlays.min(n_ep) {
-        let e = i * n_ep / args.overlays.max(1);
+    for (e, pick) in super::showcase_samples(&test, args.overlays, h) {
         let ep = &test.episodes[e].episode;
-        let n = ep.num_frames();
-        if n <= h {
-            continue;
-        }
-        let pick = (0..n - h)
-            .rev()
-            .find(|&t| ep.valid[t].iter().filter(|v| **v).count() >= 30 && t >= 9)
-            .unwrap_or(n / 2);
         let f = forecast_at(&rm.model, &test, e, pick, &device)?;
         let img = overlay_figure(&test, e, &f, &[1, h.div_ceil(2), h], 4)?;
         let p = ov_dir.join(format!("{}_t{:03}.png", ep.id(), pick));
@@ -266,6 +265,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         times.iter().map(|(n, s)| format!("{n} {s:.1} s")).collect::<Vec<_>>().join(", ")
     );
     println!("[demo] forecast file: {}", rm.run.eval_dir().join("test.forecast.json").display());
+    println!("[demo] per-horizon curves: {}", dir.join("per_horizon.png").display());
     for p in &written {
         println!("[demo] overlay: {}", p.display());
     }

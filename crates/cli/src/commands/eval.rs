@@ -37,6 +37,14 @@ pub struct Args {
     /// Benchmark directory (default: the run's `data.benchmark`).
     #[arg(long)]
     pub data: Option<PathBuf>,
+    /// Also write rerun recordings of a few test samples into this directory (`<episode>_t<t>.rrd`:
+    /// the observed window, the forecast and the ground truth; needs a build with `--features
+    /// rerun`, docs/viewer.md).
+    #[arg(long)]
+    pub rrd: Option<PathBuf>,
+    /// Samples to record with `--rrd`, spread over the split's episodes.
+    #[arg(long, default_value_t = 3)]
+    pub rrd_samples: usize,
     /// Windows per forward pass.
     #[arg(long, default_value_t = 64)]
     pub batch: usize,
@@ -49,6 +57,13 @@ pub fn run(args: Args) -> anyhow::Result<()> {
 }
 
 fn run_with<C: MethodConfig>(args: Args) -> anyhow::Result<()> {
+    if let Some(dir) = &args.rrd {
+        anyhow::ensure!(
+            cfg!(feature = "rerun"),
+            "--rrd {}: this binary was built without rerun recordings; build it with `cargo build --release -p exo2egopose --features rerun` (docs/viewer.md)",
+            dir.display()
+        );
+    }
     let device = args.device.parse::<train::device::DeviceSpec>()?.device()?;
     let which = match args.checkpoint.as_str() {
         "best" => Which::Best,
@@ -68,6 +83,30 @@ fn run_with<C: MethodConfig>(args: Args) -> anyhow::Result<()> {
     let meta = serde_json::json!({"run": args.run.display().to_string(), "checkpoint": rm.checkpoint.display().to_string(), "step": rm.step});
     let (sp, fp) =
         write_eval_files(&rm.run.eval_dir(), &args.split, label, cfg.data.horizon, &samples, &report, meta)?;
+    // The per-horizon curve, against each joint's last valid value (constant pose) on the same split.
+    let mut curves = vec![(label.to_string(), report.file.scores.per_horizon_mm.clone())];
+    if C::NAME != models::methods::ConstantPoseConfig::NAME {
+        let constant = models::methods::ConstantPose::new(cfg.data.horizon);
+        let reference =
+            report_samples(&data, &forecast_split(&constant, &data, &device, args.batch, cfg.data.workers)?)?;
+        curves.push(("constant pose (last valid)".to_string(), reference.file.scores.per_horizon_mm));
+    }
+    let pairs: Vec<(&str, &[Option<f64>])> = curves.iter().map(|(n, v)| (n.as_str(), v.as_slice())).collect();
+    let hp = rm.run.plots_dir().join(format!("per_horizon_{}.png", args.split));
+    std::fs::create_dir_all(rm.run.plots_dir())
+        .with_context(|| format!("creating {}", rm.run.plots_dir().display()))?;
+    let mut plot = train::plot::per_horizon_plot(&pairs);
+    plot.title = format!("MPJPE per forecast step, split {}", args.split);
+    train::plot::save_png(&plot.render(800, 500)?, &hp)?;
+    if let Some(dir) = &args.rrd {
+        for (e, t) in super::showcase_samples(&data, args.rrd_samples, cfg.data.horizon) {
+            let ep = &data.episodes[e].episode;
+            let f = train::forecast::forecast_at(&rm.model, &data, e, t, &device)?;
+            let path = dir.join(format!("{}_t{:03}.rrd", ep.id(), t));
+            let last = (t + f.pred.len()).min(ep.num_frames() - 1);
+            super::write_recording(&path, ep, t + 1 - f.history.max(1)..=last, Some(&f))?;
+        }
+    }
     if args.json {
         println!("{}", report_json_line(&report));
         return Ok(());
@@ -86,6 +125,6 @@ fn run_with<C: MethodConfig>(args: Args) -> anyhow::Result<()> {
     println!();
     print!("{}", format_report_breakdown(&report));
     println!();
-    println!("wrote {} and {}", sp.display(), fp.display());
+    println!("wrote {}, {} and {}", sp.display(), fp.display(), hp.display());
     Ok(())
 }

@@ -39,6 +39,10 @@ pub struct Args {
     /// Device (`cpu`, `cuda:N`, `wgpu`).
     #[arg(long, default_value = "cpu")]
     pub device: String,
+    /// Write a rerun recording of the observed window, the forecast and the ground truth here
+    /// (`.rrd`; needs a build with `--features rerun`, docs/viewer.md).
+    #[arg(long)]
+    pub rrd: Option<PathBuf>,
     /// Upscaling of the frames in the figure.
     #[arg(long, default_value_t = 4)]
     pub scale: u32,
@@ -48,24 +52,19 @@ fn fmt_joint(p: [f32; 3]) -> String {
     format!("({:7.1}, {:7.1}, {:7.1})", p[0], p[1], p[2])
 }
 
-/// Runs `forecast` with the method of the run's config.
-pub fn run(args: Args) -> anyhow::Result<()> {
-    let method = run_method(&args.run)?;
-    with_method!(method.as_str(), run_with(args))
-}
-
-fn run_with<C: MethodConfig>(args: Args) -> anyhow::Result<()> {
-    let device = args.device.parse::<train::device::DeviceSpec>()?.device()?;
-    let rm = load_run_model::<C>(&args.run, Which::Best, &device)
-        .with_context(|| format!("loading run {}", args.run.display()))?;
-    let cfg = &rm.config;
-    let ep_dir = if args.episode.is_dir() {
-        args.episode.clone()
+/// One episode (a directory, or an id of the run's benchmark) as a one-episode split with the
+/// run's feature source (`forecast`, `stream`).
+pub fn episode_data<C: MethodConfig>(
+    cfg: &train::trainer::Experiment<C>,
+    episode: &std::path::Path,
+) -> anyhow::Result<SplitData> {
+    let ep_dir = if episode.is_dir() {
+        episode.to_path_buf()
     } else {
-        PathBuf::from(&cfg.data.benchmark).join("episodes").join(&args.episode)
+        PathBuf::from(&cfg.data.benchmark).join("episodes").join(episode)
     };
     let ep = datasets::format::read_episode(&ep_dir)
-        .with_context(|| format!("reading episode {}", args.episode.display()))?;
+        .with_context(|| format!("reading episode {}", episode.display()))?;
     // The benchmark is the episode directory's grandparent (`<bench>/episodes/<id>`), else the run's.
     let bench = ep_dir
         .parent()
@@ -74,8 +73,23 @@ fn run_with<C: MethodConfig>(args: Args) -> anyhow::Result<()> {
         .map(PathBuf::from)
         .unwrap_or_else(|| PathBuf::from(&cfg.data.benchmark));
     let source = FeatureSource::from_config(&cfg.data.features, &PathBuf::from(&cfg.data.benchmark));
-    let data =
-        SplitData::from_episodes("forecast", vec![ep], &source, &bench, Dims::of(cfg.model.data_needs()))?;
+    Ok(SplitData::from_episodes("forecast", vec![ep], &source, &bench, Dims::of(cfg.model.data_needs()))?)
+}
+
+/// Runs `forecast` with the method of the run's config.
+pub fn run(args: Args) -> anyhow::Result<()> {
+    let method = run_method(&args.run)?;
+    with_method!(method.as_str(), run_with(args))
+}
+
+fn run_with<C: MethodConfig>(args: Args) -> anyhow::Result<()> {
+    if let Some(rrd) = &args.rrd {
+        super::check_recording_target(rrd)?;
+    }
+    let device = args.device.parse::<train::device::DeviceSpec>()?.device()?;
+    let rm = load_run_model::<C>(&args.run, Which::Best, &device)
+        .with_context(|| format!("loading run {}", args.run.display()))?;
+    let data = episode_data(&rm.config, &args.episode)?;
     let f = forecast_at(&rm.model, &data, 0, args.t, &device)?;
     if args.json {
         let pose = |p: &hands::Pose| p.iter().map(|j| j.to_vec()).collect::<Vec<_>>();
@@ -151,6 +165,12 @@ fn run_with<C: MethodConfig>(args: Args) -> anyhow::Result<()> {
             png.display(),
             h.div_ceil(2)
         );
+    }
+    if let Some(rrd) = &args.rrd {
+        let ep = &data.episodes[0].episode;
+        let first = f.t + 1 - f.history.max(1);
+        let last = (f.t + f.pred.len()).min(ep.num_frames() - 1);
+        super::write_recording(rrd, ep, first..=last, Some(&f))?;
     }
     Ok(())
 }

@@ -1,5 +1,6 @@
 //! `exo2egopose viz`: one frame of an episode, ego and exo views side by side, with the ground-truth
-//! joints (projected with the stored cameras) on top.
+//! joints (projected with the stored cameras) on top (`--out PNG`); and/or the whole episode as a
+//! rerun recording (`--rrd FILE`, cargo feature `rerun`).
 
 use anyhow::Context;
 use datasets::Benchmark;
@@ -21,12 +22,19 @@ pub struct Args {
     #[arg(long, default_value_t = 4)]
     pub scale: u32,
     /// Output PNG (must not exist).
+    #[arg(long, required_unless_present = "rrd")]
+    pub out: Option<PathBuf>,
+    /// Write a rerun recording of the whole episode here (`.rrd`, must not exist; needs a build
+    /// with `--features rerun`, docs/viewer.md).
     #[arg(long)]
-    pub out: PathBuf,
+    pub rrd: Option<PathBuf>,
 }
 
 /// Runs `viz`.
 pub fn run(args: Args) -> anyhow::Result<()> {
+    if let Some(rrd) = &args.rrd {
+        super::check_recording_target(rrd)?;
+    }
     let bench = Benchmark::open(&args.data)?;
     let id = match &args.episode {
         Some(id) => id.clone(),
@@ -41,17 +49,22 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         args.t,
         ep.num_frames() - 1
     );
-    anyhow::ensure!(!args.out.exists(), "{} exists; choose another --out", args.out.display());
-    let gt = datasets::synth::JOINT_RGB.map(|c| c.map(|x| x / 2 + 127));
-    let img = datasets::draw::overlay(
-        &ep,
-        args.t,
-        args.scale.max(1),
-        &[(&ep.poses[args.t], &ep.valid[args.t], gt)],
-    )?;
-    datasets::image::write_png(&args.out, &img)?;
     let text = ep.instruction_at(args.t).map(|s| s.text.as_str()).unwrap_or("(no instruction)");
     let valid = ep.valid[args.t].iter().filter(|v| **v).count();
-    println!("{}: episode {id}, frame {}, \"{text}\", {valid}/42 joints valid", args.out.display(), args.t);
+    if let Some(out) = &args.out {
+        anyhow::ensure!(!out.exists(), "{} exists; choose another --out", out.display());
+        let gt = datasets::synth::JOINT_RGB.map(|c| c.map(|x| x / 2 + 127));
+        let img = datasets::draw::overlay(
+            &ep,
+            args.t,
+            args.scale.max(1),
+            &[(&ep.poses[args.t], &ep.valid[args.t], gt)],
+        )?;
+        datasets::image::write_png(out, &img)?;
+        println!("{}: episode {id}, frame {}, \"{text}\", {valid}/42 joints valid", out.display(), args.t);
+    }
+    if let Some(rrd) = &args.rrd {
+        super::write_recording(rrd, &ep, 0..=ep.num_frames() - 1, None)?;
+    }
     Ok(())
 }

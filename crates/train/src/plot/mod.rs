@@ -83,6 +83,15 @@ pub struct Series {
     pub name: String,
     /// Points (x, y); non-finite values break the line.
     pub points: Vec<(f64, f64)>,
+    /// Line colour (default: the series' place in [`PALETTE`]).
+    pub color: Option<Rgb>,
+}
+
+impl Series {
+    /// The colour of the `i`-th series of a plot.
+    fn rgb(&self, i: usize) -> Rgb {
+        self.color.unwrap_or(PALETTE[i % PALETTE.len()])
+    }
 }
 
 /// A line chart.
@@ -102,6 +111,8 @@ pub struct LinePlot {
     pub markers: bool,
     /// Integer x ticks only (horizon steps).
     pub integer_x: bool,
+    /// Logarithmic y axis (loss terms that differ by decades); values ≤ 0 break the line.
+    pub log_y: bool,
 }
 
 /// A "nice" tick step (1, 2 or 5 × 10^k) giving about `target` ticks over `span`.
@@ -138,13 +149,51 @@ pub fn tick_label(v: f64, step: f64) -> String {
     if s == "-0" { "0".into() } else { s }
 }
 
+/// Ticks of a log10 axis from decade `lo` to decade `hi` (exponents), as (exponent, label): every
+/// decade, and 2 and 5 times it when the axis spans at most two decades.
+pub fn log_ticks(lo: f64, hi: f64) -> Vec<(f64, String)> {
+    let (lo, hi) = (lo.floor() as i32, hi.ceil() as i32);
+    let mults: &[f64] = if hi - lo <= 2 { &[1.0, 2.0, 5.0] } else { &[1.0] };
+    let mut out = Vec::new();
+    for e in lo..=hi {
+        for &m in mults {
+            let v = m * 10f64.powi(e);
+            if v.log10() <= f64::from(hi) + 1e-9 {
+                out.push((v.log10(), log_label(m, e)));
+            }
+        }
+    }
+    out
+}
+
+/// `m × 10^e` as a short label: plain from 0.001 to 10,000, else `m`e`e`.
+fn log_label(m: f64, e: i32) -> String {
+    if (-3..=4).contains(&e) {
+        let v = m * 10f64.powi(e);
+        let decimals = (-e).max(0) as usize;
+        format!("{v:.decimals$}")
+    } else {
+        format!("{m}e{e}")
+    }
+}
+
 impl LinePlot {
     /// Renders the plot on a white `width × height` image.
     pub fn render(&self, width: usize, height: usize) -> Result<RgbImage, PlotError> {
+        // Points in plot space: y is log10(y) on a log axis, where y ≤ 0 has no place.
+        let fy = |y: f64| {
+            if !self.log_y {
+                y
+            } else if y > 0.0 {
+                y.log10()
+            } else {
+                f64::NAN
+            }
+        };
         let pts: Vec<(f64, f64)> = self
             .series
             .iter()
-            .flat_map(|s| s.points.iter().copied())
+            .flat_map(|s| s.points.iter().map(|&(x, y)| (x, fy(y))))
             .filter(|(x, y)| x.is_finite() && y.is_finite())
             .collect();
         if pts.is_empty() {
@@ -152,21 +201,28 @@ impl LinePlot {
         }
         let (mut x0, mut x1) = pts.iter().fold((f64::MAX, f64::MIN), |(a, b), p| (a.min(p.0), b.max(p.0)));
         let (mut y0, mut y1) = pts.iter().fold((f64::MAX, f64::MIN), |(a, b), p| (a.min(p.1), b.max(p.1)));
-        if self.y_from_zero {
-            y0 = y0.min(0.0);
-        }
         if x1 - x0 <= 0.0 {
             x0 -= 1.0;
             x1 += 1.0;
         }
-        if y1 - y0 <= 0.0 {
-            y1 = y0 + if y0 == 0.0 { 1.0 } else { y0.abs() * 0.1 };
-        }
-        let ystep = nice_step(y1 - y0, 5);
-        y1 = (y1 / ystep).ceil() * ystep;
-        if !self.y_from_zero {
-            y0 = (y0 / ystep).floor() * ystep;
-        }
+        let yticks: Vec<(f64, String)> = if self.log_y {
+            y0 = y0.floor();
+            y1 = y1.ceil().max(y0 + 1.0);
+            log_ticks(y0, y1)
+        } else {
+            if self.y_from_zero {
+                y0 = y0.min(0.0);
+            }
+            if y1 - y0 <= 0.0 {
+                y1 = y0 + if y0 == 0.0 { 1.0 } else { y0.abs() * 0.1 };
+            }
+            let ystep = nice_step(y1 - y0, 5);
+            y1 = (y1 / ystep).ceil() * ystep;
+            if !self.y_from_zero {
+                y0 = (y0 / ystep).floor() * ystep;
+            }
+            ticks(y0, y1, ystep).into_iter().map(|v| (v, tick_label(v, ystep))).collect()
+        };
         let xstep = if self.integer_x { nice_step(x1 - x0, 10).max(1.0) } else { nice_step(x1 - x0, 6) };
 
         let mut c = RgbImage::filled(width as u32, height as u32, WHITE);
@@ -181,12 +237,11 @@ impl LinePlot {
         let tw = text_width(&self.title, sc) as i64;
         text(&mut c, (width as i64 - tw) / 2, 10, &self.title, sc, BLACK);
         // Grid, ticks, labels.
-        for v in ticks(y0, y1, ystep) {
-            let y = py(v).round() as i64;
+        for (v, label) in &yticks {
+            let y = py(*v).round() as i64;
             fill_rect(&mut c, left, y, left + pw, y + 1, GRID);
-            let label = tick_label(v, ystep);
-            let lw = text_width(&label, sc) as i64;
-            text(&mut c, left - 8 - lw, y - ch / 2, &label, sc, BLACK);
+            let lw = text_width(label, sc) as i64;
+            text(&mut c, left - 8 - lw, y - ch / 2, label, sc, BLACK);
         }
         for v in ticks(x0, x1, xstep) {
             let x = px(v).round() as i64;
@@ -205,9 +260,10 @@ impl LinePlot {
         text_vertical(&mut c, 6, top + (ph + yw) / 2, &self.y_label, sc, BLACK);
         // Lines.
         for (i, s) in self.series.iter().enumerate() {
-            let col = PALETTE[i % PALETTE.len()];
+            let col = s.rgb(i);
             let mut prev: Option<[f64; 2]> = None;
             for &(x, y) in &s.points {
+                let y = fy(y);
                 if !(x.is_finite() && y.is_finite()) {
                     prev = None;
                     continue;
@@ -259,7 +315,7 @@ impl LinePlot {
             }
             for (i, s) in self.series.iter().enumerate() {
                 let y = by0 + 6 + i as i64 * (ch + 6);
-                let col = PALETTE[i % PALETTE.len()];
+                let col = s.rgb(i);
                 fill_rect(&mut c, bx0 + 6, y + ch / 2 - 1, bx0 + 28, y + ch / 2 + 2, col);
                 text(&mut c, bx0 + 34, y, &s.name, sc, BLACK);
             }
@@ -280,11 +336,13 @@ pub fn per_horizon_plot(methods: &[(&str, &[Option<f64>])]) -> LinePlot {
             .map(|(name, v)| Series {
                 name: (*name).to_string(),
                 points: v.iter().enumerate().map(|(k, e)| ((k + 1) as f64, e.unwrap_or(f64::NAN))).collect(),
+                color: None,
             })
             .collect(),
         y_from_zero: true,
         markers: true,
         integer_x: true,
+        log_y: false,
     }
 }
 
@@ -307,6 +365,7 @@ pub fn curves_plot(
                 .filter(|r| r.split == split)
                 .filter_map(|r| r.get(f).map(|v| (r.step as f64, v)))
                 .collect(),
+            color: None,
         })
         .filter(|s| !s.points.is_empty())
         .collect();
@@ -318,29 +377,67 @@ pub fn curves_plot(
         y_from_zero: true,
         markers: split != "train",
         integer_x: false,
+        log_y: false,
     }
 }
 
-/// Writes `plots/per_horizon.png`, `plots/train_loss.png` and `plots/val_mpjpe.png` style figures:
-/// the training-loss curve of `loss_terms` and the validation MPJPE curve, skipping a figure that
-/// has no data. Returns the files written.
+/// The training-loss figure: a first panel with every term of `loss_terms` that has a positive
+/// value on one log axis (terms differ by decades, so a linear axis flattens all but the largest),
+/// then one panel per such term on its own linear axis, two panels a row. A term that is zero at
+/// every logged step (a method without it) is left out; an empty figure is [`PlotError::Empty`].
+pub fn loss_panels(records: &[MetricsRecord], loss_terms: &[&str]) -> Result<RgbImage, PlotError> {
+    let mut all = curves_plot(records, "train", loss_terms, "Training loss terms (log scale)", "loss");
+    let series: Vec<Series> = std::mem::take(&mut all.series)
+        .into_iter()
+        .filter(|s| s.points.iter().any(|p| p.1 > 0.0 && p.1.is_finite()))
+        .collect();
+    if series.is_empty() {
+        return Err(PlotError::Empty("training loss".into()));
+    }
+    let (pw, ph) = (640usize, 400usize);
+    let series: Vec<Series> =
+        series.into_iter().enumerate().map(|(i, s)| Series { color: Some(s.rgb(i)), ..s }).collect();
+    let overview = LinePlot { series: series.clone(), log_y: true, ..all };
+    let mut panels = vec![overview.render(pw, ph)?];
+    for s in &series {
+        let one = LinePlot {
+            title: s.name.clone(),
+            series: vec![Series { name: String::new(), ..s.clone() }],
+            log_y: false,
+            ..overview.clone()
+        };
+        panels.push(one.render(pw, ph)?);
+    }
+    if panels.len() % 2 == 1 {
+        panels.push(RgbImage::filled(pw as u32, ph as u32, WHITE));
+    }
+    let rows: Vec<RgbImage> = panels.chunks(2).map(datasets::draw::hcat).collect();
+    Ok(datasets::draw::vcat(&rows))
+}
+
+/// Writes the training figures of a run into `dir`, skipping a figure that has no data, and
+/// returns the files written: `train_loss.png` ([`loss_panels`] of `loss_terms`) and
+/// `val_error.png` (validation MPJPE and MPJVE against the step).
 pub fn write_training_plots(
     dir: &Path,
     records: &[MetricsRecord],
     loss_terms: &[&str],
 ) -> Result<Vec<std::path::PathBuf>, PlotError> {
     let mut written = Vec::new();
-    let plots = [
-        ("train_loss.png", curves_plot(records, "train", loss_terms, "Training loss", "loss")),
-        ("val_mpjpe.png", curves_plot(records, "val", &["mpjpe_mm", "mpjve_mm"], "Validation error", "mm")),
-    ];
-    for (name, plot) in plots {
-        if plot.series.is_empty() {
-            continue;
-        }
+    let mut save = |name: &str, img: &RgbImage| -> Result<(), PlotError> {
         let p = dir.join(name);
-        save_png(&plot.render(800, 500)?, &p)?;
+        save_png(img, &p)?;
         written.push(p);
+        Ok(())
+    };
+    match loss_panels(records, loss_terms) {
+        Ok(img) => save("train_loss.png", &img)?,
+        Err(PlotError::Empty(_)) => {}
+        Err(e) => return Err(e),
+    }
+    let val = curves_plot(records, "val", &["mpjpe_mm", "mpjve_mm"], "Validation error", "mm");
+    if !val.series.is_empty() {
+        save("val_error.png", &val.render(800, 500)?)?;
     }
     Ok(written)
 }
@@ -395,5 +492,53 @@ mod tests {
         let files = write_training_plots(dir.path(), &recs, &["loss", "loss_pose"]).expect("plots");
         assert_eq!(files.len(), 1);
         assert!(files[0].ends_with("train_loss.png"));
+    }
+
+    #[test]
+    fn log_ticks_cover_the_decades() {
+        let t = log_ticks(-3.0, 0.0);
+        let labels: Vec<&str> = t.iter().map(|(_, l)| l.as_str()).collect();
+        assert_eq!(labels, ["0.001", "0.01", "0.1", "1"]);
+        assert!((t[0].0 + 3.0).abs() < 1e-12);
+        let fine: Vec<String> = log_ticks(0.0, 1.0).into_iter().map(|t| t.1).collect();
+        assert_eq!(fine, ["1", "2", "5", "10"]);
+        assert_eq!(log_ticks(-6.0, -5.0)[0].1, "1e-6");
+    }
+
+    #[test]
+    fn loss_panels_show_every_nonzero_term() {
+        // Terms four decades apart, and one that is zero at every step (left out).
+        let recs: Vec<MetricsRecord> = (1..40)
+            .map(|i| {
+                let d = 1.0 / f64::from(i);
+                MetricsRecord::new(
+                    u64::from(i as u32),
+                    0,
+                    "train",
+                    &[("loss", 1.0 + d), ("loss_pose", 1e-4 * d), ("loss_ego", 0.0)],
+                )
+            })
+            .collect();
+        let img = loss_panels(&recs, &["loss", "loss_pose", "loss_ego"]).expect("panels");
+        // Overview + two term panels, padded to two rows of two 640 × 400 panels.
+        assert_eq!((img.width, img.height), (1280, 800));
+        let count = |col: Rgb, x0: u32, y0: u32| {
+            (y0..y0 + 400).map(|y| (x0..x0 + 640).filter(|&x| img.get(x, y) == col).count()).sum::<usize>()
+        };
+        // Both terms are drawn on the log overview; each term panel draws its own colour only.
+        assert!(count(PALETTE[0], 0, 0) > 200 && count(PALETTE[1], 0, 0) > 200);
+        assert!(count(PALETTE[0], 640, 0) > 200 && count(PALETTE[1], 640, 0) == 0);
+        assert!(count(PALETTE[1], 0, 400) > 200 && count(PALETTE[0], 0, 400) == 0);
+        // On the log overview the 1e-4 term lies wholly below the total (a linear axis would draw
+        // it on the zero line); measured in a middle column band, away from the legend.
+        let rows = |col: Rgb| {
+            let ys: Vec<u32> = (0..400).filter(|&y| (300..340).any(|x| img.get(x, y) == col)).collect();
+            (ys[0], ys[ys.len() - 1])
+        };
+        let (total, pose) = (rows(PALETTE[0]), rows(PALETTE[1]));
+        assert!(pose.0 > total.1, "pose rows {pose:?} below total rows {total:?}");
+        let zeros: Vec<MetricsRecord> =
+            (0..3).map(|i| MetricsRecord::new(i, 0, "train", &[("loss_ego", 0.0)])).collect();
+        assert!(matches!(loss_panels(&zeros, &["loss_ego"]), Err(PlotError::Empty(_))));
     }
 }

@@ -197,7 +197,7 @@ pub fn train<C: MethodConfig>(opts: &TrainOptions<C>) -> Result<TrainOutcome, Tr
     }
     s.loggers.progress.finish();
     if s.finished() {
-        crate::plot::write_training_plots(&s.run.plots_dir(), &s.progress.metrics, &TERMS[..3])?;
+        crate::plot::write_training_plots(&s.run.plots_dir(), &s.progress.metrics, &TERMS)?;
     }
     Ok(TrainOutcome {
         global_step: s.progress.global_step,

@@ -202,7 +202,7 @@ impl<C: MethodConfig> Session<C> {
             run.write_meta(&meta)?;
             (l.model, l.optimizer, l.progress)
         } else {
-            let model = fresh(&device)?.fit(&train_data.train_stats());
+            let model = crate::checkpoint::number_param_ids(fresh(&device)?.fit(&train_data.train_stats()));
             (model, optimizer(&cfg), TrainProgress::start(cfg.seed))
         };
         let loggers = Loggers::open(

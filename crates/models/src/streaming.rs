@@ -1,0 +1,150 @@
+//! Streaming forecasts (docs/performance.md §Streaming): one new frame at a time, the same result
+//! as the full-window forward at that frame's evaluation sample, with less work per frame.
+//!
+//! An evaluation sample at frame t sees the window of the last min(t + 1, L) frames, left-aligned
+//! (frame t at position min(t, L − 1)). What [`Stream`] keeps and recomputes follows from the
+//! model, not from a choice:
+//! - **the language and visual tokens** of a frame ([`Exo2EgoPose::frame_tokens`]: perceivers and
+//!   projections over its features) depend on that frame alone: computed once per frame, kept
+//!   for the window;
+//! - **the pose-state token** reads a causal window of states left-padded with the model
+//!   window's first state: recomputed over the window's poses (the pose encoder is small);
+//! - **observation keys/values**: while the window grows (t < L), earlier frames keep their
+//!   positions, so their per-layer keys/values are kept and only the new timestep's tokens run
+//!   through the transformer ([`Backbone::observe_step`](crate::backbone::Backbone::observe_step)).
+//!   Once the window is full it slides: every kept frame moves one position and takes another
+//!   learned timestep embedding (GR-1's e_t is per window position), which changes every key and
+//!   value of every layer, so the window's observation tokens are run again (from the kept
+//!   tokens);
+//! - **queries** run for the newest timestep only (the full forward decodes them at all L), and
+//!   the heads (GLMM, pose head) for those queries only.
+
+use std::collections::VecDeque;
+
+use burn::tensor::{Device, Tensor, TensorData};
+
+use crate::anchor::LastValid;
+use crate::error::ModelError;
+use crate::{Exo2EgoPose, ForecastOutput, Inputs, JOINTS};
+
+/// The streaming state of one sequence.
+#[derive(Debug)]
+pub struct Stream<'m> {
+    model: &'m Exo2EgoPose,
+    /// Language and visual tokens of the window's frames, each `[1, 1, 1, C]` and `[1, 1, 2N+2, C]`.
+    frames: VecDeque<(Tensor<4>, Tensor<4>)>,
+    /// Poses (metres, own ego camera) and validity (0/1) of the window's frames, on the host.
+    poses: VecDeque<([f32; JOINTS * 3], [f32; JOINTS])>,
+    /// Per-layer observation keys/values of the window while it has not slid yet.
+    kv: Vec<(Tensor<4>, Tensor<4>)>,
+    /// Whether `kv` holds the window (false once it slid).
+    growing: bool,
+    device: Device,
+}
+
+/// Which path a [`Stream::push`] took (for latency reports).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum StepKind {
+    /// The window grew: only the new timestep's tokens ran through the transformer.
+    Grow,
+    /// The window slid: its observation tokens ran again.
+    Slide,
+}
+
+impl<'m> Stream<'m> {
+    /// A new stream for `model` (inference: call it on a model without autodiff, or dropout
+    /// applies as in training).
+    pub fn new(model: &'m Exo2EgoPose, device: &Device) -> Self {
+        Stream {
+            model,
+            frames: VecDeque::new(),
+            poses: VecDeque::new(),
+            kv: Vec::new(),
+            growing: true,
+            device: device.clone(),
+        }
+    }
+
+    /// Frames in the window now.
+    pub fn window_len(&self) -> usize {
+        self.frames.len()
+    }
+
+    /// Forgets every frame (a new sequence).
+    pub fn reset(&mut self) {
+        self.frames.clear();
+        self.poses.clear();
+        self.kv.clear();
+        self.growing = true;
+    }
+
+    /// Takes the next frame and returns the forecast from it: the rows of the full-window
+    /// forward at this frame's window position.
+    ///
+    /// # Shapes
+    /// - frame: [`Inputs`] of batch 1 and time 1 (the frame's text embedding, MAE and DINOv2
+    ///   tokens, pose and validity; `step_mask` 1)
+    /// - output: `pose` `[1, 1, horizon, 42, 3]`, `validity_logits` `[1, 1, horizon, 42]`
+    pub fn push(&mut self, frame: &Inputs) -> Result<(ForecastOutput, StepKind), ModelError> {
+        let m = self.model;
+        let cfg = m.config();
+        let (l, c) = (cfg.seq_len, cfg.hidden);
+        let [b, t, _] = frame.text.dims();
+        if b != 1 || t != 1 {
+            return Err(ModelError::Shape {
+                name: "text",
+                got: frame.text.dims().to_vec(),
+                expected: vec![1, 1, cfg.text_dim],
+            });
+        }
+        let pose = host(frame.pose.clone().reshape([JOINTS * 3]))?;
+        let valid = host(frame.pose_valid.clone().reshape([JOINTS]))?;
+        if self.frames.len() == l {
+            self.frames.pop_front();
+            self.poses.pop_front();
+            self.growing = false;
+            self.kv.clear();
+        }
+        self.frames.push_back(m.frame_tokens(frame));
+        self.poses.push_back((
+            pose.try_into().map_err(|_| ModelError::Tensor("pose of 126 values".into()))?,
+            valid.try_into().map_err(|_| ModelError::Tensor("validity of 42 values".into()))?,
+        ));
+        let h = self.frames.len();
+        let flat_pose: Vec<f32> = self.poses.iter().flat_map(|(p, _)| p.iter().copied()).collect();
+        let flat_valid: Vec<f32> = self.poses.iter().flat_map(|(_, v)| v.iter().copied()).collect();
+        let pose_t =
+            Tensor::<4>::from_data(TensorData::new(flat_pose.clone(), [1, h, JOINTS, 3]), &self.device);
+        let valid_t =
+            Tensor::<3>::from_data(TensorData::new(flat_valid.clone(), [1, h, JOINTS]), &self.device);
+        let pose_tokens = m.pose_tokens(pose_t, valid_t); // [1, h, 1, C]
+        let embed = m.timestep_embed.val();
+        let kind = if self.growing {
+            let (text, visual) =
+                self.frames.back().cloned().ok_or_else(|| ModelError::Tensor("no frame".into()))?;
+            let obs = Exo2EgoPose::assemble(text, pose_tokens.narrow(1, h - 1, 1), visual)
+                + embed.narrow(0, h - 1, 1).reshape([1, 1, 1, c]);
+            let no = obs.dims()[2];
+            m.backbone.observe_step(obs.reshape([1, no, c]), &mut self.kv);
+            StepKind::Grow
+        } else {
+            let (text, visual): (Vec<_>, Vec<_>) = self.frames.iter().cloned().unzip();
+            let obs = Exo2EgoPose::assemble(Tensor::cat(text, 1), pose_tokens, Tensor::cat(visual, 1))
+                + embed.narrow(0, 0, h).reshape([1, h, 1, c]);
+            let mask = Tensor::<2>::ones([1, h], &self.device);
+            self.kv = m.backbone.observe(obs, &mask).kv;
+            StepKind::Slide
+        };
+        let q = m.query_tokens();
+        let nq = q.dims()[0];
+        let q = m.backbone.read_latest(q.reshape([1, nq, c]), &self.kv).reshape([1, 1, nq, c]);
+        let anchor = m
+            .anchor_of(&LastValid::from_host(&flat_pose, &flat_valid, 1, h), &self.device)
+            .map(|a| a.narrow(1, h - 1, 1));
+        Ok((m.heads(q, false, anchor), kind))
+    }
+}
+
+fn host(t: Tensor<1>) -> Result<Vec<f32>, ModelError> {
+    t.into_data().convert::<f32>().try_to_vec::<f32>().map_err(|e| ModelError::Tensor(format!("{e:?}")))
+}

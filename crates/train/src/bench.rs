@@ -1,0 +1,358 @@
+//! Speed and memory of the model on this machine (`exo2egopose bench`; docs/performance.md).
+//!
+//! Every figure is the median of repeated runs after warm-up, on inputs of the preset's shapes
+//! (`models::Batch::random`), with random weights (speed does not depend on their values):
+//! - **training step**, split into forward (with the auxiliary heads) + loss, backward, and
+//!   global-norm clipping + AdamW, as the trainer does it; samples/s of the whole step;
+//! - **forward latency** at batch 1 without the auxiliary heads (inference);
+//! - **streaming latency** per new frame (`models::streaming`), while the window grows and once
+//!   it slides;
+//! - **encoder throughput** of the preset's frozen MAE and DINOv2 image towers (frames/s);
+//! - **peak memory** (resident set) of each phase, from the kernel's high-water mark, which is
+//!   reset before each phase (`/proc/self/clear_refs`; Linux only, `None` elsewhere).
+//!
+//! burn's CPU backend computes eagerly, so a phase's time ends when its result exists; a scalar
+//! read back closes the forward and the loss to be sure.
+
+use std::time::Instant;
+
+use burn::module::Module;
+use burn::optim::GradientsParams;
+use burn::tensor::{Device, Distribution, Tensor};
+use models::streaming::{StepKind, Stream};
+use models::{Batch, Exo2EgoPoseConfig, Forecaster, Inputs};
+use serde::Serialize;
+
+/// What to measure.
+#[derive(Debug, Clone)]
+pub struct BenchOptions {
+    /// Model preset: `tiny` or `paper`.
+    pub preset: String,
+    /// Training batch size.
+    pub batch: usize,
+    /// Timed repetitions of each measurement (after one warm-up run).
+    pub repeats: usize,
+    /// Frames pushed through the stream (at least 2·L so that both paths are timed).
+    pub stream_frames: usize,
+    /// Frames through each encoder (batch 1).
+    pub encoder_frames: usize,
+    /// Skip the encoders (they dominate the `paper` run time).
+    pub skip_encoders: bool,
+}
+
+/// Median and spread of repeated timings, milliseconds.
+#[derive(Debug, Clone, Serialize, PartialEq)]
+pub struct Timing {
+    /// Median.
+    pub median_ms: f64,
+    /// Fastest run.
+    pub min_ms: f64,
+    /// Slowest run.
+    pub max_ms: f64,
+    /// Runs.
+    pub runs: usize,
+}
+
+impl Timing {
+    /// Summary of `ms` (at least one value).
+    pub fn of(ms: &[f64]) -> Timing {
+        let mut v = ms.to_vec();
+        v.sort_by(f64::total_cmp);
+        let n = v.len();
+        let median = if n == 0 {
+            f64::NAN
+        } else if n % 2 == 1 {
+            v[n / 2]
+        } else {
+            (v[n / 2 - 1] + v[n / 2]) / 2.0
+        };
+        Timing {
+            median_ms: median,
+            min_ms: v.first().copied().unwrap_or(f64::NAN),
+            max_ms: v.last().copied().unwrap_or(f64::NAN),
+            runs: n,
+        }
+    }
+}
+
+/// Everything `bench` measured.
+#[derive(Debug, Clone, Serialize)]
+pub struct BenchReport {
+    /// Model preset.
+    pub preset: String,
+    /// Parameters of the model.
+    pub params: usize,
+    /// Training batch size.
+    pub batch: usize,
+    /// Worker threads of the CPU backend (`RAYON_NUM_THREADS`, else the core count).
+    pub threads: usize,
+    /// The machine (`/proc/cpuinfo` model name and core count).
+    pub machine: String,
+    /// Forward (aux heads) + loss of a training step.
+    pub train_forward_ms: Timing,
+    /// Backward.
+    pub train_backward_ms: Timing,
+    /// Clipping + AdamW.
+    pub train_optimizer_ms: Timing,
+    /// The whole step.
+    pub train_step_ms: Timing,
+    /// Training samples per second (batch / median step).
+    pub train_samples_per_s: f64,
+    /// Peak resident memory during the training steps, bytes.
+    pub train_peak_bytes: Option<u64>,
+    /// Inference forward at batch 1 (no aux heads).
+    pub forward_b1_ms: Timing,
+    /// Streaming, per new frame while the window grows.
+    pub stream_grow_ms: Timing,
+    /// Streaming, per new frame once the window slides.
+    pub stream_slide_ms: Timing,
+    /// Peak resident memory during the inference phases, bytes.
+    pub inference_peak_bytes: Option<u64>,
+    /// MAE frames/s at batch 1 and the encoder's image size (`None` when skipped).
+    pub mae_frames_per_s: Option<f64>,
+    /// DINOv2 frames/s at batch 1.
+    pub dino_frames_per_s: Option<f64>,
+    /// Encoder input sizes (px): MAE, DINOv2.
+    pub encoder_image_px: [usize; 2],
+}
+
+/// Errors of `bench`.
+#[derive(Debug, thiserror::Error)]
+pub enum BenchError {
+    /// Unknown preset.
+    #[error("unknown preset `{0}` (known: tiny, paper)")]
+    Preset(String),
+    /// The model.
+    #[error(transparent)]
+    Model(#[from] models::ModelError),
+    /// The encoders.
+    #[error(transparent)]
+    Encoder(#[from] encoders::EncoderError),
+}
+
+/// Resets the kernel's peak-RSS mark of this process (Linux); false where unsupported.
+fn reset_peak() -> bool {
+    std::fs::write("/proc/self/clear_refs", "5").is_ok()
+}
+
+/// The peak resident set since the last [`reset_peak`], bytes (Linux `VmHWM`).
+fn peak_bytes() -> Option<u64> {
+    let s = std::fs::read_to_string("/proc/self/status").ok()?;
+    let line = s.lines().find(|l| l.starts_with("VmHWM:"))?;
+    let kb: u64 = line.split_whitespace().nth(1)?.parse().ok()?;
+    Some(kb * 1024)
+}
+
+fn machine() -> String {
+    let cpu = std::fs::read_to_string("/proc/cpuinfo")
+        .ok()
+        .and_then(|s| {
+            s.lines()
+                .find(|l| l.starts_with("model name"))
+                .map(|l| l.split(':').nth(1).unwrap_or("").trim().to_string())
+        })
+        .unwrap_or_else(|| std::env::consts::ARCH.to_string());
+    let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
+    format!("{cpu}, {cores} cores")
+}
+
+fn threads() -> usize {
+    std::env::var("RAYON_NUM_THREADS")
+        .ok()
+        .and_then(|s| s.parse().ok())
+        .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()))
+}
+
+fn ms(t: Instant) -> f64 {
+    t.elapsed().as_secs_f64() * 1e3
+}
+
+/// The model config of a preset.
+pub fn preset_config(preset: &str) -> Result<Exo2EgoPoseConfig, BenchError> {
+    match preset {
+        "tiny" => Ok(Exo2EgoPoseConfig::tiny()),
+        "paper" => Ok(Exo2EgoPoseConfig::paper()),
+        other => Err(BenchError::Preset(other.to_string())),
+    }
+}
+
+/// One timestep `i` of batch row 0 of `x` as a one-frame input.
+fn frame(x: &Inputs, i: usize) -> Inputs {
+    Inputs {
+        text: x.text.clone().narrow(0, 0, 1).narrow(1, i, 1),
+        mae: x.mae.clone().narrow(0, 0, 1).narrow(1, i, 1),
+        dino: x.dino.clone().narrow(0, 0, 1).narrow(1, i, 1),
+        pose: x.pose.clone().narrow(0, 0, 1).narrow(1, i, 1),
+        pose_valid: x.pose_valid.clone().narrow(0, 0, 1).narrow(1, i, 1),
+        step_mask: x.step_mask.clone().narrow(0, 0, 1).narrow(1, i, 1),
+        episodes: Vec::new(),
+    }
+}
+
+/// Runs every measurement of `opts` on the CPU device `base` (its autodiff form trains).
+pub fn run_bench(opts: &BenchOptions, base: &Device) -> Result<BenchReport, BenchError> {
+    let cfg = preset_config(&opts.preset)?;
+    let reps = opts.repeats.max(1);
+    base.seed(0);
+
+    // Training steps.
+    let ad = base.clone().autodiff();
+    let mut model = cfg.init(&ad)?;
+    let params = model.num_params();
+    let mut opt = burn::optim::AdamWConfig::new().with_weight_decay(1e-4).init();
+    let batch = Batch::random(&cfg, opts.batch.max(1), &ad);
+    let (mut fwd, mut bwd, mut optim, mut step) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
+    reset_peak();
+    for r in 0..=reps {
+        let t0 = Instant::now();
+        let out = model.forward_train(&batch)?;
+        let rep = model.loss(&batch, &out)?;
+        let _ = rep.total.clone().into_scalar::<f32>();
+        let f = ms(t0);
+        let t1 = Instant::now();
+        let mut grads = GradientsParams::from_grads(rep.total.backward(), &model);
+        let b = ms(t1);
+        let t2 = Instant::now();
+        crate::clip::clip_global_norm(&model, &mut grads, 1.0);
+        model = opt.step(1e-4, model, grads);
+        let o = ms(t2);
+        if r > 0 {
+            fwd.push(f);
+            bwd.push(b);
+            optim.push(o);
+            step.push(f + b + o);
+        }
+    }
+    let train_peak = peak_bytes();
+    drop(model);
+    let step_t = Timing::of(&step);
+
+    // Inference: forward at batch 1, then streaming.
+    let model = cfg.init(base)?;
+    let one = Batch::random(&cfg, 1, base).inputs;
+    reset_peak();
+    let mut b1 = Vec::new();
+    for r in 0..=reps {
+        let t0 = Instant::now();
+        let out = model.forward(&one, false)?;
+        let _ = out.pose.into_data();
+        if r > 0 {
+            b1.push(ms(t0));
+        }
+    }
+    let l = cfg.seq_len;
+    let frames = opts.stream_frames.max(2 * l + 1);
+    let (mut grow, mut slide) = (Vec::new(), Vec::new());
+    let mut stream = Stream::new(&model, base);
+    // A warm-up pass over one window, then the timed frames.
+    for i in 0..l {
+        stream.push(&frame(&one, i))?;
+    }
+    stream.reset();
+    for i in 0..frames {
+        let f = frame(&one, i % l);
+        let t0 = Instant::now();
+        let (out, kind) = stream.push(&f)?;
+        let _ = out.pose.into_data();
+        match kind {
+            StepKind::Grow => grow.push(ms(t0)),
+            StepKind::Slide => slide.push(ms(t0)),
+        }
+    }
+    let inference_peak = peak_bytes();
+    drop(stream);
+    drop(model);
+
+    // Encoders.
+    let (mae_cfg, dino_cfg) = match opts.preset.as_str() {
+        "paper" => (encoders::mae::MaeConfig::paper(), encoders::dinov2::Dinov2Config::paper()),
+        _ => (encoders::mae::MaeConfig::tiny(), encoders::dinov2::Dinov2Config::tiny()),
+    };
+    let px = [mae_cfg.image_size, dino_cfg.input_size];
+    let (mut mae_fps, mut dino_fps) = (None, None);
+    if !opts.skip_encoders {
+        let n = opts.encoder_frames.max(1);
+        let mae = mae_cfg.init(1, base)?;
+        let img = Tensor::<4>::random([1, 3, px[0], px[0]], Distribution::Normal(0.0, 1.0), base);
+        let _ = mae.forward(img.clone()).into_data();
+        let t0 = Instant::now();
+        for _ in 0..n {
+            let _ = mae.forward(img.clone()).into_data();
+        }
+        mae_fps = Some(n as f64 / t0.elapsed().as_secs_f64());
+        drop(mae);
+        let dino = dino_cfg.init(2, base)?;
+        let img = Tensor::<4>::random([1, 3, px[1], px[1]], Distribution::Normal(0.0, 1.0), base);
+        let _ = dino.forward(img.clone()).into_data();
+        let t0 = Instant::now();
+        for _ in 0..n {
+            let _ = dino.forward(img.clone()).into_data();
+        }
+        dino_fps = Some(n as f64 / t0.elapsed().as_secs_f64());
+    }
+
+    Ok(BenchReport {
+        preset: opts.preset.clone(),
+        params,
+        batch: opts.batch.max(1),
+        threads: threads(),
+        machine: machine(),
+        train_forward_ms: Timing::of(&fwd),
+        train_backward_ms: Timing::of(&bwd),
+        train_optimizer_ms: Timing::of(&optim),
+        train_samples_per_s: opts.batch.max(1) as f64 / (step_t.median_ms / 1e3),
+        train_step_ms: step_t,
+        train_peak_bytes: train_peak,
+        forward_b1_ms: Timing::of(&b1),
+        stream_grow_ms: Timing::of(&grow),
+        stream_slide_ms: Timing::of(&slide),
+        inference_peak_bytes: inference_peak,
+        mae_frames_per_s: mae_fps,
+        dino_frames_per_s: dino_fps,
+        encoder_image_px: px,
+    })
+}
+
+/// The report as a table.
+pub fn format_report(r: &BenchReport) -> String {
+    use std::fmt::Write as _;
+    let mut s = String::new();
+    let gb = |b: Option<u64>| b.map_or("—".to_string(), |b| format!("{:.2} GB", b as f64 / 1e9));
+    let t = |t: &Timing| {
+        format!("{:.2} ms (min {:.2}, max {:.2}, {} runs)", t.median_ms, t.min_ms, t.max_ms, t.runs)
+    };
+    let _ = writeln!(
+        s,
+        "exo2egopose bench: preset {}, {} parameters, {} threads, {}",
+        r.preset, r.params, r.threads, r.machine
+    );
+    let _ = writeln!(s);
+    let _ = writeln!(s, "| measurement | median |");
+    let _ = writeln!(s, "|---|---|");
+    let _ = writeln!(s, "| training step, batch {} | {} |", r.batch, t(&r.train_step_ms));
+    let _ = writeln!(s, "| · forward (aux heads) + loss | {} |", t(&r.train_forward_ms));
+    let _ = writeln!(s, "| · backward | {} |", t(&r.train_backward_ms));
+    let _ = writeln!(s, "| · clipping + AdamW | {} |", t(&r.train_optimizer_ms));
+    let _ = writeln!(s, "| training samples/s | {:.1} |", r.train_samples_per_s);
+    let _ = writeln!(s, "| peak memory, training | {} |", gb(r.train_peak_bytes));
+    let _ = writeln!(s, "| forward, batch 1 (no aux) | {} |", t(&r.forward_b1_ms));
+    let _ = writeln!(s, "| streaming, per new frame, window growing | {} |", t(&r.stream_grow_ms));
+    let _ = writeln!(s, "| streaming, per new frame, window sliding | {} |", t(&r.stream_slide_ms));
+    let _ = writeln!(s, "| peak memory, inference | {} |", gb(r.inference_peak_bytes));
+    let fps = |v: Option<f64>| v.map_or("skipped".to_string(), |v| format!("{v:.2} frames/s"));
+    let _ = writeln!(s, "| MAE, {} px, batch 1 | {} |", r.encoder_image_px[0], fps(r.mae_frames_per_s));
+    let _ = writeln!(s, "| DINOv2, {} px, batch 1 | {} |", r.encoder_image_px[1], fps(r.dino_frames_per_s));
+    s
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn timing_summarises_medians() {
+        let t = Timing::of(&[3.0, 1.0, 2.0]);
+        assert_eq!((t.median_ms, t.min_ms, t.max_ms, t.runs), (2.0, 1.0, 3.0, 3));
+        assert_eq!(Timing::of(&[1.0, 4.0]).median_ms, 2.5);
+    }
+}

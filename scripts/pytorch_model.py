@@ -1,0 +1,959 @@
+#!/usr/bin/env python3
+"""PyTorch re-implementation of the Exo2EgoPose inference forward pass.
+
+What it is: the model of ``crates/models`` (``Exo2EgoPose::forward(inputs, aux)``) written as
+``torch.nn`` modules whose parameter names are exactly the tensor names of our
+``model.safetensors`` checkpoints (``models::checkpoint::save``: PyTorch-style dotted names,
+Linear weights ``[out, in]``), so a trained checkpoint loads with
+``load_state_dict(..., strict=True)``. Inference only: dropout is left out (our forward applies
+none outside training) and the losses are not ported.
+
+Needs: ``pip install torch safetensors numpy``
+
+Run:
+    # Parity against the committed fixture (exit status 1 if any output differs by > 1e-4):
+    python3 scripts/pytorch_model.py parity crates/models/tests/fixtures/torch_parity
+    # ... also in float64, and checking that every weight reaches some output:
+    python3 scripts/pytorch_model.py parity crates/models/tests/fixtures/torch_parity --double --sensitivity
+    # Inference timing (median of repeated forwards under torch.no_grad):
+    python3 scripts/pytorch_model.py bench --config tiny --batch 1 --threads 2
+    python3 scripts/pytorch_model.py bench --config runs/x/model.safetensors --batch 1 --threads 2
+
+``--config`` takes a fixture directory (its ``config.json``), a config JSON file, a checkpoint
+(the config in its metadata, and its weights) or a preset name (``paper``, ``tiny``).
+
+The fixture is written by ``crates/models/tests/torch_parity.rs``
+(``EXO2EGOPOSE_WRITE_TORCH_PARITY=1 cargo test --workspace --test torch_parity``), which also
+checks that our Rust forward still reproduces it.
+
+Shapes use: b = batch, l = window length L (``seq_len``), h = horizon T̄, c = hidden C,
+cv = vision width C_v, n = resampled latents N, 42 joints (right hand 0-20, left 21-41).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import statistics
+import sys
+import time
+from pathlib import Path
+
+import torch
+import torch.nn.functional as F
+from torch import Tensor, nn
+
+JOINTS = 42
+HAND_JOINTS = 21
+#: Wrist index within a hand (global: right 20, left 41).
+WRIST = 20
+#: Middle-finger MCP index within a hand.
+MIDDLE_MCP = 11
+#: Scale of wrist-relative joint coordinates (m).
+REL_SCALE = 0.1
+#: Scale of camera-frame wrist positions (m).
+POS_SCALE = 0.5
+
+# --------------------------------------------------------------------------------------------
+# Config: the fields and defaults of `Exo2EgoPoseConfig` (crates/models/src/exo2egopose.rs).
+# --------------------------------------------------------------------------------------------
+
+DEFAULTS = dict(
+    seq_len=10, horizon=10, hidden=384, layers=12, heads=12, mlp_hidden=1536, dropout=0.1,
+    text_dim=512, vision_dim=768, mae_patches=196, dino_patches=256, num_latents=9,
+    perceiver_depth=3, perceiver_heads=4, perceiver_dim_head=128, perceiver_ff_mult=4,
+    pose_window=5, pose_dim=384, pose_joint_dim=384, pose_layers=2, pose_heads=8,
+    ego_grid=14, ego_patch_size=16, ego_decoder_dim=384, ego_decoder_depth=2,
+    ego_decoder_heads=16, ego_target_shift=3, ego_recon=True, ver=True, cfer=True, gmm=True,
+    lmm=True, glmm="modulation", glmm_heads=12, glmm_mlp_residual=True, head_hidden=192,
+    pose_output="anchored",
+)
+
+#: `Exo2EgoPoseConfig::tiny()`.
+TINY = dict(
+    hidden=64, layers=2, heads=4, mlp_hidden=256, text_dim=64, vision_dim=64, mae_patches=16,
+    dino_patches=16, num_latents=4, perceiver_depth=1, perceiver_heads=2, perceiver_dim_head=32,
+    perceiver_ff_mult=2, pose_dim=64, pose_joint_dim=32, pose_layers=1, pose_heads=4, ego_grid=4,
+    ego_decoder_dim=64, ego_decoder_depth=1, ego_decoder_heads=4, glmm_heads=4, head_hidden=64,
+)
+
+# Fixed epsilons of the Rust code (not config fields).
+LN_EPS = 1e-5  # burn LayerNormConfig default, GPT-2 layer_norm_eps, ego decoder
+ADALN_EPS = 1e-6  # GlmmConfig::layer_norm_eps (AdaLN of GMM and LMM)
+
+
+def make_config(overrides: dict) -> dict:
+    """Defaults updated by ``overrides`` (a parsed config JSON; unknown keys such as ``loss`` kept)."""
+    cfg = dict(DEFAULTS)
+    cfg.update(overrides)
+    return cfg
+
+
+# --------------------------------------------------------------------------------------------
+# Small building blocks (crates/models/src/layers.rs).
+# --------------------------------------------------------------------------------------------
+
+
+def split_heads(x: Tensor, heads: int) -> Tensor:
+    """``[n, s, heads·d]`` → ``[n, heads, s, d]``."""
+    n, s, c = x.shape
+    return x.reshape(n, s, heads, c // heads).transpose(1, 2)
+
+
+def merge_heads(x: Tensor) -> Tensor:
+    """``[n, heads, s, d]`` → ``[n, s, heads·d]``."""
+    n, h, s, d = x.shape
+    return x.transpose(1, 2).reshape(n, s, h * d)
+
+
+def sdpa(q: Tensor, k: Tensor, v: Tensor, allowed: Tensor | None = None) -> Tensor:
+    """Scaled dot-product attention, scale 1/√d, as burn's fused ``attention``.
+
+    q: ``[n, heads, sq, d]``, k/v: ``[n, heads, sk, d]``, allowed: bool broadcastable to
+    ``[n, heads, sq, sk]`` (True = the key takes part; note: burn's mask is the opposite,
+    True = masked) → ``[n, heads, sq, d]``. A query row with no allowed key gives zeros
+    (burn-flex fills such a row with zeros instead of a NaN softmax).
+    """
+    if allowed is None:
+        return F.scaled_dot_product_attention(q, k, v)
+    any_key = allowed.any(dim=-1, keepdim=True)  # [.., sq, 1]
+    out = F.scaled_dot_product_attention(q, k, v, attn_mask=allowed | ~any_key)
+    return out * any_key.to(out.dtype)
+
+
+def layer_norm_plain(x: Tensor, eps: float) -> Tensor:
+    """LayerNorm over the last axis without affine parameters (biased variance). ``[..., c]``."""
+    return F.layer_norm(x, x.shape[-1:], eps=eps)
+
+
+def adaln(x: Tensor, gamma: Tensor, beta: Tensor, eps: float = ADALN_EPS) -> Tensor:
+    """AdaLN (DiT): ``(1 + γ) ⊙ LN(x) + β``. x: ``[n, s, c]``; γ, β: ``[n, 1 or s, c]``."""
+    return layer_norm_plain(x, eps) * (1.0 + gamma) + beta
+
+
+def l2_normalise(x: Tensor) -> Tensor:
+    """``x / (‖x‖₂ + 1e-6)`` along the last axis (zero rows stay zero)."""
+    return x / (x.pow(2).sum(dim=-1, keepdim=True).sqrt() + 1e-6)
+
+
+def sincos_2d(dim: int, grid: int) -> Tensor:
+    """MAE / GR-1 2-D sin-cos position table ``[grid·grid, dim]`` (row-major patches; the first
+    dim/2 values encode the column, the rest the row), computed in float64 as the Rust code."""
+    quarter = dim // 4
+    omega = 1.0 / (10000.0 ** (torch.arange(quarter, dtype=torch.float64) / quarter))
+
+    def enc(pos: Tensor) -> Tensor:  # [p] → [p, dim/2]
+        a = pos[:, None] * omega[None, :]
+        return torch.cat([a.sin(), a.cos()], dim=1)
+
+    rows, cols = torch.meshgrid(torch.arange(grid), torch.arange(grid), indexing="ij")
+    table = torch.cat([enc(cols.reshape(-1).double()), enc(rows.reshape(-1).double())], dim=1)
+    return table.float()
+
+
+class MultiHeadAttention(nn.Module):
+    """Attention with ``nn.MultiheadAttention(dim, heads, kdim, vdim)`` shapes but separate
+    ``q_proj``/``k_proj``/``v_proj``/``out_proj`` Linears (all with bias), no mask."""
+
+    def __init__(self, dim: int, kv_dim: int, heads: int):
+        super().__init__()
+        self.q_proj = nn.Linear(dim, dim)
+        self.k_proj = nn.Linear(kv_dim, dim)
+        self.v_proj = nn.Linear(kv_dim, dim)
+        self.out_proj = nn.Linear(dim, dim)
+        self.heads = heads
+
+    def forward(self, x: Tensor, kv: Tensor) -> Tensor:
+        """x: ``[n, sq, dim]``, kv: ``[n, sk, kv_dim]`` → ``[n, sq, dim]``."""
+        q = split_heads(self.q_proj(x), self.heads)
+        k = split_heads(self.k_proj(kv), self.heads)
+        v = split_heads(self.v_proj(kv), self.heads)
+        return self.out_proj(merge_heads(sdpa(q, k, v)))
+
+
+# --------------------------------------------------------------------------------------------
+# Perceiver resampler (perceiver.rs).
+# --------------------------------------------------------------------------------------------
+
+
+class PerceiverAttention(nn.Module):
+    """Latents cross-attend to ``[LN(media); LN(latents)]``; Linears without bias."""
+
+    def __init__(self, dim: int, heads: int, dim_head: int):
+        super().__init__()
+        inner = heads * dim_head
+        self.norm_media = nn.LayerNorm(dim, eps=LN_EPS)
+        self.norm_latents = nn.LayerNorm(dim, eps=LN_EPS)
+        self.to_q = nn.Linear(dim, inner, bias=False)
+        self.to_kv = nn.Linear(dim, 2 * inner, bias=False)
+        self.to_out = nn.Linear(inner, dim, bias=False)
+        self.heads = heads
+
+    def forward(self, x: Tensor, latents: Tensor) -> Tensor:
+        """x: ``[n, P, dim]``, latents: ``[n, N, dim]`` → ``[n, N, dim]``."""
+        xn = self.norm_media(x)
+        ln = self.norm_latents(latents)
+        q = split_heads(self.to_q(ln), self.heads)
+        k, v = self.to_kv(torch.cat([xn, ln], dim=1)).chunk(2, dim=2)
+        ctx = sdpa(q, split_heads(k, self.heads), split_heads(v, self.heads))
+        return self.to_out(merge_heads(ctx))
+
+
+class FeedForward(nn.Module):
+    """LN → Linear → GELU (exact) → Linear, no biases."""
+
+    def __init__(self, dim: int, mult: int):
+        super().__init__()
+        self.norm = nn.LayerNorm(dim, eps=LN_EPS)
+        self.fc1 = nn.Linear(dim, mult * dim, bias=False)
+        self.fc2 = nn.Linear(mult * dim, dim, bias=False)
+
+    def forward(self, x: Tensor) -> Tensor:
+        """``[n, N, dim]`` → ``[n, N, dim]`` (no residual; the caller adds it)."""
+        return self.fc2(F.gelu(self.fc1(self.norm(x))))
+
+
+class PerceiverLayer(nn.Module):
+    """One resampler layer: attention then FeedForward sub-block (residuals added by the caller)."""
+
+    def __init__(self, dim: int, heads: int, dim_head: int, ff_mult: int):
+        super().__init__()
+        self.attn = PerceiverAttention(dim, heads, dim_head)
+        self.ff = FeedForward(dim, ff_mult)
+
+
+class Perceiver(nn.Module):
+    """Perceiver resampler: ``[n, P, dim]`` media patches (no CLS) → ``[n, N, dim]`` latents."""
+
+    def __init__(self, dim: int, depth: int, heads: int, dim_head: int, num_latents: int, ff_mult: int):
+        super().__init__()
+        self.latents = nn.Parameter(torch.randn(num_latents, dim))
+        self.media_pos_emb = nn.Parameter(torch.randn(dim))
+        self.layers = nn.ModuleList(PerceiverLayer(dim, heads, dim_head, ff_mult) for _ in range(depth))
+        self.norm = nn.LayerNorm(dim, eps=LN_EPS)
+
+    def forward(self, x: Tensor) -> Tensor:
+        n = x.shape[0]
+        x = x + self.media_pos_emb
+        lat = self.latents.unsqueeze(0).expand(n, -1, -1)
+        for layer in self.layers:
+            lat = layer.attn(x, lat) + lat
+            lat = layer.ff(lat) + lat
+        return self.norm(lat)
+
+
+# --------------------------------------------------------------------------------------------
+# Pose encoder E_P (pose_encoder.rs).
+# --------------------------------------------------------------------------------------------
+
+
+def hand_features(pose: Tensor, valid: Tensor) -> tuple[Tensor, Tensor]:
+    """HandFormer-style inputs of every pose state.
+
+    pose: ``[b, l, 42, 3]`` (m; invalid joints may hold anything), valid: ``[b, l, 42]`` (0/1) →
+    (joints ``[b, l, 2, 21, 4]`` = ((p_j − p_wrist)/REL_SCALE, v_j·v_wrist), zero where invalid;
+    wrists ``[b, l, 2, 7]`` = (p_wrist/POS_SCALE, unit(p_mcp − p_wrist), v_wrist)).
+    """
+    b, l = pose.shape[:2]
+    pose = pose.reshape(b, l, 2, HAND_JOINTS, 3)
+    valid = valid.reshape(b, l, 2, HAND_JOINTS, 1)
+    wrist = pose[:, :, :, WRIST : WRIST + 1]  # [b, l, 2, 1, 3]
+    wrist_v = valid[:, :, :, WRIST : WRIST + 1]  # [b, l, 2, 1, 1]
+    pair = valid * wrist_v
+    rel = (pose - wrist) * (1.0 / REL_SCALE) * pair
+    joints = torch.cat([rel, pair], dim=4)
+    both = valid[:, :, :, MIDDLE_MCP : MIDDLE_MCP + 1] * wrist_v
+    d = (pose[:, :, :, MIDDLE_MCP : MIDDLE_MCP + 1] - wrist) * both
+    direction = d / (d.pow(2).sum(dim=4, keepdim=True).sqrt() + 1e-6)
+    glob = torch.cat([wrist * (1.0 / POS_SCALE) * wrist_v, direction, wrist_v], dim=4)
+    return joints, glob.reshape(b, l, 2, 7)
+
+
+class JointLayer(nn.Module):
+    """Pre-LN transformer encoder layer over the 22 tokens of a hand (ReLU MLP 4d)."""
+
+    def __init__(self, d: int, heads: int):
+        super().__init__()
+        self.norm1 = nn.LayerNorm(d, eps=LN_EPS)
+        self.attn = MultiHeadAttention(d, d, heads)
+        self.norm2 = nn.LayerNorm(d, eps=LN_EPS)
+        self.fc1 = nn.Linear(d, 4 * d)
+        self.fc2 = nn.Linear(4 * d, d)
+
+    def forward(self, x: Tensor) -> Tensor:
+        """``[m, 22, d]`` → ``[m, 22, d]``."""
+        h = self.norm1(x)
+        x = x + self.attn(h, h)
+        return x + self.fc2(F.relu(self.fc1(self.norm2(x))))
+
+
+class PoseEncoder(nn.Module):
+    """E_P: at every timestep t, the states t−window+1..t (left-padded by repeating state 0) →
+    ``[b, l, out_dim]``."""
+
+    def __init__(self, window: int, joint_dim: int, layers: int, heads: int, out_dim: int):
+        super().__init__()
+        d = joint_dim
+        self.joint_embed = nn.Linear(window * 4, d)
+        self.wrist_embed = nn.Linear(window * 7, d)
+        self.joint_pos = nn.Parameter(torch.randn(HAND_JOINTS + 1, d) * 0.02)
+        self.hand_embed = nn.Parameter(torch.randn(2, d) * 0.02)
+        self.layers = nn.ModuleList(JointLayer(d, heads) for _ in range(layers))
+        self.norm = nn.LayerNorm(d, eps=LN_EPS)
+        self.out = nn.Linear(2 * d, out_dim)
+        self.window = window
+
+    def forward(self, pose: Tensor, valid: Tensor) -> Tensor:
+        """pose: ``[b, l, 42, 3]``, valid: ``[b, l, 42]`` → ``[b, l, out_dim]``."""
+        b, l = pose.shape[:2]
+        w = self.window
+        joints, wrists = hand_features(pose, valid)  # [b, l, 2, 21, 4], [b, l, 2, 7]
+        idx = torch.tensor([max(t + k - (w - 1), 0) for t in range(l) for k in range(w)], device=pose.device)
+        jw = joints[:, idx].reshape(b, l, w, 2, HAND_JOINTS, 4).permute(0, 1, 3, 4, 2, 5)  # [b, l, 2, 21, w, 4]
+        ww = wrists[:, idx].reshape(b, l, w, 2, 7).permute(0, 1, 3, 2, 4)  # [b, l, 2, w, 7]
+        jt = self.joint_embed(jw.reshape(b * l, 2, HAND_JOINTS, w * 4))  # [b·l, 2, 21, d]
+        wt = self.wrist_embed(ww.reshape(b * l, 2, 1, w * 7))  # [b·l, 2, 1, d]
+        d = self.joint_pos.shape[1]
+        tok = torch.cat([jt, wt], dim=2) + self.joint_pos[None, None] + self.hand_embed[None, :, None]
+        x = tok.reshape(b * l * 2, HAND_JOINTS + 1, d)
+        for layer in self.layers:
+            x = layer(x)
+        pooled = self.norm(x).mean(dim=1)  # [b·l·2, d]
+        return self.out(pooled.reshape(b, l, 2 * d))
+
+
+# --------------------------------------------------------------------------------------------
+# GPT-2 backbone with GR-1 masking (backbone.rs, the split form `Backbone::forward`).
+# --------------------------------------------------------------------------------------------
+
+
+class GptAttention(nn.Module):
+    """GPT-2 attention weights: fused ``c_attn`` (c → 3c: q, k, v) and ``c_proj`` (c → c)."""
+
+    def __init__(self, c: int):
+        super().__init__()
+        self.c_attn = nn.Linear(c, 3 * c)  # q, k, v (nn.Linear layout, not HF Conv1D)
+        self.c_proj = nn.Linear(c, c)
+
+
+class GptMlp(nn.Module):
+    """GPT-2 MLP weights: ``c_fc`` (c → d_inner), ``c_proj`` (d_inner → c); ReLU as GR-1."""
+
+    def __init__(self, c: int, d_inner: int):
+        super().__init__()
+        self.c_fc = nn.Linear(c, d_inner)
+        self.c_proj = nn.Linear(d_inner, c)
+
+
+class GptBlock(nn.Module):
+    """Pre-LN GPT-2 block: ``x += c_proj(attn(ln_1(x)))``, ``x += mlp(ln_2(x))`` (ReLU)."""
+
+    def __init__(self, c: int, n_head: int, d_inner: int):
+        super().__init__()
+        self.ln_1 = nn.LayerNorm(c, eps=LN_EPS)
+        self.attn = GptAttention(c)
+        self.ln_2 = nn.LayerNorm(c, eps=LN_EPS)
+        self.mlp = GptMlp(c, d_inner)
+        self.n_head = n_head
+
+    def qkv(self, x: Tensor) -> tuple[Tensor, Tensor, Tensor]:
+        """q, k, v of ``ln_1(x)``: ``[n, s, c]`` → three ``[n, heads, s, d]``."""
+        q, k, v = self.attn.c_attn(self.ln_1(x)).chunk(3, dim=2)
+        return split_heads(q, self.n_head), split_heads(k, self.n_head), split_heads(v, self.n_head)
+
+    def q_only(self, x: Tensor) -> Tensor:
+        """Query projection only (the first c rows of ``c_attn``): ``[n, s, c]`` → ``[n, heads, s, d]``."""
+        c = x.shape[-1]
+        w, b = self.attn.c_attn.weight, self.attn.c_attn.bias
+        return split_heads(F.linear(self.ln_1(x), w[:c], b[:c]), self.n_head)
+
+    def finish(self, x: Tensor, ctx: Tensor) -> Tensor:
+        """Residual attention output (ctx ``[n, heads, s, d]``), then the residual MLP."""
+        x = x + self.attn.c_proj(merge_heads(ctx))
+        return x + self.mlp.c_proj(F.relu(self.mlp.c_fc(self.ln_2(x))))
+
+
+class Backbone(nn.Module):
+    """GR-1's GPT-2 (no token-position embedding; ``embed_ln`` on every token, final ``ln_f``).
+
+    Over the timestep-major sequence ``[obs(0), queries(0), obs(1), …]`` attention is causal, and
+    padded observation tokens and every query are masked as keys. Hence observation tokens attend
+    causally among themselves only, and a query at timestep t attends to the valid observation
+    tokens of timesteps ≤ t only (through the cached per-layer observation K/V).
+    """
+
+    def __init__(self, c: int, n_layer: int, n_head: int, d_inner: int):
+        super().__init__()
+        self.embed_ln = nn.LayerNorm(c, eps=LN_EPS)
+        self.h = nn.ModuleList(GptBlock(c, n_head, d_inner) for _ in range(n_layer))
+        self.ln_f = nn.LayerNorm(c, eps=LN_EPS)
+
+    def forward(self, obs: Tensor, queries: Tensor, step_mask: Tensor) -> tuple[Tensor, Tensor]:
+        """obs: ``[b, l, no, c]``, queries: ``[b, l, nq, c]``, step_mask: ``[b, l]`` (1 = real) →
+        (observation outputs ``[b, l, no, c]``, query outputs ``[b, l, nq, c]``), both after ``ln_f``."""
+        b, l, no, c = obs.shape
+        nq = queries.shape[2]
+        s, sq = l * no, l * nq
+        dev = obs.device
+        key_valid = (step_mask >= 0.5).reshape(b, l, 1).expand(b, l, no).reshape(b, 1, 1, s)
+        # Observation stream: causal self-attention with key padding.
+        causal = torch.ones(s, s, dtype=torch.bool, device=dev).tril()
+        allowed = causal[None, None] & key_valid  # [b, 1, s, s]
+        x = self.embed_ln(obs.reshape(b, s, c))
+        kv = []
+        for block in self.h:
+            q, k, v = block.qkv(x)
+            kv.append((k, v))
+            x = block.finish(x, sdpa(q, k, v, allowed))
+        obs_out = self.ln_f(x).reshape(b, l, no, c)
+        # Query read-out: keys of timesteps ≤ the query's own, valid only.
+        q_step = torch.arange(sq, device=dev) // nq
+        k_step = torch.arange(s, device=dev) // no
+        allowed_q = (k_step[None, :] <= q_step[:, None])[None, None] & key_valid  # [b, 1, sq, s]
+        x = self.embed_ln(queries.reshape(b, sq, c))
+        for block, (k, v) in zip(self.h, kv):
+            x = block.finish(x, sdpa(block.q_only(x), k, v, allowed_q))
+        return obs_out, self.ln_f(x).reshape(b, l, nq, c)
+
+
+# --------------------------------------------------------------------------------------------
+# GLMM (glmm.rs, amu.rs).
+# --------------------------------------------------------------------------------------------
+
+
+class Amu(nn.Module):
+    """Adaptive Modulation Unit: ``Linear(SiLU(cond))`` split into ``chunks`` vectors."""
+
+    def __init__(self, dim: int, chunks: int):
+        super().__init__()
+        self.linear = nn.Linear(dim, chunks * dim)
+        self.chunks = chunks
+
+    def forward(self, cond: Tensor) -> tuple[Tensor, ...]:
+        """``[n, s, c]`` → ``chunks`` tensors ``[n, s, c]``."""
+        return self.linear(F.silu(cond)).chunk(self.chunks, dim=2)
+
+
+class GlmmMlp(nn.Module):
+    """Linear(c, c) – GELU – Linear(c, c)."""
+
+    def __init__(self, dim: int):
+        super().__init__()
+        self.fc1 = nn.Linear(dim, dim)
+        self.fc2 = nn.Linear(dim, dim)
+
+    def forward(self, x: Tensor) -> Tensor:
+        return self.fc2(F.gelu(self.fc1(x)))
+
+
+class Gmm(nn.Module):
+    """Global Modulation Module (eqs. 16-19)."""
+
+    def __init__(self, dim: int, exo_dim: int, heads: int, mlp_residual: bool):
+        super().__init__()
+        self.amu = Amu(dim, 6)
+        self.attn = MultiHeadAttention(dim, exo_dim, heads)
+        self.mlp = GlmmMlp(dim)
+        self.mlp_residual = mlp_residual
+
+    def forward(self, x: Tensor, cond: Tensor, guide: Tensor) -> Tensor:
+        """x: pose queries ``[n, h, c]``; cond: q'_v ``[n, 1, c]``; guide: q''_v ``[n, 1, cv]`` → ``[n, h, c]``."""
+        a1, b1, g1, a2, b2, g2 = self.amu(cond)
+        ag = x + a1 * self.attn(adaln(x, g1, b1), guide)  # eqs. 17-18
+        h = a2 * self.mlp(adaln(ag, g2, b2))  # eq. 19
+        return ag + h if self.mlp_residual else h
+
+
+class Lmm(nn.Module):
+    """Local Modulation Module (eqs. 20-22)."""
+
+    def __init__(self, dim: int, exo_dim: int, heads: int, mlp_residual: bool):
+        super().__init__()
+        self.norm = nn.LayerNorm(dim, eps=LN_EPS)
+        self.attn = MultiHeadAttention(dim, exo_dim, heads)
+        self.gate = nn.Linear(dim, dim)
+        self.amu = Amu(dim, 3)
+        self.mlp = GlmmMlp(dim)
+        self.mlp_residual = mlp_residual
+
+    def forward(self, x: Tensor, guide: Tensor) -> Tensor:
+        """x: ``[n, h, c]``; guide: q''_f ``[n, h, cv]`` → ``[n, h, c]``."""
+        al = self.attn(self.norm(x), guide)  # eq. 20
+        g = torch.sigmoid(self.gate(al))  # eq. 21
+        a, b, c = self.amu(al)
+        out = a * self.mlp(adaln(g * al + x, c, b))  # eq. 22
+        return x + out if self.mlp_residual else out
+
+
+class VanillaLayer(nn.Module):
+    """Pre-LN transformer decoder layer (Table 2 row "T"): self-attention over the pose queries,
+    cross-attention to the Exo guidance, ReLU MLP 4c."""
+
+    def __init__(self, dim: int, exo_dim: int, heads: int):
+        super().__init__()
+        self.norm1 = nn.LayerNorm(dim, eps=LN_EPS)
+        self.self_attn = MultiHeadAttention(dim, dim, heads)
+        self.norm2 = nn.LayerNorm(dim, eps=LN_EPS)
+        self.cross_attn = MultiHeadAttention(dim, exo_dim, heads)
+        self.norm3 = nn.LayerNorm(dim, eps=LN_EPS)
+        self.fc1 = nn.Linear(dim, 4 * dim)
+        self.fc2 = nn.Linear(4 * dim, dim)
+
+    def forward(self, x: Tensor, guide: Tensor) -> Tensor:
+        """x: ``[n, h, c]``; guide: ``[n, s, cv]`` → ``[n, h, c]``."""
+        h = self.norm1(x)
+        x = x + self.self_attn(h, h)
+        x = x + self.cross_attn(self.norm2(x), guide)
+        return x + self.fc2(F.relu(self.fc1(self.norm3(x))))
+
+
+class Glmm(nn.Module):
+    """Global then local refinement of the pose queries; only the configured parts exist."""
+
+    def __init__(self, cfg: dict):
+        super().__init__()
+        d, e, h, res = cfg["hidden"], cfg["vision_dim"], cfg["glmm_heads"], cfg["glmm_mlp_residual"]
+        modulation = cfg["glmm"] == "modulation"
+        transformer = cfg["glmm"] == "transformer"
+        self.gmm = Gmm(d, e, h, res) if modulation and cfg["gmm"] else None
+        self.lmm = Lmm(d, e, h, res) if modulation and cfg["lmm"] else None
+        self.global_layer = VanillaLayer(d, e, h) if transformer else None
+        self.local_layer = VanillaLayer(d, e, h) if transformer else None
+
+    def forward(self, x: Tensor, video_query: Tensor | None, video: Tensor | None, frames: Tensor | None) -> Tensor:
+        """x: ``[n, h, c]``; video_query q'_v ``[n, 1, c]``, video q''_v ``[n, 1, cv]``, frames
+        q''_f ``[n, h, cv]`` (each may be None) → ``[n, h, c]``."""
+        if self.gmm is not None and video_query is not None and video is not None:
+            x = self.gmm(x, video_query, video)
+        if self.global_layer is not None and video is not None:
+            x = self.global_layer(x, video)
+        if self.lmm is not None and frames is not None:
+            x = self.lmm(x, frames)
+        if self.local_layer is not None and frames is not None:
+            x = self.local_layer(x, frames)
+        return x
+
+
+# --------------------------------------------------------------------------------------------
+# Ego frame decoder (derm.rs) and pose head (pose_head.rs).
+# --------------------------------------------------------------------------------------------
+
+
+class VitBlock(nn.Module):
+    """Bidirectional pre-LN ViT block (MAE ``Block``, qkv bias, exact GELU)."""
+
+    def __init__(self, dim: int, heads: int, mlp_ratio: int):
+        super().__init__()
+        self.norm1 = nn.LayerNorm(dim, eps=LN_EPS)
+        self.qkv = nn.Linear(dim, 3 * dim)
+        self.proj = nn.Linear(dim, dim)
+        self.norm2 = nn.LayerNorm(dim, eps=LN_EPS)
+        self.fc1 = nn.Linear(dim, mlp_ratio * dim)
+        self.fc2 = nn.Linear(mlp_ratio * dim, dim)
+        self.heads = heads
+
+    def forward(self, x: Tensor) -> Tensor:
+        """``[n, s, dim]`` → ``[n, s, dim]``."""
+        q, k, v = self.qkv(self.norm1(x)).chunk(3, dim=2)
+        h = self.heads
+        x = x + self.proj(merge_heads(sdpa(split_heads(q, h), split_heads(k, h), split_heads(v, h))))
+        return x + self.fc2(F.gelu(self.fc1(self.norm2(x))))
+
+
+class EgoDecoder(nn.Module):
+    """MAE-style decoder: decoded ego queries ``[n, N+1, c]`` → patches of the frame 3 steps
+    ahead ``[n, grid², patch²·3]``."""
+
+    def __init__(self, d_input: int, dim: int, depth: int, heads: int, grid: int, patch_size: int):
+        super().__init__()
+        self.decoder_embed = nn.Linear(d_input, dim)
+        self.mask_token = nn.Parameter(torch.zeros(dim))
+        self.decoder_blocks = nn.ModuleList(VitBlock(dim, heads, 4) for _ in range(depth))
+        self.decoder_norm = nn.LayerNorm(dim, eps=LN_EPS)
+        self.decoder_pred = nn.Linear(dim, patch_size * patch_size * 3)
+        self.register_buffer("pos", sincos_2d(dim, grid), persistent=False)  # [grid², dim], not saved
+
+    def forward(self, queries: Tensor) -> Tensor:
+        n, ne, _ = queries.shape
+        x = self.decoder_embed(queries)  # [n, ne, dim]
+        masks = (self.pos.to(x.dtype) + self.mask_token).unsqueeze(0).expand(n, -1, -1)
+        x = torch.cat([x, masks], dim=1)
+        for block in self.decoder_blocks:
+            x = block(x)
+        return self.decoder_pred(self.decoder_norm(x)[:, ne:])
+
+
+class PoseHead(nn.Module):
+    """Linear → GELU → Linear → GELU, then 42×3 coordinates and 42 validity logits."""
+
+    def __init__(self, d_input: int, hidden: int):
+        super().__init__()
+        self.fc1 = nn.Linear(d_input, hidden)
+        self.fc2 = nn.Linear(hidden, hidden)
+        self.pose = nn.Linear(hidden, JOINTS * 3)
+        self.valid = nn.Linear(hidden, JOINTS)
+
+    def forward(self, x: Tensor) -> tuple[Tensor, Tensor]:
+        """x: ``[b, l, h, c]`` → (poses ``[b, l, h, 42, 3]``, logits ``[b, l, h, 42]``)."""
+        z = F.gelu(self.fc2(F.gelu(self.fc1(x))))
+        return self.pose(z).reshape(*x.shape[:3], JOINTS, 3), self.valid(z)
+
+
+# --------------------------------------------------------------------------------------------
+# Anchor of the anchored output (anchor.rs `LastValid`).
+# --------------------------------------------------------------------------------------------
+
+
+def last_valid(pose: Tensor, valid: Tensor) -> tuple[Tensor, Tensor, Tensor]:
+    """Each joint's last valid value at every window position, with the hand fallbacks.
+
+    pose: ``[b, l, 42, 3]``, valid: ``[b, l, 42]`` → (value ``[b, l, 42, 3]``, seen ``[b, l, 42]``,
+    hand_seen ``[b, l, 42]``, spread to the joints of each hand). A joint not seen at or before t
+    takes its hand's wrist's last valid value, else the mean of its hand's seen joints' last valid
+    values, else 0 (hand never seen). No gradient (the Rust side reads these to the host).
+    """
+    pose, valid = pose.detach(), valid.detach() > 0.5
+    b, l = valid.shape[:2]
+    last = torch.zeros(b, JOINTS, 3, dtype=pose.dtype, device=pose.device)
+    seen = torch.zeros(b, JOINTS, dtype=torch.bool, device=pose.device)
+    values, seens, hands = [], [], []
+    for t in range(l):
+        last = torch.where(valid[:, t, :, None], pose[:, t], last)
+        seen = seen | valid[:, t]
+        value = last.clone()
+        hand_seen = torch.zeros_like(seen)
+        for hnd in range(2):
+            js = slice(hnd * HAND_JOINTS, (hnd + 1) * HAND_JOINTS)
+            s = seen[:, js]  # [b, 21]
+            any_seen = s.any(dim=1)  # [b]
+            mean = (last[:, js] * s[..., None]).sum(dim=1) / s.sum(dim=1).clamp(min=1)[:, None]
+            wrist = hnd * HAND_JOINTS + WRIST
+            ref = torch.where(seen[:, wrist, None], last[:, wrist], mean)  # [b, 3]
+            fill = torch.where(any_seen[:, None, None], ref[:, None, :], torch.zeros_like(ref)[:, None, :])
+            value[:, js] = torch.where(s[..., None], last[:, js], fill)
+            hand_seen[:, js] = any_seen[:, None]
+        values.append(value)
+        seens.append(seen.clone())
+        hands.append(hand_seen)
+    return torch.stack(values, 1), torch.stack(seens, 1), torch.stack(hands, 1)
+
+
+# --------------------------------------------------------------------------------------------
+# The model (exo2egopose.rs).
+# --------------------------------------------------------------------------------------------
+
+
+class Exo2EgoPose(nn.Module):
+    """Exo2EgoPose; attribute names are the checkpoint's tensor-name prefixes."""
+
+    def __init__(self, cfg: dict):
+        super().__init__()
+        self.cfg = cfg = make_config(cfg)
+        c, cv, h, n = cfg["hidden"], cfg["vision_dim"], cfg["horizon"], cfg["num_latents"]
+
+        def query(k: int) -> nn.Parameter:
+            return nn.Parameter(torch.randn(k, c) * 0.02)
+
+        def perceiver() -> Perceiver:
+            return Perceiver(cv, cfg["perceiver_depth"], cfg["perceiver_heads"], cfg["perceiver_dim_head"], n,
+                             cfg["perceiver_ff_mult"])
+
+        self.text_proj = nn.Linear(cfg["text_dim"], c)
+        self.pose_encoder = PoseEncoder(cfg["pose_window"], cfg["pose_joint_dim"], cfg["pose_layers"],
+                                        cfg["pose_heads"], cfg["pose_dim"])
+        self.pose_proj = nn.Linear(cfg["pose_dim"], c)
+        self.perceiver_mae = perceiver()
+        self.perceiver_dino = perceiver()
+        self.mae_patch_proj = nn.Linear(cv, c)
+        self.mae_cls_proj = nn.Linear(cv, c)
+        self.dino_cls_proj = nn.Linear(cv, c)
+        self.dino_patch_proj = nn.Linear(cv, c)
+        self.timestep_embed = query(cfg["seq_len"])
+        self.backbone = Backbone(c, cfg["layers"], cfg["heads"], cfg["mlp_hidden"])
+        self.pose_query = query(1)
+        self.pose_query_offsets = nn.Parameter(torch.zeros(h, c))
+        self.video_query = query(1) if cfg["ver"] else None
+        self.frame_queries = query(h) if cfg["cfer"] else None
+        self.ego_queries = query(n + 1) if cfg["ego_recon"] else None
+        self.ver_proj = nn.Linear(c, cv) if cfg["ver"] else None
+        self.cfer_proj = nn.Linear(c, cv) if cfg["cfer"] else None
+        self.glmm = Glmm(cfg)
+        self.ego_decoder = (
+            EgoDecoder(c, cfg["ego_decoder_dim"], cfg["ego_decoder_depth"], cfg["ego_decoder_heads"],
+                       cfg["ego_grid"], cfg["ego_patch_size"])
+            if cfg["ego_recon"] else None
+        )
+        self.pose_head = PoseHead(c, cfg["head_hidden"])
+        anchored = cfg["pose_output"] == "anchored"
+        self.anchor_relative = nn.Parameter(torch.zeros(JOINTS, 3)) if anchored else None
+        self.anchor_absolute = nn.Parameter(torch.zeros(JOINTS, 3)) if anchored else None
+
+    def tokens(self, x: dict) -> tuple[Tensor, Tensor]:
+        """Observation tokens (with the timestep embedding) and query embeddings.
+
+        x: ``text [b, l, text_dim]``, ``mae [b, l, 1+P_mae, cv]``, ``dino [b, l, 1+P_dino, cv]``,
+        ``pose [b, l, 42, 3]``, ``pose_valid [b, l, 42]`` → (obs ``[b, l, 2n+4, c]``, queries
+        ``[b, l, nq, c]``). Per timestep: language, pose state, n MAE latents, MAE CLS, DINOv2
+        CLS, n DINOv2 latents; queries: h pose, [1 video], [h frame], [n+1 ego].
+        """
+        cfg = self.cfg
+        b, l = x["text"].shape[:2]
+        c, cv, n = cfg["hidden"], cfg["vision_dim"], cfg["num_latents"]
+        text = self.text_proj(l2_normalise(x["text"])).reshape(b, l, 1, c)
+        pose = self.pose_proj(self.pose_encoder(x["pose"], x["pose_valid"])).reshape(b, l, 1, c)
+
+        def visual(feats: Tensor, pr: Perceiver, patch: nn.Linear, cls: nn.Linear) -> tuple[Tensor, Tensor]:
+            cls_tok = cls(feats[:, :, 0:1])  # [b, l, 1, c]
+            patches = feats[:, :, 1:].reshape(b * l, -1, cv)
+            return patch(pr(patches)).reshape(b, l, n, c), cls_tok
+
+        mae_lat, mae_cls = visual(x["mae"], self.perceiver_mae, self.mae_patch_proj, self.mae_cls_proj)
+        dino_lat, dino_cls = visual(x["dino"], self.perceiver_dino, self.dino_patch_proj, self.dino_cls_proj)
+        obs = torch.cat([text, pose, mae_lat, mae_cls, dino_cls, dino_lat], dim=2)
+        obs = obs + self.timestep_embed.reshape(1, l, 1, c)
+        q = [self.pose_query + self.pose_query_offsets]
+        q += [p for p in (self.video_query, self.frame_queries, self.ego_queries) if p is not None]
+        q = torch.cat(q, dim=0)
+        return obs, q.reshape(1, 1, -1, c).expand(b, l, -1, c)
+
+    def anchor(self, x: dict) -> Tensor | None:
+        """s̃_t of the anchored output ``[b, l, 42, 3]`` (None for ``pose_output = absolute``)."""
+        if self.anchor_relative is None or self.anchor_absolute is None:
+            return None
+        value, seen, hand = last_valid(x["pose"], x["pose_valid"])
+        unseen = (~seen).to(value.dtype)[..., None]
+        hand = hand.to(value.dtype)[..., None]
+        fill = hand * self.anchor_relative + (1.0 - hand) * self.anchor_absolute
+        return value + unseen * fill
+
+    def forward(self, x: dict, aux: bool = False) -> dict:
+        """``Forecaster::forward(inputs, aux)``.
+
+        x: the inputs of :meth:`tokens` plus ``step_mask [b, l]`` (1 = real timestep, 0 = right
+        padding). Returns ``pose [b, l, h, 42, 3]``, ``validity_logits [b, l, h, 42]``,
+        ``exo_video [b, l, cv]`` (VER), ``exo_frames [b, l, h, cv]`` (CFER) and, with ``aux``,
+        ``ego_frames [b, l−3, grid², patch²·3]`` and ``pose_features [b, l, h, c]``.
+        """
+        cfg = self.cfg
+        obs, q = self.tokens(x)
+        _, q = self.backbone(obs, q, x["step_mask"])
+        b, l, _, c = q.shape
+        h, cv = cfg["horizon"], cfg["vision_dim"]
+        # Split the decoded queries: pose, [video], [frames], [ego].
+        at = 0
+
+        def take(k: int) -> Tensor:
+            nonlocal at
+            t = q[:, :, at : at + k]
+            at += k
+            return t
+
+        qp = take(h)
+        qv = take(1) if self.video_query is not None else None
+        qf = take(h) if self.frame_queries is not None else None
+        qe = take(cfg["num_latents"] + 1) if self.ego_queries is not None else None
+        # DERM projections (eq. 12) and the GLMM guidance.
+        exo_video = self.ver_proj(qv) if self.ver_proj is not None and qv is not None else None
+        exo_frames = self.cfer_proj(qf) if self.cfer_proj is not None and qf is not None else None
+        m = b * l
+        feats = self.glmm(
+            qp.reshape(m, h, c),
+            qv.reshape(m, 1, c) if qv is not None else None,
+            exo_video.reshape(m, 1, cv) if exo_video is not None else None,
+            exo_frames.reshape(m, h, cv) if exo_frames is not None else None,
+        ).reshape(b, l, h, c)
+        pose, logits = self.pose_head(feats)
+        anchor = self.anchor(x)
+        if anchor is not None:
+            pose = pose + anchor.unsqueeze(2)
+        out = {"pose": pose, "validity_logits": logits}
+        if exo_video is not None:
+            out["exo_video"] = exo_video.reshape(b, l, cv)
+        if exo_frames is not None:
+            out["exo_frames"] = exo_frames
+        shift = cfg["ego_target_shift"]
+        if aux and self.ego_decoder is not None and qe is not None and l > shift:
+            lt = l - shift
+            ne = qe.shape[2]
+            frames = self.ego_decoder(qe[:, :lt].reshape(b * lt, ne, c))
+            out["ego_frames"] = frames.reshape(b, lt, *frames.shape[1:])
+        if aux:
+            out["pose_features"] = feats
+        return out
+
+
+# --------------------------------------------------------------------------------------------
+# Loading, parity and benchmark.
+# --------------------------------------------------------------------------------------------
+
+INPUT_NAMES = ("text", "mae", "dino", "pose", "pose_valid", "step_mask")
+CONFIG_KEY = "exo2egopose.config"
+
+
+def load_config(spec: str) -> tuple[dict, Path | None]:
+    """Config and checkpoint path (if any) from a fixture dir, config JSON, checkpoint or preset name."""
+    if spec in ("paper", "tiny"):
+        return make_config(TINY if spec == "tiny" else {}), None
+    p = Path(spec)
+    if p.is_dir():
+        ck = p / "model.safetensors"
+        return make_config(json.loads((p / "config.json").read_text())), ck if ck.exists() else None
+    if p.suffix == ".safetensors":
+        from safetensors import safe_open
+
+        with safe_open(str(p), framework="pt") as f:
+            meta = f.metadata() or {}
+        if CONFIG_KEY not in meta:
+            sys.exit(f"{p}: no `{CONFIG_KEY}` in the metadata")
+        return make_config(json.loads(meta[CONFIG_KEY])), p
+    return make_config(json.loads(p.read_text())), None
+
+
+def load_model(cfg: dict, checkpoint: Path | None) -> Exo2EgoPose:
+    """The model in eval mode, with the checkpoint's weights loaded strictly (if given)."""
+    model = Exo2EgoPose(cfg)
+    if checkpoint is not None:
+        from safetensors.torch import load_file
+
+        model.load_state_dict(load_file(str(checkpoint)), strict=True)
+    return model.eval()
+
+
+def compare(model: Exo2EgoPose, inputs: dict, want: dict) -> dict:
+    """Max |ours − want| per output present in ``want`` (``ego_frames`` from the aux forward)."""
+    with torch.no_grad():
+        out = model(inputs, aux=False)
+        out["ego_frames"] = model(inputs, aux=True).get("ego_frames")
+    diffs = {}
+    for name, w in want.items():
+        got = out.get(name)
+        if got is None or tuple(got.shape) != tuple(w.shape):
+            diffs[name] = math.inf
+            print(f"  {name}: missing or shape {None if got is None else tuple(got.shape)} != {tuple(w.shape)}")
+            continue
+        diffs[name] = (got.double() - w.double()).abs().max().item()
+    return diffs
+
+
+def cmd_parity(args: argparse.Namespace) -> int:
+    from safetensors.torch import load_file
+
+    d = Path(args.fixture)
+    cfg, ck = load_config(str(d))
+    model = load_model(cfg, ck)
+    inputs = load_file(str(d / "inputs.safetensors"))
+    want = load_file(str(d / "outputs.safetensors"))
+    missing = [k for k in INPUT_NAMES if k not in inputs]
+    if missing:
+        sys.exit(f"inputs.safetensors lacks {missing}")
+    worst = 0.0
+    for dtype in [torch.float32] + ([torch.float64] if args.double else []):
+        m = model.to(dtype)
+        x = {k: v.to(dtype) for k, v in inputs.items()}
+        diffs = compare(m, x, want)
+        print(f"{str(dtype).removeprefix('torch.')}: max |torch − rust| per output (tolerance {args.tol:g})")
+        for name, diff in diffs.items():
+            scale = want[name].abs().max().item()
+            print(f"  {name:16s} {tuple(want[name].shape)!s:24s} {diff:.3e}   (max |value| {scale:.3g})")
+            worst = max(worst, diff)
+    reached = True
+    if args.sensitivity:
+        reached = sensitivity(model.to(torch.float64), {k: v.double() for k, v in inputs.items()})
+    ok = worst <= args.tol and reached
+    print("PASS" if ok else "FAIL", f"(worst {worst:.3e})")
+    return 0 if ok else 1
+
+
+#: Parameters that cannot change any output, by the maths rather than by the weights: a key
+#: projection's bias adds one constant to every score of a query row (softmax ignores it), and
+#: the GMM cross-attends to a single key (q''_v), whose softmax weight is 1 whatever q and k are.
+INERT = ("attn.k_proj.bias", "glmm.gmm.attn.q_proj.", "glmm.gmm.attn.k_proj.")
+
+
+def sensitivity(model: Exo2EgoPose, inputs: dict) -> bool:
+    """Perturbs each parameter tensor in turn (float64) and reports those that change no output;
+    False if one of them is not structurally inert (:data:`INERT`), i.e. the fixture misses it."""
+    with torch.no_grad():
+        base = model(inputs, aux=True)
+        dead = []
+        params = dict(model.named_parameters())
+        for name, p in params.items():
+            saved = p.detach().clone()
+            p.add_(torch.randn_like(p) * 1e-2)
+            out = model(inputs, aux=True)
+            p.copy_(saved)
+            change = max((out[k] - base[k]).abs().max().item() for k in base if k != "pose_features")
+            if change < 1e-9:
+                dead.append(name)
+    missed = [n for n in dead if not any(i in n for i in INERT)]
+    print(f"sensitivity: {len(params) - len(dead)} of {len(params)} parameter tensors change an output; "
+          f"{len(dead) - len(missed)} structurally inert (key biases, GMM q/k over one key)"
+          + (f"; NOT REACHED: {missed}" if missed else ""))
+    return not missed
+
+
+def random_inputs(cfg: dict, batch: int, generator: torch.Generator) -> dict:
+    """Full windows (no padding, every joint valid) of random features and smooth poses."""
+    b, l, cv = batch, cfg["seq_len"], cfg["vision_dim"]
+
+    def randn(*shape: int) -> Tensor:
+        return torch.randn(*shape, generator=generator)
+
+    base = torch.rand(b, 1, JOINTS, 3, generator=generator) * 0.4 - 0.2 + torch.tensor([0.0, 0.0, 0.4])
+    vel = torch.rand(b, 1, JOINTS, 3, generator=generator) * 0.02 - 0.01
+    return {
+        "text": randn(b, l, cfg["text_dim"]),
+        "mae": randn(b, l, 1 + cfg["mae_patches"], cv),
+        "dino": randn(b, l, 1 + cfg["dino_patches"], cv),
+        "pose": base + vel * torch.arange(l, dtype=torch.float32).reshape(1, l, 1, 1),
+        "pose_valid": torch.ones(b, l, JOINTS),
+        "step_mask": torch.ones(b, l),
+    }
+
+
+def cmd_bench(args: argparse.Namespace) -> int:
+    torch.set_num_threads(args.threads)
+    torch.manual_seed(0)
+    cfg, ck = load_config(args.config)
+    model = load_model(cfg, ck)
+    x = random_inputs(cfg, args.batch, torch.Generator().manual_seed(1))
+    times = []
+    with torch.no_grad():
+        for i in range(args.warmup + args.repeats):
+            t0 = time.perf_counter()
+            model(x, aux=False)
+            if i >= args.warmup:
+                times.append(time.perf_counter() - t0)
+    n_params = sum(p.numel() for p in model.parameters())
+    print(json.dumps({
+        "what": "forward(aux=false), torch.no_grad, float32, CPU",
+        "torch": torch.__version__, "threads": torch.get_num_threads(), "batch": args.batch,
+        "seq_len": cfg["seq_len"], "params": n_params, "repeats": args.repeats, "warmup": args.warmup,
+        "median_ms": statistics.median(times) * 1e3, "min_ms": min(times) * 1e3, "max_ms": max(times) * 1e3,
+    }))
+    return 0
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    sub = ap.add_subparsers(dest="cmd", required=True)
+    p = sub.add_parser("parity", help="compare with a fixture written by crates/models/tests/torch_parity.rs")
+    p.add_argument("fixture", help="fixture directory (config.json, model/inputs/outputs.safetensors)")
+    p.add_argument("--tol", type=float, default=1e-4, help="largest allowed max abs difference (1e-4)")
+    p.add_argument("--double", action="store_true", help="also run in float64")
+    p.add_argument("--sensitivity", action="store_true", help="check that every parameter reaches an output")
+    p.set_defaults(func=cmd_parity)
+    p = sub.add_parser("bench", help="time the inference forward on random inputs")
+    p.add_argument("--config", required=True, help="fixture dir, config JSON, checkpoint or preset (paper, tiny)")
+    p.add_argument("--batch", type=int, default=1)
+    p.add_argument("--threads", type=int, default=2)
+    p.add_argument("--repeats", type=int, default=20)
+    p.add_argument("--warmup", type=int, default=3)
+    p.set_defaults(func=cmd_bench)
+    args = ap.parse_args()
+    return args.func(args)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
