@@ -2,8 +2,10 @@
 //! model with every weight perturbed away from its initialisation (so that the zero-initialised
 //! parts — AMUs, the anchored pose Linear, the query offsets, the anchor templates — take part
 //! too), a batch of two windows with padded timesteps and invalid joints, and our forward's
-//! outputs on it. `scripts/pytorch_model.py parity` checks the PyTorch port against these files;
-//! this test checks that our own forward still reproduces them, so the two sides cannot drift.
+//! outputs on it, plus training targets for that batch and our loss terms
+//! (`Exo2EgoPose::loss` of `forward(inputs, aux = true)`). `scripts/pytorch_model.py parity`
+//! checks the PyTorch port against these files; this test checks that our own forward and loss
+//! still reproduce them, so the two sides cannot drift.
 //!
 //! - Check (always): `cargo test --workspace --test torch_parity`
 //! - Rewrite the fixture (after a deliberate change of the forward):
@@ -15,20 +17,36 @@
 //! - `model.safetensors`: the weights, written by `models::checkpoint::save` (PyTorch names);
 //! - `inputs.safetensors`: `text`, `mae`, `dino`, `pose`, `pose_valid`, `step_mask` (f32);
 //! - `outputs.safetensors`: `pose`, `validity_logits`, `exo_video`, `exo_frames` of
-//!   `forward(inputs, aux = false)` and `ego_frames` of `forward(inputs, aux = true)` (f32).
+//!   `forward(inputs, aux = false)` and `ego_frames` of `forward(inputs, aux = true)` (f32);
+//! - `targets.safetensors`: the [`Targets`] of the batch (`future_pose`, `future_valid`,
+//!   `future_mask`, `exo_video`, `exo_video_mask`, `exo_frames`, `exo_frames_mask`,
+//!   `ego_patches`; f32), see [`fixture_targets`];
+//! - `losses.json`: `total`, `pose`, `validity`, `video`, `frame`, `ego` of
+//!   `loss(batch, forward(inputs, aux = true))` (the config's `loss` weights), f32 values
+//!   written as f64.
 
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
 
 use burn::module::{Module, ModuleMapper, Param};
 use burn::tensor::{Device, Distribution, Tensor, TensorData};
-use models::{Exo2EgoPose, Exo2EgoPoseConfig, ForecastOutput, Forecaster, Inputs, JOINTS};
+use models::{
+    Batch, Exo2EgoPose, Exo2EgoPoseConfig, ForecastOutput, Forecaster, Inputs, JOINTS, LossValues, Targets,
+};
 use safetensors::tensor::{Dtype, SafeTensors, TensorView};
 
 /// Set to `1` to rewrite the fixture.
 const WRITE_VAR: &str = "EXO2EGOPOSE_WRITE_TORCH_PARITY";
 /// Largest allowed difference between our forward now and the committed outputs.
 const TOLERANCE: f32 = 1e-5;
+/// Largest allowed relative difference between our loss terms now and the committed ones.
+const LOSS_TOLERANCE: f64 = 1e-5;
+/// Frames of each window's episode from the window start (future frame t+k+1 exists when it is
+/// below this): window 0 ends 2 frames after its last timestep, window 1 right after its 4 real
+/// timesteps (so its last real timestep has one existing future frame).
+const EPISODE_FRAMES: [usize; 2] = [8, 5];
+/// The loss terms in `losses.json`.
+const LOSS_TERMS: [&str; 6] = ["total", "pose", "validity", "video", "frame", "ego"];
 /// Batch size and real timesteps of each window of the fixture batch (the rest is padding).
 const REAL_STEPS: [usize; 2] = [6, 4];
 /// Seed of the model's initialisation and of its perturbation.
@@ -163,6 +181,73 @@ fn fixture_inputs(cfg: &Exo2EgoPoseConfig) -> HostInputs {
     ])
 }
 
+/// Targets for the fixture batch that make every mask of the loss matter: future steps past the
+/// episode end ([`EPISODE_FRAMES`]; `future_mask` 0), about a quarter of the future joints invalid
+/// and the whole left hand of window 1 out of view in the future, some Exo video / frame targets
+/// missing, and the padded timestep 5 of window 1 with masks 1 and garbage targets (only the step
+/// mask removes it). Valid future poses are `forecast + offset` with offsets within ±8 mm for
+/// every third coordinate (the quadratic branch of SmoothL1, β = 10 mm) and within ±0.3 m
+/// otherwise (the linear branch); masked entries hold garbage. `forecast` is our `pose` output.
+fn fixture_targets(cfg: &Exo2EgoPoseConfig, forecast: &[f32]) -> HostInputs {
+    let mut rng = Rng(SEED ^ 0x5441_5247); // "TARG": independent of the inputs' stream
+    let b = REAL_STEPS.len();
+    let (l, h, cv) = (cfg.seq_len, cfg.horizon, cfg.vision_dim);
+    let dirty = |bi: usize, t: usize| bi == 1 && t == 5; // padded, but with masks set
+    let mut future_mask = vec![0f32; b * l * h];
+    let mut future_valid = vec![0f32; b * l * h * JOINTS];
+    let mut future_pose = vec![0f32; b * l * h * JOINTS * 3];
+    for bi in 0..b {
+        for t in 0..l {
+            for k in 0..h {
+                let at = (bi * l + t) * h + k;
+                let exists = t + k + 1 < EPISODE_FRAMES[bi] || dirty(bi, t);
+                future_mask[at] = if exists { 1.0 } else { 0.0 };
+                for j in 0..JOINTS {
+                    let aj = at * JOINTS + j;
+                    let ok = exists && rng.uniform(0.0, 1.0) >= 0.25 && !(bi == 1 && j >= 21);
+                    future_valid[aj] = if ok { 1.0 } else { 0.0 };
+                    for c in 0..3 {
+                        let i = aj * 3 + c;
+                        let off =
+                            if i % 3 == 0 { rng.uniform(-0.008, 0.008) } else { rng.uniform(-0.3, 0.3) };
+                        future_pose[i] =
+                            if ok && !dirty(bi, t) { forecast[i] + off } else { rng.uniform(-1.0, 1.0) };
+                    }
+                }
+            }
+        }
+    }
+    let exo_video = rng.normals(b * l * cv);
+    let exo_video_mask: Vec<f32> = (0..b * l)
+        .map(|i| {
+            let (bi, t) = (i / l, i % l);
+            let ok = t != 1 && (t < REAL_STEPS[bi] || dirty(bi, t));
+            if ok { 1.0 } else { 0.0 }
+        })
+        .collect();
+    let exo_frames = rng.normals(b * l * h * cv);
+    let exo_frames_mask: Vec<f32> = (0..b * l * h)
+        .map(|i| {
+            let (bi, t) = (i / (l * h), i / h % l);
+            let ok = i % 4 != 1 && (t < REAL_STEPS[bi] || dirty(bi, t));
+            if ok { 1.0 } else { 0.0 }
+        })
+        .collect();
+    let p = cfg.ego_grid * cfg.ego_grid;
+    let pv = cfg.ego_patch_values();
+    let ego_patches: Vec<f32> = (0..b * l * p * pv).map(|_| rng.uniform(0.0, 1.0)).collect();
+    HostInputs(vec![
+        ("future_pose", vec![b, l, h, JOINTS, 3], future_pose),
+        ("future_valid", vec![b, l, h, JOINTS], future_valid),
+        ("future_mask", vec![b, l, h], future_mask),
+        ("exo_video", vec![b, l, cv], exo_video),
+        ("exo_video_mask", vec![b, l], exo_video_mask),
+        ("exo_frames", vec![b, l, h, cv], exo_frames),
+        ("exo_frames_mask", vec![b, l, h], exo_frames_mask),
+        ("ego_patches", vec![b, l, p, pv], ego_patches),
+    ])
+}
+
 fn tensor<const D: usize>(
     data: &HashMap<String, (Vec<usize>, Vec<f32>)>,
     name: &str,
@@ -182,6 +267,27 @@ fn to_inputs(data: &HashMap<String, (Vec<usize>, Vec<f32>)>, dev: &Device) -> In
         step_mask: tensor(data, "step_mask", dev),
         episodes: Vec::new(),
     }
+}
+
+fn to_targets(data: &HashMap<String, (Vec<usize>, Vec<f32>)>, dev: &Device) -> Targets {
+    Targets {
+        future_pose: tensor(data, "future_pose", dev),
+        future_valid: tensor(data, "future_valid", dev),
+        future_mask: tensor(data, "future_mask", dev),
+        exo_video: tensor(data, "exo_video", dev),
+        exo_video_mask: tensor(data, "exo_video_mask", dev),
+        exo_frames: tensor(data, "exo_frames", dev),
+        exo_frames_mask: tensor(data, "exo_frames_mask", dev),
+        ego_patches: tensor(data, "ego_patches", dev),
+    }
+}
+
+/// Our loss terms of the batch (the training forward with aux heads, then `loss`).
+fn losses(model: &Exo2EgoPose, batch: &Batch) -> Vec<(&'static str, f64)> {
+    let out = model.forward(&batch.inputs, true).expect("forward with aux");
+    let v: LossValues = model.loss(batch, &out).expect("loss").values();
+    let all = [v.total, v.pose, v.validity, v.video, v.frame, v.ego];
+    LOSS_TERMS.into_iter().zip(all).collect()
 }
 
 fn host<const D: usize>(t: &Tensor<D>) -> (Vec<usize>, Vec<f32>) {
@@ -256,6 +362,28 @@ fn write_fixture(dir: &Path) {
         safetensors_bytes(&outs, "forward(inputs, aux=false); ego_frames from forward(inputs, aux=true)"),
     )
     .expect("write outputs");
+    let forecast = &outs.iter().find(|(n, _, _)| *n == "pose").expect("pose output").2;
+    let targets = fixture_targets(&cfg, forecast);
+    std::fs::write(
+        dir.join("targets.safetensors"),
+        safetensors_bytes(&targets.0, "Exo2EgoPose training targets (models::Targets) of the fixture inputs"),
+    )
+    .expect("write targets");
+    let tdata: HashMap<String, (Vec<usize>, Vec<f32>)> =
+        targets.0.into_iter().map(|(n, s, v)| (n.to_string(), (s, v))).collect();
+    let batch = Batch { inputs: to_inputs(&data, &dev), targets: to_targets(&tdata, &dev) };
+    let mut terms = serde_json::Map::new();
+    terms.insert(
+        "about".into(),
+        "Exo2EgoPose::loss(batch, forward(inputs, aux = true)) of inputs/targets.safetensors; f32 values"
+            .into(),
+    );
+    for (name, v) in losses(&model, &batch) {
+        terms.insert(name.into(), v.into());
+    }
+    let mut json = serde_json::to_string_pretty(&terms).expect("losses json");
+    json.push('\n');
+    std::fs::write(dir.join("losses.json"), json).expect("write losses");
 }
 
 #[test]
@@ -286,5 +414,18 @@ fn forward_reproduces_the_torch_parity_fixture() {
         assert!(got.iter().all(|v| v.is_finite()), "{name}: non-finite values");
         let diff = got.iter().zip(w).map(|(a, b)| (a - b).abs()).fold(0f32, f32::max);
         assert!(diff <= TOLERANCE, "{name}: max |ours − fixture| = {diff:e} > {TOLERANCE:e}");
+    }
+    let targets = to_targets(&read_safetensors(&dir.join("targets.safetensors")), &dev);
+    let json = std::fs::read_to_string(dir.join("losses.json")).expect("fixture losses.json");
+    let want: serde_json::Value = serde_json::from_str(&json).expect("losses json");
+    let batch = Batch { inputs, targets };
+    for (name, got) in losses(&model, &batch) {
+        let w = want[name].as_f64().unwrap_or_else(|| panic!("losses.json: `{name}` missing"));
+        assert!(got.is_finite() && w > 0.0, "{name}: ours {got}, fixture {w} (a fixture term must be > 0)");
+        let rel = (got - w).abs() / w;
+        assert!(
+            rel <= LOSS_TOLERANCE,
+            "{name}: ours {got}, fixture {w}: relative {rel:e} > {LOSS_TOLERANCE:e}"
+        );
     }
 }
