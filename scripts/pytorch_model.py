@@ -1,30 +1,36 @@
 #!/usr/bin/env python3
-"""PyTorch re-implementation of the Exo2EgoPose inference forward pass.
+"""PyTorch re-implementation of the Exo2EgoPose forward pass and training loss.
 
 What it is: the model of ``crates/models`` (``Exo2EgoPose::forward(inputs, aux)``) written as
 ``torch.nn`` modules whose parameter names are exactly the tensor names of our
 ``model.safetensors`` checkpoints (``models::checkpoint::save``: PyTorch-style dotted names,
 Linear weights ``[out, in]``), so a trained checkpoint loads with
-``load_state_dict(..., strict=True)``. Inference only: dropout is left out (our forward applies
-none outside training) and the losses are not ported.
+``load_state_dict(..., strict=True)``; and the training loss ``Exo2EgoPose::loss``
+(:func:`loss_terms`, on the targets of ``models::Targets``). Dropout sits where ours does (GPT-2
+embedding and residual dropout, pose-encoder residual dropout, the vanilla GLMM layers) and, as
+ours, only acts in training mode (``model.train()``; ours: on an autodiff device); ``parity``
+runs in eval mode.
 
 Needs: ``pip install torch safetensors numpy``
 
 Run:
-    # Parity against the committed fixture (exit status 1 if any output differs by > 1e-4):
+    # Parity against the committed fixture (exit status 1 if any output differs by > 1e-4 or any
+    # loss term by > 1e-4 relative):
     python3 scripts/pytorch_model.py parity crates/models/tests/fixtures/torch_parity
     # ... also in float64, and checking that every weight reaches some output:
     python3 scripts/pytorch_model.py parity crates/models/tests/fixtures/torch_parity --double --sensitivity
     # Inference timing (median of repeated forwards under torch.no_grad):
     python3 scripts/pytorch_model.py bench --config tiny --batch 1 --threads 2
     python3 scripts/pytorch_model.py bench --config runs/x/model.safetensors --batch 1 --threads 2
+    # Training-step timing as `exo2egopose bench` (forward+loss, backward, clipping+AdamW):
+    python3 scripts/pytorch_model.py bench --config tiny --train --batch 8 --threads 2
 
 ``--config`` takes a fixture directory (its ``config.json``), a config JSON file, a checkpoint
 (the config in its metadata, and its weights) or a preset name (``paper``, ``tiny``).
 
 The fixture is written by ``crates/models/tests/torch_parity.rs``
 (``EXO2EGOPOSE_WRITE_TORCH_PARITY=1 cargo test --workspace --test torch_parity``), which also
-checks that our Rust forward still reproduces it.
+checks that our Rust forward and loss still reproduce it.
 
 Shapes use: b = batch, l = window length L (``seq_len``), h = horizon T̄, c = hidden C,
 cv = vision width C_v, n = resampled latents N, 42 joints (right hand 0-20, left 21-41).
@@ -273,33 +279,34 @@ def hand_features(pose: Tensor, valid: Tensor) -> tuple[Tensor, Tensor]:
 class JointLayer(nn.Module):
     """Pre-LN transformer encoder layer over the 22 tokens of a hand (ReLU MLP 4d)."""
 
-    def __init__(self, d: int, heads: int):
+    def __init__(self, d: int, heads: int, dropout: float = 0.0):
         super().__init__()
         self.norm1 = nn.LayerNorm(d, eps=LN_EPS)
         self.attn = MultiHeadAttention(d, d, heads)
         self.norm2 = nn.LayerNorm(d, eps=LN_EPS)
         self.fc1 = nn.Linear(d, 4 * d)
         self.fc2 = nn.Linear(4 * d, d)
+        self.p_drop = dropout
 
     def forward(self, x: Tensor) -> Tensor:
-        """``[m, 22, d]`` → ``[m, 22, d]``."""
+        """``[m, 22, d]`` → ``[m, 22, d]`` (residual dropout on both branches in training mode)."""
         h = self.norm1(x)
-        x = x + self.attn(h, h)
-        return x + self.fc2(F.relu(self.fc1(self.norm2(x))))
+        x = x + F.dropout(self.attn(h, h), self.p_drop, self.training)
+        return x + F.dropout(self.fc2(F.relu(self.fc1(self.norm2(x)))), self.p_drop, self.training)
 
 
 class PoseEncoder(nn.Module):
     """E_P: at every timestep t, the states t−window+1..t (left-padded by repeating state 0) →
     ``[b, l, out_dim]``."""
 
-    def __init__(self, window: int, joint_dim: int, layers: int, heads: int, out_dim: int):
+    def __init__(self, window: int, joint_dim: int, layers: int, heads: int, out_dim: int, dropout: float = 0.0):
         super().__init__()
         d = joint_dim
         self.joint_embed = nn.Linear(window * 4, d)
         self.wrist_embed = nn.Linear(window * 7, d)
         self.joint_pos = nn.Parameter(torch.randn(HAND_JOINTS + 1, d) * 0.02)
         self.hand_embed = nn.Parameter(torch.randn(2, d) * 0.02)
-        self.layers = nn.ModuleList(JointLayer(d, heads) for _ in range(layers))
+        self.layers = nn.ModuleList(JointLayer(d, heads, dropout) for _ in range(layers))
         self.norm = nn.LayerNorm(d, eps=LN_EPS)
         self.out = nn.Linear(2 * d, out_dim)
         self.window = window
@@ -349,13 +356,14 @@ class GptMlp(nn.Module):
 class GptBlock(nn.Module):
     """Pre-LN GPT-2 block: ``x += c_proj(attn(ln_1(x)))``, ``x += mlp(ln_2(x))`` (ReLU)."""
 
-    def __init__(self, c: int, n_head: int, d_inner: int):
+    def __init__(self, c: int, n_head: int, d_inner: int, dropout: float = 0.0):
         super().__init__()
         self.ln_1 = nn.LayerNorm(c, eps=LN_EPS)
         self.attn = GptAttention(c)
         self.ln_2 = nn.LayerNorm(c, eps=LN_EPS)
         self.mlp = GptMlp(c, d_inner)
         self.n_head = n_head
+        self.p_drop = dropout
 
     def qkv(self, x: Tensor) -> tuple[Tensor, Tensor, Tensor]:
         """q, k, v of ``ln_1(x)``: ``[n, s, c]`` → three ``[n, heads, s, d]``."""
@@ -369,9 +377,11 @@ class GptBlock(nn.Module):
         return split_heads(F.linear(self.ln_1(x), w[:c], b[:c]), self.n_head)
 
     def finish(self, x: Tensor, ctx: Tensor) -> Tensor:
-        """Residual attention output (ctx ``[n, heads, s, d]``), then the residual MLP."""
-        x = x + self.attn.c_proj(merge_heads(ctx))
-        return x + self.mlp.c_proj(F.relu(self.mlp.c_fc(self.ln_2(x))))
+        """Residual attention output (ctx ``[n, heads, s, d]``), then the residual MLP (residual
+        dropout ``resid_pdrop`` on both branches in training mode)."""
+        p, train = self.p_drop, self.training
+        x = x + F.dropout(self.attn.c_proj(merge_heads(ctx)), p, train)
+        return x + F.dropout(self.mlp.c_proj(F.relu(self.mlp.c_fc(self.ln_2(x)))), p, train)
 
 
 class Backbone(nn.Module):
@@ -383,11 +393,16 @@ class Backbone(nn.Module):
     tokens of timesteps ≤ t only (through the cached per-layer observation K/V).
     """
 
-    def __init__(self, c: int, n_layer: int, n_head: int, d_inner: int):
+    def __init__(self, c: int, n_layer: int, n_head: int, d_inner: int, dropout: float = 0.0):
         super().__init__()
         self.embed_ln = nn.LayerNorm(c, eps=LN_EPS)
-        self.h = nn.ModuleList(GptBlock(c, n_head, d_inner) for _ in range(n_layer))
+        self.h = nn.ModuleList(GptBlock(c, n_head, d_inner, dropout) for _ in range(n_layer))
         self.ln_f = nn.LayerNorm(c, eps=LN_EPS)
+        self.p_drop = dropout
+
+    def embed(self, x: Tensor) -> Tensor:
+        """``embed_ln`` then the embedding dropout ``embd_pdrop`` (training mode only)."""
+        return F.dropout(self.embed_ln(x), self.p_drop, self.training)
 
     def forward(self, obs: Tensor, queries: Tensor, step_mask: Tensor) -> tuple[Tensor, Tensor]:
         """obs: ``[b, l, no, c]``, queries: ``[b, l, nq, c]``, step_mask: ``[b, l]`` (1 = real) →
@@ -400,7 +415,7 @@ class Backbone(nn.Module):
         # Observation stream: causal self-attention with key padding.
         causal = torch.ones(s, s, dtype=torch.bool, device=dev).tril()
         allowed = causal[None, None] & key_valid  # [b, 1, s, s]
-        x = self.embed_ln(obs.reshape(b, s, c))
+        x = self.embed(obs.reshape(b, s, c))
         kv = []
         for block in self.h:
             q, k, v = block.qkv(x)
@@ -411,7 +426,7 @@ class Backbone(nn.Module):
         q_step = torch.arange(sq, device=dev) // nq
         k_step = torch.arange(s, device=dev) // no
         allowed_q = (k_step[None, :] <= q_step[:, None])[None, None] & key_valid  # [b, 1, sq, s]
-        x = self.embed_ln(queries.reshape(b, sq, c))
+        x = self.embed(queries.reshape(b, sq, c))
         for block, (k, v) in zip(self.h, kv):
             x = block.finish(x, sdpa(block.q_only(x), k, v, allowed_q))
         return obs_out, self.ln_f(x).reshape(b, l, nq, c)
@@ -490,8 +505,9 @@ class VanillaLayer(nn.Module):
     """Pre-LN transformer decoder layer (Table 2 row "T"): self-attention over the pose queries,
     cross-attention to the Exo guidance, ReLU MLP 4c."""
 
-    def __init__(self, dim: int, exo_dim: int, heads: int):
+    def __init__(self, dim: int, exo_dim: int, heads: int, dropout: float = 0.0):
         super().__init__()
+        self.p_drop = dropout
         self.norm1 = nn.LayerNorm(dim, eps=LN_EPS)
         self.self_attn = MultiHeadAttention(dim, dim, heads)
         self.norm2 = nn.LayerNorm(dim, eps=LN_EPS)
@@ -501,11 +517,12 @@ class VanillaLayer(nn.Module):
         self.fc2 = nn.Linear(4 * dim, dim)
 
     def forward(self, x: Tensor, guide: Tensor) -> Tensor:
-        """x: ``[n, h, c]``; guide: ``[n, s, cv]`` → ``[n, h, c]``."""
+        """x: ``[n, h, c]``; guide: ``[n, s, cv]`` → ``[n, h, c]`` (residual dropout in training mode)."""
+        p, train = self.p_drop, self.training
         h = self.norm1(x)
-        x = x + self.self_attn(h, h)
-        x = x + self.cross_attn(self.norm2(x), guide)
-        return x + self.fc2(F.relu(self.fc1(self.norm3(x))))
+        x = x + F.dropout(self.self_attn(h, h), p, train)
+        x = x + F.dropout(self.cross_attn(self.norm2(x), guide), p, train)
+        return x + F.dropout(self.fc2(F.relu(self.fc1(self.norm3(x)))), p, train)
 
 
 class Glmm(nn.Module):
@@ -518,8 +535,8 @@ class Glmm(nn.Module):
         transformer = cfg["glmm"] == "transformer"
         self.gmm = Gmm(d, e, h, res) if modulation and cfg["gmm"] else None
         self.lmm = Lmm(d, e, h, res) if modulation and cfg["lmm"] else None
-        self.global_layer = VanillaLayer(d, e, h) if transformer else None
-        self.local_layer = VanillaLayer(d, e, h) if transformer else None
+        self.global_layer = VanillaLayer(d, e, h, cfg["dropout"]) if transformer else None
+        self.local_layer = VanillaLayer(d, e, h, cfg["dropout"]) if transformer else None
 
     def forward(self, x: Tensor, video_query: Tensor | None, video: Tensor | None, frames: Tensor | None) -> Tensor:
         """x: ``[n, h, c]``; video_query q'_v ``[n, 1, c]``, video q''_v ``[n, 1, cv]``, frames
@@ -661,7 +678,7 @@ class Exo2EgoPose(nn.Module):
 
         self.text_proj = nn.Linear(cfg["text_dim"], c)
         self.pose_encoder = PoseEncoder(cfg["pose_window"], cfg["pose_joint_dim"], cfg["pose_layers"],
-                                        cfg["pose_heads"], cfg["pose_dim"])
+                                        cfg["pose_heads"], cfg["pose_dim"], cfg["dropout"])
         self.pose_proj = nn.Linear(cfg["pose_dim"], c)
         self.perceiver_mae = perceiver()
         self.perceiver_dino = perceiver()
@@ -670,7 +687,7 @@ class Exo2EgoPose(nn.Module):
         self.dino_cls_proj = nn.Linear(cv, c)
         self.dino_patch_proj = nn.Linear(cv, c)
         self.timestep_embed = query(cfg["seq_len"])
-        self.backbone = Backbone(c, cfg["layers"], cfg["heads"], cfg["mlp_hidden"])
+        self.backbone = Backbone(c, cfg["layers"], cfg["heads"], cfg["mlp_hidden"], cfg["dropout"])
         self.pose_query = query(1)
         self.pose_query_offsets = nn.Parameter(torch.zeros(h, c))
         self.video_query = query(1) if cfg["ver"] else None
@@ -784,6 +801,77 @@ class Exo2EgoPose(nn.Module):
 
 
 # --------------------------------------------------------------------------------------------
+# Training loss (losses.rs, `Exo2EgoPose::loss` in exo2egopose.rs; eqs. 13-15, 23).
+# --------------------------------------------------------------------------------------------
+
+#: `LossWeights` defaults (a config JSON's ``loss`` object overrides them).
+LOSS_DEFAULTS = dict(pose=3e3, validity=1.0, video=1.0, frame=0.1, ego=1.0, smooth_l1_beta=0.01)
+#: The loss terms, as `LossReport` (``method`` is always zero for Exo2EgoPose and left out).
+LOSS_TERMS = ("total", "pose", "validity", "video", "frame", "ego")
+#: `models::Targets`.
+TARGET_NAMES = ("future_pose", "future_valid", "future_mask", "exo_video", "exo_video_mask", "exo_frames",
+                "exo_frames_mask", "ego_patches")
+
+
+def masked_mean(x: Tensor, mask: Tensor) -> Tensor:
+    """``Σ x·m / max(Σ m, 1)`` with ``m`` broadcast to ``x``'s shape (so a ``[.., 1]`` mask counts
+    every entry of the last axis)."""
+    m = mask.expand_as(x)
+    return (x * m).sum() / m.sum().clamp(min=1.0)
+
+
+def normalise_patches(x: Tensor) -> Tensor:
+    """MAE ``norm_pix_loss`` target: ``(x − mean) / (std_unbiased + 1e-6)`` over the last axis."""
+    var, mean = torch.var_mean(x, dim=-1, keepdim=True)  # correction 1, as burn's var_mean
+    return (x - mean) / (var.sqrt() + 1e-6)
+
+
+def loss_terms(cfg: dict, x: dict, y: dict, out: dict) -> dict:
+    """``Exo2EgoPose::loss(batch, out)`` for ``out = model(x, aux=True)``.
+
+    x: the inputs (only ``step_mask [b, l]`` is read); y: ``future_pose [b, l, h, 42, 3]``,
+    ``future_valid [b, l, h, 42]``, ``future_mask [b, l, h]``, ``exo_video [b, l, cv]``,
+    ``exo_video_mask [b, l]``, ``exo_frames [b, l, h, cv]``, ``exo_frames_mask [b, l, h]``,
+    ``ego_patches [b, l, grid², patch²·3]`` (all 0/1 masks as floats). Returns 0-d tensors
+    ``total`` (weighted, eq. 23) and the unweighted ``pose`` (L_P: SmoothL1 β over valid future
+    joints of real timesteps), ``validity`` (L_va: BCE with logits over every joint of every
+    existing future step), ``video`` (L_V) and ``frame`` (L_F: MSE over C_v, masked means) and
+    ``ego`` (L_E: MSE to the normalised patches of frame t+3, where t+3 is a real timestep).
+    Terms of disabled modules are 0.
+    """
+    w = {**LOSS_DEFAULTS, **cfg.get("loss", {})}
+    step = x["step_mask"]
+    b, l = step.shape
+    h = cfg["horizon"]
+    zero = step.new_zeros(())
+    joint_mask = y["future_valid"] * step.reshape(b, l, 1, 1)
+    pose = masked_mean(
+        F.smooth_l1_loss(out["pose"], y["future_pose"], reduction="none", beta=w["smooth_l1_beta"]),
+        joint_mask.reshape(b, l, h, JOINTS, 1),
+    )
+    step_mask = (y["future_mask"] * step.reshape(b, l, 1)).reshape(b, l, h, 1)
+    validity = masked_mean(
+        F.binary_cross_entropy_with_logits(out["validity_logits"], y["future_valid"], reduction="none"), step_mask
+    )
+    video = zero
+    if cfg["ver"]:
+        m = (y["exo_video_mask"] * step).reshape(b, l, 1)
+        video = masked_mean((out["exo_video"] - y["exo_video"]).pow(2), m)
+    frame = zero
+    if cfg["cfer"]:
+        m = (y["exo_frames_mask"] * step.reshape(b, l, 1)).reshape(b, l, h, 1)
+        frame = masked_mean((out["exo_frames"] - y["exo_frames"]).pow(2), m)
+    ego = zero
+    s = cfg["ego_target_shift"]
+    if cfg["ego_recon"] and l > s:
+        lt = l - s
+        target = normalise_patches(y["ego_patches"][:, s:])
+        ego = masked_mean((out["ego_frames"] - target).pow(2), step[:, s:].reshape(b, lt, 1, 1))
+    total = video * w["video"] + frame * w["frame"] + ego * w["ego"] + pose * w["pose"] + validity * w["validity"]
+    return dict(total=total, pose=pose, validity=validity, video=video, frame=frame, ego=ego)
+
+
+# --------------------------------------------------------------------------------------------
 # Loading, parity and benchmark.
 # --------------------------------------------------------------------------------------------
 
@@ -847,7 +935,14 @@ def cmd_parity(args: argparse.Namespace) -> int:
     missing = [k for k in INPUT_NAMES if k not in inputs]
     if missing:
         sys.exit(f"inputs.safetensors lacks {missing}")
-    worst = 0.0
+    if not (d / "targets.safetensors").exists() or not (d / "losses.json").exists():
+        sys.exit(f"{d}: targets.safetensors / losses.json missing (rewrite the fixture)")
+    targets = load_file(str(d / "targets.safetensors"))
+    missing = [k for k in TARGET_NAMES if k not in targets]
+    if missing:
+        sys.exit(f"targets.safetensors lacks {missing}")
+    want_loss = json.loads((d / "losses.json").read_text())
+    worst, worst_loss = 0.0, 0.0
     for dtype in [torch.float32] + ([torch.float64] if args.double else []):
         m = model.to(dtype)
         x = {k: v.to(dtype) for k, v in inputs.items()}
@@ -857,11 +952,20 @@ def cmd_parity(args: argparse.Namespace) -> int:
             scale = want[name].abs().max().item()
             print(f"  {name:16s} {tuple(want[name].shape)!s:24s} {diff:.3e}   (max |value| {scale:.3g})")
             worst = max(worst, diff)
+        y = {k: v.to(dtype) for k, v in targets.items()}
+        with torch.no_grad():
+            terms = loss_terms(m.cfg, x, y, m(x, aux=True))
+        print(f"  loss terms: |torch − rust| / |rust| (tolerance {args.loss_tol:g})")
+        for name in LOSS_TERMS:
+            w, got = float(want_loss[name]), terms[name].item()
+            rel = abs(got - w) / abs(w) if w != 0 else abs(got)
+            print(f"  {name:16s} torch {got:.9g}   rust {w:.9g}   {rel:.3e}")
+            worst_loss = max(worst_loss, rel if math.isfinite(rel) else math.inf)
     reached = True
     if args.sensitivity:
         reached = sensitivity(model.to(torch.float64), {k: v.double() for k, v in inputs.items()})
-    ok = worst <= args.tol and reached
-    print("PASS" if ok else "FAIL", f"(worst {worst:.3e})")
+    ok = worst <= args.tol and worst_loss <= args.loss_tol and reached
+    print("PASS" if ok else "FAIL", f"(worst output {worst:.3e}, worst loss term {worst_loss:.3e} relative)")
     return 0 if ok else 1
 
 
@@ -893,23 +997,117 @@ def sensitivity(model: Exo2EgoPose, inputs: dict) -> bool:
     return not missed
 
 
-def random_inputs(cfg: dict, batch: int, generator: torch.Generator) -> dict:
-    """Full windows (no padding, every joint valid) of random features and smooth poses."""
-    b, l, cv = batch, cfg["seq_len"], cfg["vision_dim"]
+def random_batch(cfg: dict, batch: int, generator: torch.Generator) -> tuple[dict, dict]:
+    """Inputs and targets as ``models::Batch::random``: full windows (no padding, every joint
+    valid, every target present) of random features and a smooth pose track of L + T̄ frames
+    (base pose + linear drift, m), whose frames t+1..t+T̄ are the future targets of position t."""
+    b, l, h, cv = batch, cfg["seq_len"], cfg["horizon"], cfg["vision_dim"]
 
     def randn(*shape: int) -> Tensor:
         return torch.randn(*shape, generator=generator)
 
     base = torch.rand(b, 1, JOINTS, 3, generator=generator) * 0.4 - 0.2 + torch.tensor([0.0, 0.0, 0.4])
     vel = torch.rand(b, 1, JOINTS, 3, generator=generator) * 0.02 - 0.01
-    return {
+    track = base + vel * torch.arange(l + h, dtype=torch.float32).reshape(1, l + h, 1, 1)  # [b, l+h, 42, 3]
+    x = {
         "text": randn(b, l, cfg["text_dim"]),
         "mae": randn(b, l, 1 + cfg["mae_patches"], cv),
         "dino": randn(b, l, 1 + cfg["dino_patches"], cv),
-        "pose": base + vel * torch.arange(l, dtype=torch.float32).reshape(1, l, 1, 1),
+        "pose": track[:, :l].contiguous(),
         "pose_valid": torch.ones(b, l, JOINTS),
         "step_mask": torch.ones(b, l),
     }
+    p, pv = cfg["ego_grid"] ** 2, cfg["ego_patch_size"] ** 2 * 3
+    y = {
+        "future_pose": torch.stack([track[:, i + 1 : i + 1 + h] for i in range(l)], dim=1),  # [b, l, h, 42, 3]
+        "future_valid": torch.ones(b, l, h, JOINTS),
+        "future_mask": torch.ones(b, l, h),
+        "exo_video": randn(b, l, cv),
+        "exo_video_mask": torch.ones(b, l),
+        "exo_frames": randn(b, l, h, cv),
+        "exo_frames_mask": torch.ones(b, l, h),
+        "ego_patches": torch.rand(b, l, p, pv, generator=generator),
+    }
+    return x, y
+
+
+def random_inputs(cfg: dict, batch: int, generator: torch.Generator) -> dict:
+    """The inputs of :func:`random_batch`."""
+    return random_batch(cfg, batch, generator)[0]
+
+
+def timing(ms: list[float]) -> dict:
+    """Median (mean of the middle two for an even count, as `train::bench::Timing`), min, max, runs."""
+    return {"median_ms": statistics.median(ms), "min_ms": min(ms), "max_ms": max(ms), "runs": len(ms)}
+
+
+def reset_peak() -> bool:
+    """Resets the kernel's peak-RSS mark of this process (Linux), as `train::bench`."""
+    try:
+        Path("/proc/self/clear_refs").write_text("5")
+        return True
+    except OSError:
+        return False
+
+
+def peak_bytes() -> int | None:
+    """Peak resident set since :func:`reset_peak` (``VmHWM``), bytes; None where unsupported."""
+    try:
+        for line in Path("/proc/self/status").read_text().splitlines():
+            if line.startswith("VmHWM:"):
+                return int(line.split()[1]) * 1024
+    except OSError:
+        pass
+    return None
+
+
+def cmd_bench_train(args: argparse.Namespace, cfg: dict, model: Exo2EgoPose) -> int:
+    """Training steps as `train::bench::run_bench`: forward (aux heads, dropout on) + loss with
+    the loss read back, backward, global-norm clipping to 1.0 + AdamW (burn's semantics:
+    decoupled decay ``p ← p·(1 − lr·wd) − lr·m̂/(√v̂ + ε)``, the same rule as torch.optim.AdamW)."""
+    batch = args.batch if args.batch is not None else (2 if args.config == "paper" else 8)
+    warmup = 1 if args.warmup is None else args.warmup
+    repeats = 5 if args.repeats is None else args.repeats
+    x, y = random_batch(cfg, batch, torch.Generator().manual_seed(1))
+    model.train()
+    params = [p for p in model.parameters() if p.requires_grad]
+    opt_kw = {"foreach": True} if args.adamw == "foreach" else {"fused": True} if args.adamw == "fused" else {}
+    opt = torch.optim.AdamW(params, lr=1e-4, betas=(0.9, 0.999), eps=1e-8, weight_decay=1e-4, **opt_kw)
+    fwd, bwd, optim, step, norms = [], [], [], [], []
+    reset_peak()
+    for r in range(warmup + repeats):
+        t0 = time.perf_counter()
+        terms = loss_terms(cfg, x, y, model(x, aux=True))
+        terms["total"].item()
+        t1 = time.perf_counter()
+        terms["total"].backward()
+        t2 = time.perf_counter()
+        norm = torch.nn.utils.clip_grad_norm_(params, 1.0)
+        opt.step()
+        opt.zero_grad(set_to_none=True)
+        t3 = time.perf_counter()
+        del terms
+        if r >= warmup:
+            f, b, o = (t1 - t0) * 1e3, (t2 - t1) * 1e3, (t3 - t2) * 1e3
+            fwd.append(f)
+            bwd.append(b)
+            optim.append(o)
+            step.append(f + b + o)
+            norms.append(norm.item())
+    peak = peak_bytes()
+    st = timing(step)
+    print(json.dumps({
+        "what": "training step: forward(aux=True, dropout) + loss, backward, clip_grad_norm_(1.0) + AdamW; "
+                "float32, CPU",
+        "config": args.config, "torch": torch.__version__, "threads": torch.get_num_threads(),
+        "batch": batch, "seq_len": cfg["seq_len"], "dropout": cfg["dropout"],
+        "params": sum(p.numel() for p in params), "warmup": warmup, "repeats": repeats,
+        "adamw": args.adamw,
+        "train_forward_ms": timing(fwd), "train_backward_ms": timing(bwd), "train_optimizer_ms": timing(optim),
+        "train_step_ms": st, "train_samples_per_s": batch / (st["median_ms"] / 1e3), "train_peak_bytes": peak,
+        "grad_norm_median": statistics.median(norms),
+    }, indent=1))
+    return 0
 
 
 def cmd_bench(args: argparse.Namespace) -> int:
@@ -917,6 +1115,11 @@ def cmd_bench(args: argparse.Namespace) -> int:
     torch.manual_seed(0)
     cfg, ck = load_config(args.config)
     model = load_model(cfg, ck)
+    if args.train:
+        return cmd_bench_train(args, cfg, model)
+    args.batch = 1 if args.batch is None else args.batch
+    args.warmup = 3 if args.warmup is None else args.warmup
+    args.repeats = 20 if args.repeats is None else args.repeats
     x = random_inputs(cfg, args.batch, torch.Generator().manual_seed(1))
     times = []
     with torch.no_grad():
@@ -939,17 +1142,25 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     sub = ap.add_subparsers(dest="cmd", required=True)
     p = sub.add_parser("parity", help="compare with a fixture written by crates/models/tests/torch_parity.rs")
-    p.add_argument("fixture", help="fixture directory (config.json, model/inputs/outputs.safetensors)")
+    p.add_argument("fixture", help="fixture directory (config.json, model/inputs/outputs/targets.safetensors, "
+                                   "losses.json)")
     p.add_argument("--tol", type=float, default=1e-4, help="largest allowed max abs difference (1e-4)")
+    p.add_argument("--loss-tol", type=float, default=1e-4, help="largest allowed relative loss difference (1e-4)")
     p.add_argument("--double", action="store_true", help="also run in float64")
     p.add_argument("--sensitivity", action="store_true", help="check that every parameter reaches an output")
     p.set_defaults(func=cmd_parity)
-    p = sub.add_parser("bench", help="time the inference forward on random inputs")
+    p = sub.add_parser("bench", help="time the inference forward (or, with --train, a training step) on random inputs")
     p.add_argument("--config", required=True, help="fixture dir, config JSON, checkpoint or preset (paper, tiny)")
-    p.add_argument("--batch", type=int, default=1)
+    p.add_argument("--train", action="store_true",
+                   help="time training steps as `exo2egopose bench` (forward+loss, backward, clipping+AdamW)")
+    p.add_argument("--batch", type=int, default=None,
+                   help="batch size (default 1; with --train 8, or 2 for the paper preset, as `exo2egopose bench`)")
     p.add_argument("--threads", type=int, default=2)
-    p.add_argument("--repeats", type=int, default=20)
-    p.add_argument("--warmup", type=int, default=3)
+    p.add_argument("--repeats", type=int, default=None, help="timed runs (default 20; with --train 5)")
+    p.add_argument("--warmup", type=int, default=None, help="untimed runs first (default 3; with --train 1)")
+    p.add_argument("--adamw", choices=("default", "foreach", "fused"), default="default",
+                   help="torch.optim.AdamW implementation with --train (default: torch's choice, the "
+                        "per-tensor loop on CPU)")
     p.set_defaults(func=cmd_bench)
     args = ap.parse_args()
     return args.func(args)
