@@ -32,6 +32,25 @@ pub struct Inputs {
     pub episodes: Vec<u64>,
 }
 
+impl Inputs {
+    /// Timestep `t` of window `b` as a one-window, one-timestep input (what a stream takes per
+    /// frame, `streaming::Stream::push`).
+    ///
+    /// # Shapes
+    /// - output: every field `[1, 1, ...]`
+    pub fn frame(&self, b: usize, t: usize) -> Inputs {
+        Inputs {
+            text: self.text.clone().narrow(0, b, 1).narrow(1, t, 1),
+            mae: self.mae.clone().narrow(0, b, 1).narrow(1, t, 1),
+            dino: self.dino.clone().narrow(0, b, 1).narrow(1, t, 1),
+            pose: self.pose.clone().narrow(0, b, 1).narrow(1, t, 1),
+            pose_valid: self.pose_valid.clone().narrow(0, b, 1).narrow(1, t, 1),
+            step_mask: self.step_mask.clone().narrow(0, b, 1).narrow(1, t, 1),
+            episodes: self.episodes.get(b).map(|e| vec![*e]).unwrap_or_default(),
+        }
+    }
+}
+
 /// Training targets of a batch.
 #[derive(Debug, Clone)]
 pub struct Targets {

@@ -20,7 +20,7 @@ use burn::module::Module;
 use burn::optim::GradientsParams;
 use burn::tensor::{Device, Distribution, Tensor};
 use models::streaming::{StepKind, Stream};
-use models::{Batch, Exo2EgoPoseConfig, Forecaster, Inputs};
+use models::{Batch, Exo2EgoPoseConfig, Forecaster};
 use serde::Serialize;
 
 /// What to measure.
@@ -176,17 +176,16 @@ pub fn preset_config(preset: &str) -> Result<Exo2EgoPoseConfig, BenchError> {
     }
 }
 
-/// One timestep `i` of batch row 0 of `x` as a one-frame input.
-fn frame(x: &Inputs, i: usize) -> Inputs {
-    Inputs {
-        text: x.text.clone().narrow(0, 0, 1).narrow(1, i, 1),
-        mae: x.mae.clone().narrow(0, 0, 1).narrow(1, i, 1),
-        dino: x.dino.clone().narrow(0, 0, 1).narrow(1, i, 1),
-        pose: x.pose.clone().narrow(0, 0, 1).narrow(1, i, 1),
-        pose_valid: x.pose_valid.clone().narrow(0, 0, 1).narrow(1, i, 1),
-        step_mask: x.step_mask.clone().narrow(0, 0, 1).narrow(1, i, 1),
-        episodes: Vec::new(),
+/// Frames per second of an image encoder's `forward` at batch 1 on a random `px`-pixel image:
+/// `n` timed runs after one warm-up.
+fn frames_per_s(n: usize, px: usize, base: &Device, forward: impl Fn(Tensor<4>) -> Tensor<3>) -> f64 {
+    let img = Tensor::<4>::random([1, 3, px, px], Distribution::Normal(0.0, 1.0), base);
+    let _ = forward(img.clone()).into_data();
+    let t0 = Instant::now();
+    for _ in 0..n {
+        let _ = forward(img.clone()).into_data();
     }
+    n as f64 / t0.elapsed().as_secs_f64()
 }
 
 /// Runs every measurement of `opts` on the CPU device `base` (its autodiff form trains).
@@ -246,11 +245,11 @@ pub fn run_bench(opts: &BenchOptions, base: &Device) -> Result<BenchReport, Benc
     let mut stream = Stream::new(&model, base);
     // A warm-up pass over one window, then the timed frames.
     for i in 0..l {
-        stream.push(&frame(&one, i))?;
+        stream.push(&one.frame(0, i))?;
     }
     stream.reset();
     for i in 0..frames {
-        let f = frame(&one, i % l);
+        let f = one.frame(0, i % l);
         let t0 = Instant::now();
         let (out, kind) = stream.push(&f)?;
         let _ = out.pose.into_data();
@@ -273,22 +272,10 @@ pub fn run_bench(opts: &BenchOptions, base: &Device) -> Result<BenchReport, Benc
     if !opts.skip_encoders {
         let n = opts.encoder_frames.max(1);
         let mae = mae_cfg.init(1, base)?;
-        let img = Tensor::<4>::random([1, 3, px[0], px[0]], Distribution::Normal(0.0, 1.0), base);
-        let _ = mae.forward(img.clone()).into_data();
-        let t0 = Instant::now();
-        for _ in 0..n {
-            let _ = mae.forward(img.clone()).into_data();
-        }
-        mae_fps = Some(n as f64 / t0.elapsed().as_secs_f64());
+        mae_fps = Some(frames_per_s(n, px[0], base, |img| mae.forward(img)));
         drop(mae);
         let dino = dino_cfg.init(2, base)?;
-        let img = Tensor::<4>::random([1, 3, px[1], px[1]], Distribution::Normal(0.0, 1.0), base);
-        let _ = dino.forward(img.clone()).into_data();
-        let t0 = Instant::now();
-        for _ in 0..n {
-            let _ = dino.forward(img.clone()).into_data();
-        }
-        dino_fps = Some(n as f64 / t0.elapsed().as_secs_f64());
+        dino_fps = Some(frames_per_s(n, px[1], base, |img| dino.forward(img)));
     }
 
     Ok(BenchReport {

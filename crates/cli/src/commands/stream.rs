@@ -9,7 +9,7 @@ use std::time::Instant;
 use anyhow::Context;
 use datasets::window::EvalSample;
 use models::streaming::{StepKind, Stream};
-use models::{Exo2EgoPoseConfig, Forecaster, Inputs};
+use models::{Exo2EgoPoseConfig, Forecaster};
 use train::data::for_each_batch;
 use train::trainer::{Which, load_run_model, run_method};
 
@@ -28,19 +28,6 @@ pub struct Args {
     /// Print one JSON object per frame, then a summary object.
     #[arg(long)]
     pub json: bool,
-}
-
-/// Position `p` of batch row 0 of `x` as a one-frame input.
-fn frame_at(x: &Inputs, p: usize) -> Inputs {
-    Inputs {
-        text: x.text.clone().narrow(1, p, 1),
-        mae: x.mae.clone().narrow(1, p, 1),
-        dino: x.dino.clone().narrow(1, p, 1),
-        pose: x.pose.clone().narrow(1, p, 1),
-        pose_valid: x.pose_valid.clone().narrow(1, p, 1),
-        step_mask: x.step_mask.clone().narrow(1, p, 1),
-        episodes: Vec::new(),
-    }
 }
 
 fn median(v: &mut [f64]) -> Option<f64> {
@@ -69,7 +56,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     for_each_batch(&data, &windows, 1, |t, hb| -> anyhow::Result<()> {
         let inputs = hb.to_batch(&device).inputs;
         let p = EvalSample { episode: 0, t }.position(spec);
-        let frame = frame_at(&inputs, p);
+        let frame = inputs.frame(0, p);
         let t0 = Instant::now();
         let (out, kind) = stream.push(&frame)?;
         let pose = host(out.pose)?;
