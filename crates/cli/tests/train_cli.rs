@@ -428,3 +428,49 @@ fn model_info_reads_the_model_section_of_an_experiment_file() {
     let e = err(bin().args(["model-info", "--config"]).arg(&bad).output().expect("model-info"), "bad key");
     assert!(e.contains("unknown key `model.hiden`"), "{e}");
 }
+
+#[test]
+fn stream_equals_the_full_forward_and_plots_redraw() {
+    let run = fixture().join("stream");
+    ok(train_cmd(&run).output().expect("train"), "train");
+    let out = ok(
+        bin()
+            .args(["stream", "--episode", "ep0000", "--compare", "--json", "--run"])
+            .arg(&run)
+            .output()
+            .expect("stream"),
+        "stream",
+    );
+    let lines: Vec<serde_json::Value> =
+        out.lines().filter(|l| l.starts_with('{')).map(|l| serde_json::from_str(l).expect("json")).collect();
+    let summary = lines.last().expect("a summary line");
+    let frames = summary["frames"].as_u64().expect("frames") as usize;
+    assert_eq!(lines.len(), frames + 1, "one line per frame, then the summary");
+    assert!(lines.iter().any(|l| l["kind"] == "slide") && lines.iter().any(|l| l["kind"] == "grow"));
+    let diff = summary["max_abs_diff_m"].as_f64().expect("difference");
+    assert!(diff <= 1e-5, "stream differs from the full-window forward by {diff} m");
+    // `plots` redraws the training figures of the run from its metrics.jsonl.
+    let png = run.join("plots/train_loss.png");
+    std::fs::remove_file(&png).ok();
+    ok(bin().args(["plots", "--run"]).arg(&run).output().expect("plots"), "plots");
+    assert_eq!(&std::fs::read(&png).expect("train_loss.png")[..4], b"\x89PNG");
+}
+
+#[cfg(not(feature = "rerun"))]
+#[test]
+fn a_recording_without_the_rerun_feature_is_a_clear_error() {
+    let data = fixture().join("data");
+    let rrd = fixture().join("no-feature.rrd");
+    let e = err(
+        bin()
+            .args(["viz", "--episode", "ep0000", "--data"])
+            .arg(&data)
+            .arg("--rrd")
+            .arg(&rrd)
+            .output()
+            .expect("viz"),
+        "viz --rrd",
+    );
+    assert!(e.contains("--features rerun") && e.contains("no-feature.rrd"), "{e}");
+    assert!(!rrd.exists());
+}
