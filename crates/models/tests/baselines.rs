@@ -1,6 +1,8 @@
 //! The comparison methods of Table 1 on the shared backbone: each one's own mechanism (tiny
 //! preset, CPU).
 
+#![allow(clippy::unwrap_used)]
+
 use burn::module::Module;
 use burn::optim::GradientsParams;
 use burn::tensor::{Device, Distribution, Tensor, TensorData};

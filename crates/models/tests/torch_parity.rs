@@ -25,6 +25,9 @@
 //!   `loss(batch, forward(inputs, aux = true))` (the config's `loss` weights), f32 values
 //!   written as f64.
 
+// The fixture builders index several parallel arrays by batch row and timestep.
+#![allow(clippy::needless_range_loop, clippy::manual_is_multiple_of, clippy::type_complexity)]
+
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
 

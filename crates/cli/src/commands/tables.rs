@@ -272,8 +272,7 @@ pub fn run(table: Table, args: Args) -> anyhow::Result<()> {
     std::thread::scope(|s| {
         for _ in 0..args.jobs.max(1) {
             s.spawn(|| {
-                loop {
-                    let Some(job) = queue.lock().map(|mut q| q.next()).unwrap_or(None) else { break };
+                while let Some(job) = queue.lock().map(|mut q| q.next()).unwrap_or(None) {
                     let t = Instant::now();
                     match run_job(&exe, job, &args, &features, split, checkpoint) {
                         Ok(()) => println!(

@@ -158,7 +158,7 @@ impl crate::MethodConfig for McilConfig {
 
 /// Checks a KL weight and balance.
 pub(crate) fn check_kl(weight: f64, balance: f64, method: &str) -> Result<(), ModelError> {
-    if !(weight >= 0.0) || !(0.0..=1.0).contains(&balance) {
+    if weight.is_nan() || weight < 0.0 || !(0.0..=1.0).contains(&balance) {
         return Err(ModelError::InvalidConfig(format!(
             "{method}: kl_weight must be ≥ 0 and kl_balance in [0, 1] (got {weight}, {balance})"
         )));

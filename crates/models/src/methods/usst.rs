@@ -88,7 +88,7 @@ impl crate::MethodConfig for UsstConfig {
                 "usst: uncertainty_hidden, huber_beta_mm and depth_tau_m must be > 0".into(),
             ));
         }
-        if !(self.coefficient >= 0.0) {
+        if self.coefficient.is_nan() || self.coefficient < 0.0 {
             return Err(ModelError::InvalidConfig("usst: coefficient must be ≥ 0".into()));
         }
         check_no_exo(&self.backbone, Self::NAME)
