@@ -551,7 +551,7 @@ fn build_split(
                     report.count("frames with world coordinates but no joint_valid", 1);
                 }
             } else if ext.is_none() {
-                report.count("frames without an ego extrinsic (pose marked invalid)", 1);
+                report.count("annotated frames without an ego extrinsic, before segment selection (pose marked invalid)", 1);
             } else {
                 report.count("frames without a 3D annotation", 1);
             }
