@@ -1138,6 +1138,31 @@ def cmd_bench(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_matmul(args: argparse.Namespace) -> int:
+    """Times the backbone's matrix products at the training batch, the shapes `exo2egopose bench`
+    reports (`train::bench::matmul_shapes`): rows = batch * L * (2N + 4); C -> 3C, C -> MLP, MLP -> C."""
+    cfg, _ = load_config(args.config)
+    torch.set_num_threads(args.threads)
+    batch = args.batch or (2 if cfg["hidden"] >= 384 else 8)
+    rows = batch * cfg["seq_len"] * (2 * cfg["num_latents"] + 4)
+    c, f = cfg["hidden"], cfg["mlp_hidden"]
+    out = []
+    for what, (m, k, n) in [("backbone c_attn", (rows, c, 3 * c)), ("backbone mlp c_fc", (rows, c, f)),
+                            ("backbone mlp c_proj", (rows, f, c))]:
+        a, b = torch.randn(m, k), torch.randn(k, n)
+        ms = []
+        with torch.no_grad():
+            for r in range(1 + max(args.repeats, 3) * 4):
+                t0 = time.perf_counter()
+                _ = a @ b
+                if r > 0:
+                    ms.append((time.perf_counter() - t0) * 1e3)
+        med = statistics.median(ms)
+        out.append({"what": what, "mkn": [m, k, n], "median_ms": med, "gflops": 2 * m * k * n / (med * 1e6)})
+    print(json.dumps({"torch": torch.__version__, "threads": torch.get_num_threads(), "matmul": out}, indent=1))
+    return 0
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     sub = ap.add_subparsers(dest="cmd", required=True)
@@ -1149,6 +1174,12 @@ def main() -> int:
     p.add_argument("--double", action="store_true", help="also run in float64")
     p.add_argument("--sensitivity", action="store_true", help="check that every parameter reaches an output")
     p.set_defaults(func=cmd_parity)
+    p = sub.add_parser("matmul", help="time the backbone's matrix products at the shapes `exo2egopose bench` reports")
+    p.add_argument("--config", default="tiny", help="fixture dir, config JSON, checkpoint or preset (paper, tiny)")
+    p.add_argument("--batch", type=int, default=0, help="training batch (default 8 for tiny, 2 for paper)")
+    p.add_argument("--threads", type=int, default=2)
+    p.add_argument("--repeats", type=int, default=5)
+    p.set_defaults(func=cmd_matmul)
     p = sub.add_parser("bench", help="time the inference forward (or, with --train, a training step) on random inputs")
     p.add_argument("--config", required=True, help="fixture dir, config JSON, checkpoint or preset (paper, tiny)")
     p.add_argument("--train", action="store_true",

@@ -75,6 +75,19 @@ impl Timing {
     }
 }
 
+/// One matrix product of the model's shapes.
+#[derive(Debug, Clone, Serialize, PartialEq)]
+pub struct MatmulTiming {
+    /// What it is in the model.
+    pub what: String,
+    /// `[m, k] · [k, n]`.
+    pub mkn: [usize; 3],
+    /// Median time.
+    pub median_ms: f64,
+    /// 2·m·k·n / median time.
+    pub gflops: f64,
+}
+
 /// Everything `bench` measured.
 #[derive(Debug, Clone, Serialize)]
 pub struct BenchReport {
@@ -114,6 +127,36 @@ pub struct BenchReport {
     pub dino_frames_per_s: Option<f64>,
     /// Encoder input sizes (px): MAE, DINOv2.
     pub encoder_image_px: [usize; 2],
+    /// The backbone's matrix products at the training batch (`scripts/pytorch_model.py matmul`
+    /// times the same shapes).
+    pub matmul: Vec<MatmulTiming>,
+}
+
+/// The backbone's three matrix products per layer over the observation tokens of a training
+/// batch: rows = batch · L · (2N + 4); `c_attn` (C → 3C), `c_fc` (C → MLP), `c_proj` (MLP → C).
+pub fn matmul_shapes(cfg: &Exo2EgoPoseConfig, batch: usize) -> Vec<(String, [usize; 3])> {
+    let rows = batch * cfg.seq_len * (2 * cfg.num_latents + 4);
+    let (c, f) = (cfg.hidden, cfg.mlp_hidden);
+    vec![
+        ("backbone c_attn".to_string(), [rows, c, 3 * c]),
+        ("backbone mlp c_fc".to_string(), [rows, c, f]),
+        ("backbone mlp c_proj".to_string(), [rows, f, c]),
+    ]
+}
+
+fn time_matmul(what: String, [m, k, n]: [usize; 3], reps: usize, base: &Device) -> MatmulTiming {
+    let a = Tensor::<2>::random([m, k], Distribution::Normal(0.0, 1.0), base);
+    let b = Tensor::<2>::random([k, n], Distribution::Normal(0.0, 1.0), base);
+    let mut v = Vec::new();
+    for r in 0..=reps.max(3) * 4 {
+        let t0 = Instant::now();
+        let _ = a.clone().matmul(b.clone()).into_data();
+        if r > 0 {
+            v.push(ms(t0));
+        }
+    }
+    let median_ms = Timing::of(&v).median_ms;
+    MatmulTiming { what, mkn: [m, k, n], median_ms, gflops: 2.0 * (m * k * n) as f64 / (median_ms * 1e6) }
 }
 
 /// Errors of `bench`.
@@ -278,7 +321,11 @@ pub fn run_bench(opts: &BenchOptions, base: &Device) -> Result<BenchReport, Benc
         dino_fps = Some(frames_per_s(n, px[1], base, |img| dino.forward(img)));
     }
 
+    let batch = opts.batch.max(1);
+    let matmul = matmul_shapes(&cfg, batch).into_iter().map(|(w, s)| time_matmul(w, s, reps, base)).collect();
+
     Ok(BenchReport {
+        matmul,
         preset: opts.preset.clone(),
         params,
         batch: opts.batch.max(1),
@@ -329,6 +376,14 @@ pub fn format_report(r: &BenchReport) -> String {
     let fps = |v: Option<f64>| v.map_or("skipped".to_string(), |v| format!("{v:.2} frames/s"));
     let _ = writeln!(s, "| MAE, {} px, batch 1 | {} |", r.encoder_image_px[0], fps(r.mae_frames_per_s));
     let _ = writeln!(s, "| DINOv2, {} px, batch 1 | {} |", r.encoder_image_px[1], fps(r.dino_frames_per_s));
+    for m in &r.matmul {
+        let [a, b, c] = m.mkn;
+        let _ = writeln!(
+            s,
+            "| matmul {} [{a}×{b}]·[{b}×{c}] | {:.3} ms, {:.1} GFLOP/s |",
+            m.what, m.median_ms, m.gflops
+        );
+    }
     s
 }
 
