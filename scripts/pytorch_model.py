@@ -1140,21 +1140,25 @@ def cmd_bench(args: argparse.Namespace) -> int:
 
 def cmd_matmul(args: argparse.Namespace) -> int:
     """Times the backbone's matrix products at the training batch, the shapes `exo2egopose bench`
-    reports (`train::bench::matmul_shapes`): rows = batch * L * (2N + 4); C -> 3C, C -> MLP, MLP -> C."""
+    reports (`train::bench::matmul_shapes`): rows = batch * L * (2N + 4); C -> 3C, C -> MLP, MLP -> C,
+    and the weight gradient x^T @ dy of the MLP's first Linear (left operand a transposed view)."""
     cfg, _ = load_config(args.config)
     torch.set_num_threads(args.threads)
     batch = args.batch or (2 if cfg["hidden"] >= 384 else 8)
     rows = batch * cfg["seq_len"] * (2 * cfg["num_latents"] + 4)
     c, f = cfg["hidden"], cfg["mlp_hidden"]
     out = []
-    for what, (m, k, n) in [("backbone c_attn", (rows, c, 3 * c)), ("backbone mlp c_fc", (rows, c, f)),
-                            ("backbone mlp c_proj", (rows, f, c))]:
-        a, b = torch.randn(m, k), torch.randn(k, n)
+    shapes = [("backbone c_attn", (rows, c, 3 * c)), ("backbone mlp c_fc", (rows, c, f)),
+              ("backbone mlp c_proj", (rows, f, c)), ("c_fc weight gradient (transposed lhs)", (c, rows, f))]
+    for what, (m, k, n) in shapes:
+        transposed = "transposed" in what
+        a = torch.randn(k, m) if transposed else torch.randn(m, k)
+        b = torch.randn(k, n)
         ms = []
         with torch.no_grad():
             for r in range(1 + max(args.repeats, 3) * 4):
                 t0 = time.perf_counter()
-                _ = a @ b
+                _ = (a.t() if transposed else a) @ b
                 if r > 0:
                     ms.append((time.perf_counter() - t0) * 1e3)
         med = statistics.median(ms)

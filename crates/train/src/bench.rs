@@ -133,7 +133,9 @@ pub struct BenchReport {
 }
 
 /// The backbone's three matrix products per layer over the observation tokens of a training
-/// batch: rows = batch · L · (2N + 4); `c_attn` (C → 3C), `c_fc` (C → MLP), `c_proj` (MLP → C).
+/// batch: rows = batch · L · (2N + 4); `c_attn` (C → 3C), `c_fc` (C → MLP), `c_proj` (MLP → C);
+/// then the backward's weight gradient of `c_fc`, `xᵀ · dy` (`[C × rows] · [rows × MLP]`, the
+/// left operand a transposed view), as the backward runs it.
 pub fn matmul_shapes(cfg: &Exo2EgoPoseConfig, batch: usize) -> Vec<(String, [usize; 3])> {
     let rows = batch * cfg.seq_len * (2 * cfg.num_latents + 4);
     let (c, f) = (cfg.hidden, cfg.mlp_hidden);
@@ -141,16 +143,24 @@ pub fn matmul_shapes(cfg: &Exo2EgoPoseConfig, batch: usize) -> Vec<(String, [usi
         ("backbone c_attn".to_string(), [rows, c, 3 * c]),
         ("backbone mlp c_fc".to_string(), [rows, c, f]),
         ("backbone mlp c_proj".to_string(), [rows, f, c]),
+        ("c_fc weight gradient (transposed lhs)".to_string(), [c, rows, f]),
     ]
 }
 
 fn time_matmul(what: String, [m, k, n]: [usize; 3], reps: usize, base: &Device) -> MatmulTiming {
-    let a = Tensor::<2>::random([m, k], Distribution::Normal(0.0, 1.0), base);
+    // A transposed left operand is made as the backward makes it: a view of a `[k, m]` tensor.
+    let transposed = what.contains("transposed");
+    let a = if transposed {
+        Tensor::<2>::random([k, m], Distribution::Normal(0.0, 1.0), base)
+    } else {
+        Tensor::<2>::random([m, k], Distribution::Normal(0.0, 1.0), base)
+    };
     let b = Tensor::<2>::random([k, n], Distribution::Normal(0.0, 1.0), base);
     let mut v = Vec::new();
     for r in 0..=reps.max(3) * 4 {
         let t0 = Instant::now();
-        let _ = a.clone().matmul(b.clone()).into_data();
+        let lhs = if transposed { a.clone().transpose() } else { a.clone() };
+        let _ = lhs.matmul(b.clone()).into_data();
         if r > 0 {
             v.push(ms(t0));
         }
