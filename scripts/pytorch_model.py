@@ -1138,6 +1138,36 @@ def cmd_bench(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_phases(args: argparse.Namespace) -> int:
+    """Times the inference forward at a batch, split as `exo2egopose bench` splits it: tokens
+    (perceivers, pose encoder, projections), the backbone, and the rest (DERM, GLMM, head, anchor)."""
+    cfg, ckpt = load_config(args.config)
+    torch.set_num_threads(args.threads)
+    model = load_model(cfg, ckpt).eval()
+    batch = args.batch or (2 if cfg["hidden"] >= 384 else 8)
+    x = random_inputs(cfg, batch, torch.Generator().manual_seed(0))
+    tok, bb, total = [], [], []
+    with torch.no_grad():
+        for r in range(1 + args.repeats):
+            t0 = time.perf_counter()
+            obs, q = model.tokens(x)
+            t1 = time.perf_counter()
+            model.backbone(obs, q, x["step_mask"])
+            t2 = time.perf_counter()
+            model(x, aux=False)
+            t3 = time.perf_counter()
+            if r > 0:
+                tok.append((t1 - t0) * 1e3)
+                bb.append((t2 - t1) * 1e3)
+                total.append((t3 - t2) * 1e3)
+    med = statistics.median
+    rest = med(total) - med(tok) - med(bb)
+    print(json.dumps({"torch": torch.__version__, "threads": torch.get_num_threads(), "batch": batch,
+                      "tokens_ms": med(tok), "backbone_ms": med(bb), "rest_ms": rest,
+                      "forward_ms": med(total)}, indent=1))
+    return 0
+
+
 def cmd_matmul(args: argparse.Namespace) -> int:
     """Times the backbone's matrix products at the training batch, the shapes `exo2egopose bench`
     reports (`train::bench::matmul_shapes`): rows = batch * L * (2N + 4); C -> 3C, C -> MLP, MLP -> C,
@@ -1178,6 +1208,12 @@ def main() -> int:
     p.add_argument("--double", action="store_true", help="also run in float64")
     p.add_argument("--sensitivity", action="store_true", help="check that every parameter reaches an output")
     p.set_defaults(func=cmd_parity)
+    p = sub.add_parser("phases", help="time the forward at a batch split into tokens, backbone and the rest")
+    p.add_argument("--config", default="tiny", help="fixture dir, config JSON, checkpoint or preset (paper, tiny)")
+    p.add_argument("--batch", type=int, default=0, help="batch (default 8 for tiny, 2 for paper)")
+    p.add_argument("--threads", type=int, default=2)
+    p.add_argument("--repeats", type=int, default=5)
+    p.set_defaults(func=cmd_phases)
     p = sub.add_parser("matmul", help="time the backbone's matrix products at the shapes `exo2egopose bench` reports")
     p.add_argument("--config", default="tiny", help="fixture dir, config JSON, checkpoint or preset (paper, tiny)")
     p.add_argument("--batch", type=int, default=0, help="training batch (default 8 for tiny, 2 for paper)")

@@ -474,3 +474,28 @@ fn a_recording_without_the_rerun_feature_is_a_clear_error() {
     assert!(e.contains("--features rerun") && e.contains("no-feature.rrd"), "{e}");
     assert!(!rrd.exists());
 }
+
+/// `--devices cpu,cpu` trains data-parallel on two CPU workers (burn-train's multi-device step),
+/// reproducibly: two runs write the same weights, with dropout on. Its gradients equal one
+/// device's on full-mask batches (`train::trainer::parallel` tests).
+#[test]
+fn two_cpu_workers_train_reproducibly() {
+    let dir = fixture().join("two-workers");
+    let runs = [dir.join("a"), dir.join("b")];
+    for run in &runs {
+        ok(
+            train_cmd(run)
+                .args(["--devices", "cpu,cpu", "--set", "model.dropout=0.1"])
+                .output()
+                .expect("train"),
+            "train on two workers",
+        );
+    }
+    assert_eq!(step_of(&runs[0]), 8);
+    assert_eq!(weights(&runs[0]), weights(&runs[1]), "two identical two-worker runs differ");
+    let e = err(
+        train_cmd(&dir.join("bad")).args(["--devices", "cpu,gpu"]).output().expect("train"),
+        "bad device",
+    );
+    assert!(e.contains("unknown device \"gpu\""), "{e}");
+}

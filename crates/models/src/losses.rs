@@ -95,10 +95,46 @@ impl LossReport {
     }
 }
 
-/// `Σ x·m / max(Σ m, 1)`; `m` must broadcast to `x`'s shape (0/1 entries).
+/// The denominators of the masked means of one shard of a batch split across data-parallel
+/// workers: every shard's loss divides by the mask sum of the whole batch, so the shards' losses
+/// (and gradients) add up to the whole batch's exactly.
+pub trait ShardedMeans: Send + Sync {
+    /// The whole batch's mask sum of this shard's next masked mean, whose own mask sum is
+    /// `local`; an error when the other shards cannot answer (one failed, or they compute
+    /// different losses).
+    fn global(&self, local: f64) -> Result<f64, String>;
+}
+
+std::thread_local! {
+    static SHARDED: std::cell::RefCell<Option<std::sync::Arc<dyn ShardedMeans>>> =
+        const { std::cell::RefCell::new(None) };
+}
+
+/// Runs `f` (a method's loss) on this thread with the masked means normalised by `means`.
+pub fn with_sharded_means<R>(means: std::sync::Arc<dyn ShardedMeans>, f: impl FnOnce() -> R) -> R {
+    struct Reset(Option<std::sync::Arc<dyn ShardedMeans>>);
+    impl Drop for Reset {
+        fn drop(&mut self) {
+            SHARDED.with(|s| *s.borrow_mut() = self.0.take());
+        }
+    }
+    let _reset = Reset(SHARDED.with(|s| s.borrow_mut().replace(means)));
+    f()
+}
+
+/// `Σ x·m / max(Σ m, 1)`; `m` must broadcast to `x`'s shape (0/1 entries). Inside
+/// [`with_sharded_means`] the denominator is the whole batch's `Σ m` (a NaN loss if the other
+/// shards cannot answer, which the trainer reports with their error).
 pub fn masked_mean<const D: usize>(x: Tensor<D>, mask: Tensor<D>) -> Tensor<1> {
     let m = mask.expand(x.shape());
-    (x * m.clone()).sum().div(m.sum().clamp_min(1.0))
+    let num = (x * m.clone()).sum();
+    match SHARDED.with(|s| s.borrow().clone()) {
+        None => num.div(m.sum().clamp_min(1.0)),
+        Some(means) => {
+            let local = f64::from(m.sum().into_scalar::<f32>());
+            num.div_scalar(means.global(local).map_or(f64::NAN, |g| g.max(1.0)))
+        }
+    }
 }
 
 /// Elementwise SmoothL1 (Huber with β): `0.5 d²/β` if `|d| < β`, else `|d| − 0.5 β`.

@@ -127,6 +127,9 @@ pub struct BenchReport {
     pub dino_frames_per_s: Option<f64>,
     /// Encoder input sizes (px): MAE, DINOv2.
     pub encoder_image_px: [usize; 2],
+    /// Inference forward at the training batch, split: tokenisation (perceivers, pose encoder,
+    /// projections), the backbone, and the rest (DERM projections, GLMM, pose head, anchor).
+    pub forward_phases_ms: [Timing; 3],
     /// The backbone's matrix products at the training batch (`scripts/pytorch_model.py matmul`
     /// times the same shapes).
     pub matmul: Vec<MatmulTiming>,
@@ -292,6 +295,27 @@ pub fn run_bench(opts: &BenchOptions, base: &Device) -> Result<BenchReport, Benc
             b1.push(ms(t0));
         }
     }
+    let full = Batch::random(&cfg, opts.batch.max(1), base).inputs;
+    let (mut tok, mut bb, mut rest) = (Vec::new(), Vec::new(), Vec::new());
+    for r in 0..=reps {
+        let t0 = Instant::now();
+        let (obs, q) = model.tokens(&full)?;
+        let _ = obs.clone().into_data();
+        let t = ms(t0);
+        let t1 = Instant::now();
+        let (_, q) = model.backbone.forward(obs, q, &full.step_mask);
+        let _ = q.clone().into_data();
+        let b = ms(t1);
+        let t2 = Instant::now();
+        let out = model.heads(q, false, model.anchor(&full)?);
+        let _ = out.pose.into_data();
+        if r > 0 {
+            tok.push(t);
+            bb.push(b);
+            rest.push(ms(t2));
+        }
+    }
+    let forward_phases_ms = [Timing::of(&tok), Timing::of(&bb), Timing::of(&rest)];
     let l = cfg.seq_len;
     let frames = opts.stream_frames.max(2 * l + 1);
     let (mut grow, mut slide) = (Vec::new(), Vec::new());
@@ -335,6 +359,7 @@ pub fn run_bench(opts: &BenchOptions, base: &Device) -> Result<BenchReport, Benc
     let matmul = matmul_shapes(&cfg, batch).into_iter().map(|(w, s)| time_matmul(w, s, reps, base)).collect();
 
     Ok(BenchReport {
+        forward_phases_ms,
         matmul,
         preset: opts.preset.clone(),
         params,
@@ -380,6 +405,10 @@ pub fn format_report(r: &BenchReport) -> String {
     let _ = writeln!(s, "| training samples/s | {:.1} |", r.train_samples_per_s);
     let _ = writeln!(s, "| peak memory, training | {} |", gb(r.train_peak_bytes));
     let _ = writeln!(s, "| forward, batch 1 (no aux) | {} |", t(&r.forward_b1_ms));
+    let [tk, bb, rest] = &r.forward_phases_ms;
+    let _ = writeln!(s, "| forward, batch {} (no aux): tokens | {} |", r.batch, t(tk));
+    let _ = writeln!(s, "| · backbone | {} |", t(bb));
+    let _ = writeln!(s, "| · heads (DERM, GLMM, pose head, anchor) | {} |", t(rest));
     let _ = writeln!(s, "| streaming, per new frame, window growing | {} |", t(&r.stream_grow_ms));
     let _ = writeln!(s, "| streaming, per new frame, window sliding | {} |", t(&r.stream_slide_ms));
     let _ = writeln!(s, "| peak memory, inference | {} |", gb(r.inference_peak_bytes));

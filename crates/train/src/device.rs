@@ -1,4 +1,6 @@
-//! `--device cpu|cuda:N|wgpu` (docs/design.md §7): parsed at run time into a burn `Device`.
+//! `--device cpu|cuda:N|wgpu` (docs/design.md §7): parsed at run time into a burn `Device`. A
+//! comma-separated list (`--devices cuda:0,cuda:1`, or `cpu,cpu` for two CPU workers) trains
+//! data-parallel on those devices ([`parse_devices`], `trainer::parallel`).
 //! GPU backends are compiled in with the cargo features `cuda` and `wgpu`; asking for one that is
 //! not compiled in is an error saying which feature to enable.
 
@@ -19,7 +21,7 @@ pub enum DeviceSpec {
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
 pub enum DeviceError {
     /// Not a device string.
-    #[error("unknown device {0:?} (expected cpu, cuda:N or wgpu)")]
+    #[error("unknown device {0:?} (expected cpu, cuda:N or wgpu, or a comma-separated list of them)")]
     Parse(String),
     /// The backend is not compiled in.
     #[error("device {device} needs a build with `--features {feature}`")]
@@ -76,6 +78,12 @@ impl DeviceSpec {
     }
 }
 
+/// The devices of a `train.device` string: one device, or a comma-separated list for
+/// data-parallel training (the first is the main device: validation, optimiser, checkpoints).
+pub fn parse_devices(s: &str) -> Result<Vec<DeviceSpec>, DeviceError> {
+    s.split(',').map(str::parse).collect()
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -89,6 +97,9 @@ mod tests {
         assert!(matches!("cuda:x".parse::<DeviceSpec>(), Err(DeviceError::Parse(_))));
         assert!(matches!("tpu".parse::<DeviceSpec>(), Err(DeviceError::Parse(_))));
         assert_eq!(DeviceSpec::Cuda(3).to_string(), "cuda:3");
+        assert_eq!(parse_devices("cuda:0, cuda:1"), Ok(vec![DeviceSpec::Cuda(0), DeviceSpec::Cuda(1)]));
+        assert_eq!(parse_devices("cpu"), Ok(vec![DeviceSpec::Cpu]));
+        assert!(matches!(parse_devices("cpu,"), Err(DeviceError::Parse(_))));
     }
 
     #[test]

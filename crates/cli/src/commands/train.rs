@@ -1,5 +1,5 @@
 //! `exo2egopose train --config FILE --data DIR --out RUN [--method M] [--device cpu|cuda:N|wgpu]
-//! [--resume]`: trains a method (default Exo2EgoPose) into a run directory (`train::trainer`,
+//! [--devices cuda:0,cuda:1] [--resume]`: trains a method (default Exo2EgoPose) into a run directory (`train::trainer`,
 //! docs/design.md §4 recipe). The config is the method's preset (`--preset`, else the file's
 //! `preset` key, else `paper`) merged with the files and `--set key=value` overrides; unknown keys
 //! are errors naming the key and the file. The method is `--method`, else the first file's
@@ -38,8 +38,9 @@ pub struct Args {
     /// config file's `method` key, else `exo2egopose`).
     #[arg(long)]
     pub method: Option<String>,
-    /// Device (overrides `train.device`).
-    #[arg(long)]
+    /// Device (overrides `train.device`); a comma-separated list (`--devices cuda:0,cuda:1`, or
+    /// `cpu,cpu` for two CPU workers) trains data-parallel, the batch split across the devices.
+    #[arg(long, visible_alias = "devices")]
     pub device: Option<String>,
     /// `key=value` overrides (TOML literals), applied after the files.
     #[arg(long = "set")]

@@ -243,7 +243,7 @@ pub trait MethodConfig:
 }
 
 /// A trainable (or fittable) forecasting method.
-pub trait Method: Forecaster + Module + Sized {
+pub trait Method: Forecaster + Module + burn::module::ModuleDisplay + Sized + 'static {
     /// Its config.
     type Config: MethodConfig<Method = Self>;
     /// The config it was built from.

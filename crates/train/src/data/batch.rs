@@ -182,6 +182,52 @@ impl HostBatch {
         }
     }
 
+    /// The windows `range` of the batch, in order.
+    pub fn slice(&self, range: std::ops::Range<usize>) -> HostBatch {
+        let b = self.batch.max(1);
+        let rows = |v: &Vec<f32>| {
+            let per = v.len() / b;
+            v[range.start * per..range.end * per].to_vec()
+        };
+        HostBatch {
+            batch: range.len(),
+            dims: self.dims,
+            labels: self.labels[range.clone()].to_vec(),
+            episodes: self.episodes[range.clone()].to_vec(),
+            text: rows(&self.text),
+            mae: rows(&self.mae),
+            dino: rows(&self.dino),
+            pose: rows(&self.pose),
+            pose_valid: rows(&self.pose_valid),
+            step_mask: rows(&self.step_mask),
+            future_pose: rows(&self.future_pose),
+            future_valid: rows(&self.future_valid),
+            future_mask: rows(&self.future_mask),
+            exo_video: rows(&self.exo_video),
+            exo_video_mask: rows(&self.exo_video_mask),
+            exo_frames: rows(&self.exo_frames),
+            exo_frames_mask: rows(&self.exo_frames_mask),
+            ego_patches: rows(&self.ego_patches),
+        }
+    }
+
+    /// `parts` contiguous shards, in order, whose sizes differ by at most one (the first
+    /// `batch % parts` are one larger); no shard is empty, so a batch smaller than `parts` gives
+    /// `batch` shards.
+    pub fn split(&self, parts: usize) -> Vec<HostBatch> {
+        let n = parts.clamp(1, self.batch.max(1));
+        let (q, r) = (self.batch / n, self.batch % n);
+        let mut start = 0;
+        (0..n)
+            .map(|k| {
+                let len = q + usize::from(k < r);
+                let s = self.slice(start..start + len);
+                start += len;
+                s
+            })
+            .collect()
+    }
+
     /// The observed poses in metres, `[batch][len][42][3]` flattened (for host-side baselines).
     pub fn pose_m(&self) -> &[f32] {
         &self.pose

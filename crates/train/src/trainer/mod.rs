@@ -13,7 +13,9 @@
 //! - [`validate`]: the evaluation protocol on the validation split, keeping `checkpoints/best`
 //!   by the lowest MPJPE;
 //! - [`loggers`]: `metrics.jsonl`, TensorBoard and the progress display, written together;
-//! - [`run_model`]: a trained method loaded back from its run directory.
+//! - [`run_model`]: a trained method loaded back from its run directory;
+//! - [`parallel`]: data-parallel steps on several devices (`train.device = "cuda:0,cuda:1"`)
+//!   through burn-train's multi-device step.
 //!
 //! Every `log_every` steps a line goes to the loggers; every `checkpoint_every_steps` steps and at
 //! the end of every `checkpoint_every_epochs` epochs `checkpoints/last` is written atomically;
@@ -22,6 +24,7 @@
 //! one reaches, bit for bit on CPU with the same thread count (`crates/cli/tests/train_cli.rs`).
 
 pub mod loggers;
+pub mod parallel;
 pub mod run_model;
 pub mod setup;
 pub mod step;
@@ -91,6 +94,12 @@ pub enum TrainError {
     /// A non-finite loss.
     #[error(transparent)]
     NonFinite(#[from] NonFiniteLoss),
+    /// A worker of data-parallel training failed.
+    #[error("data-parallel training: {message}")]
+    Parallel {
+        /// What failed, with the shard or device.
+        message: String,
+    },
     /// `metrics.jsonl`.
     #[error(transparent)]
     Metrics(#[from] MetricsLogError),

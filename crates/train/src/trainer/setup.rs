@@ -13,11 +13,12 @@ use models::{Method, MethodConfig};
 use crate::checkpoint::{TrainProgress, WeightsIo, load_checkpoint, read_checkpoint_state, save_checkpoint};
 use crate::config::{ConfigError, ExperimentConfig, Layer, Resolved, resolve};
 use crate::data::{Dims, FeatureSource, SplitData, open_benchmark};
-use crate::device::DeviceSpec;
+use crate::device::{DeviceSpec, parse_devices};
 use crate::rundir::{ResumeEntry, RunDir, RunDirError, RunMeta, git_commit, utc_now};
 use crate::schedule::LrSchedule;
 use crate::seeds::{EpochOrder, SeedPlan};
 
+use super::parallel::DataParallel;
 use super::{Experiment, Loggers, TrainError, TrainOptions};
 
 /// The base config of a preset name: `paper`, `tiny`, or a method preset with a row
@@ -134,6 +135,8 @@ pub struct Session<C: MethodConfig> {
     pub(crate) model: Option<C::Method>,
     /// The optimiser.
     pub opt: ModuleOptimizer,
+    /// The workers of data-parallel training (`train.device` lists several devices).
+    pub(crate) parallel: Option<DataParallel<C::Method>>,
     /// Where training stands.
     pub progress: TrainProgress,
     /// metrics.jsonl, TensorBoard, progress display.
@@ -151,9 +154,12 @@ impl<C: MethodConfig> Session<C> {
     /// statistics, or from `checkpoints/last`), loggers.
     pub fn open(opts: &TrainOptions<C>) -> Result<Self, TrainError> {
         let (existing, cfg, cfg_text) = Self::config(opts)?;
-        let spec: DeviceSpec = cfg.train.device.parse()?;
-        let base_device = spec.device()?;
+        let specs = parse_devices(&cfg.train.device)?;
+        let bases = specs.iter().map(DeviceSpec::device).collect::<Result<Vec<_>, _>>()?;
+        let base_device = bases[0].clone();
         let device = base_device.clone().autodiff();
+        let parallel = (bases.len() > 1)
+            .then(|| DataParallel::new(bases.iter().map(|d| d.clone().autodiff()).collect()));
 
         let bench_dir = PathBuf::from(&cfg.data.benchmark);
         let bench = open_benchmark(&bench_dir)?;
@@ -251,6 +257,7 @@ impl<C: MethodConfig> Session<C> {
             total_steps,
             model: Some(model),
             opt,
+            parallel,
             progress,
             loggers,
             last_dir,

@@ -30,35 +30,63 @@ impl From<DataError> for Halt {
     }
 }
 
+/// The loss terms in log order ([`TERMS`]).
+fn named_terms(v: &models::LossValues) -> Vec<(&'static str, f64)> {
+    TERMS.iter().copied().zip([v.total, v.pose, v.validity, v.video, v.frame, v.ego, v.method]).collect()
+}
+
 impl<C: MethodConfig> Session<C> {
     /// One step on the host batch `hb` of `epoch`: forward, loss, non-finite check, backward and
     /// AdamW (skipped for a method whose loss has no gradient), progress, logs and the
     /// step-interval checkpoint.
     pub fn step(&mut self, epoch: usize, hb: &HostBatch) -> Result<(), TrainError> {
         let step = self.progress.global_step;
-        self.device.seed(self.plan.dropout(step));
-        let batch = hb.to_batch(&self.device);
+        let seed = self.plan.dropout(step);
         let Some(model) = self.model.take() else { unreachable!("the model is put back after every step") };
-        let out = model.forward_train(&batch)?;
-        let rep = model.loss(&batch, &out)?;
-        let v = rep.values();
-        let named: Vec<(&str, f64)> = TERMS
-            .iter()
-            .copied()
-            .zip([v.total, v.pose, v.validity, v.video, v.frame, v.ego, v.method])
-            .collect();
         let id = BatchId { epoch, batch: self.progress.step_in_epoch, step, windows: hb.labels.clone() };
-        if let Err(e) = check_losses(&named, &id) {
-            self.model = Some(model);
-            return Err(e.into());
-        }
         let lr = self.sched.lr(step);
-        self.model = Some(if rep.total.is_tracked() {
-            let mut grads = GradientsParams::from_grads(rep.total.backward(), &model);
-            crate::clip::clip_global_norm(&model, &mut grads, self.cfg.optim.grad_clip_norm);
-            self.opt.step(lr, model, grads)
-        } else {
-            model
+        let (model, v, grads) = match &self.parallel {
+            None => {
+                self.device.seed(seed);
+                let batch = hb.to_batch(&self.device);
+                let rep = match model.forward_train(&batch).and_then(|out| model.loss(&batch, &out)) {
+                    Ok(r) => r,
+                    Err(e) => {
+                        self.model = Some(model);
+                        return Err(e.into());
+                    }
+                };
+                let v = rep.values();
+                if let Err(e) = check_losses(&named_terms(&v), &id) {
+                    self.model = Some(model);
+                    return Err(e.into());
+                }
+                let grads =
+                    rep.total.is_tracked().then(|| GradientsParams::from_grads(rep.total.backward(), &model));
+                (model, v, grads)
+            }
+            Some(dp) => {
+                let pg = dp.grads(&model, hb, seed).and_then(|pg| {
+                    check_losses(&named_terms(&pg.values), &id)?;
+                    Ok(pg)
+                });
+                let pg = match pg {
+                    Ok(pg) => pg,
+                    Err(e) => {
+                        self.model = Some(model);
+                        return Err(e);
+                    }
+                };
+                (model, pg.values, pg.grads)
+            }
+        };
+        let named = named_terms(&v);
+        self.model = Some(match grads {
+            Some(mut grads) => {
+                crate::clip::clip_global_norm(&model, &mut grads, self.cfg.optim.grad_clip_norm);
+                self.opt.step(lr, model, grads)
+            }
+            None => model,
         });
         self.progress.global_step += 1;
         self.progress.step_in_epoch += 1;
