@@ -389,19 +389,19 @@ mod tests {
         (c.max_diff / c.max_abs, c.with_grad)
     }
 
-    /// Two CPU workers (burn-train's multi-device step on two flex devices) give the one-device
-    /// gradient and loss terms of the same global batch, on batches as they come (partly valid
-    /// joints, windows at episode ends): 5 windows (shards of 3 and 2) and 16 (8 and 8).
-    #[test]
-    fn two_cpu_workers_give_the_one_device_gradient() {
-        let dir = std::env::temp_dir().join(format!("parallel-{}", std::process::id()));
+    /// A synthetic benchmark of `episodes` 32 px episodes in a temporary directory (removed by the
+    /// caller) and its training split, read for `cfg`.
+    fn split_data(
+        name: &str,
+        episodes: usize,
+        seed: u64,
+        cfg: &Exo2EgoPoseConfig,
+    ) -> (std::path::PathBuf, SplitData) {
+        let dir = std::env::temp_dir().join(format!("{name}-{}", std::process::id()));
         let _ = std::fs::remove_dir_all(&dir);
-        let synth =
-            datasets::synth::SynthConfig { episodes: 3, seed: 5, image_size: 32, ..Default::default() };
+        let synth = datasets::synth::SynthConfig { episodes, seed, image_size: 32, ..Default::default() };
         datasets::synth::generate(&dir, &synth, &|_, _| {}).expect("synth");
         let bench = open_benchmark(&dir).expect("bench");
-        let mut cfg = Exo2EgoPoseConfig::tiny();
-        cfg.dropout = 0.0;
         let data = SplitData::load(
             &bench,
             "train",
@@ -409,6 +409,41 @@ mod tests {
             Dims::of(cfg.data_needs()),
         )
         .expect("load");
+        (dir, data)
+    }
+
+    /// A shard that stops before a masked mean the others wait at releases them with an error
+    /// naming it, instead of leaving them waiting; sums come back in shard order.
+    #[test]
+    fn the_exchange_sums_in_shard_order_and_releases_on_failure() {
+        let ex = Arc::new(Exchange::new(2));
+        let other = {
+            let ex = Arc::clone(&ex);
+            std::thread::spawn(move || ex.meet(1, 0, 2.5))
+        };
+        assert_eq!(ex.meet(0, 0, 4.0), Ok(6.5));
+        assert_eq!(other.join().expect("thread"), Ok(6.5));
+        let waiting = {
+            let ex = Arc::clone(&ex);
+            std::thread::spawn(move || ex.meet(0, 1, 1.0))
+        };
+        drop(Finished { exchange: &ex, shard: 1 });
+        let e = waiting.join().expect("thread").expect_err("shard 1 stopped after one masked mean");
+        assert!(e.contains("shard 1's loss computed 1 masked means"), "{e}");
+        assert_eq!(ex.failure().as_deref(), Some(e.as_str()));
+        let ex = Exchange::new(2);
+        ex.fail("shard 0 of the batch: a shape error".into());
+        assert_eq!(ex.meet(1, 0, 1.0), Err("shard 0 of the batch: a shape error".into()));
+    }
+
+    /// Two CPU workers (burn-train's multi-device step on two flex devices) give the one-device
+    /// gradient and loss terms of the same global batch, on batches as they come (partly valid
+    /// joints, windows at episode ends): 5 windows (shards of 3 and 2) and 16 (8 and 8).
+    #[test]
+    fn two_cpu_workers_give_the_one_device_gradient() {
+        let mut cfg = Exo2EgoPoseConfig::tiny();
+        cfg.dropout = 0.0;
+        let (dir, data) = split_data("parallel", 3, 5, &cfg);
         let windows = data.training_windows();
         let device = Device::flex().autodiff();
         device.seed(1);
@@ -453,20 +488,7 @@ mod tests {
     /// to the batch.
     #[test]
     fn split_keeps_every_window_once() {
-        let dir = std::env::temp_dir().join(format!("split-{}", std::process::id()));
-        let _ = std::fs::remove_dir_all(&dir);
-        let synth =
-            datasets::synth::SynthConfig { episodes: 2, seed: 1, image_size: 32, ..Default::default() };
-        datasets::synth::generate(&dir, &synth, &|_, _| {}).expect("synth");
-        let bench = open_benchmark(&dir).expect("bench");
-        let cfg = Exo2EgoPoseConfig::tiny();
-        let data = SplitData::load(
-            &bench,
-            "train",
-            &FeatureSource::OnTheFly { seed: 0 },
-            Dims::of(cfg.data_needs()),
-        )
-        .expect("load");
+        let (dir, data) = split_data("split", 2, 1, &Exo2EgoPoseConfig::tiny());
         let w: Vec<_> = data.training_windows().into_iter().take(7).collect();
         let hb = data.host_batch(&w);
         let parts = hb.split(3);
