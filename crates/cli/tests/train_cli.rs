@@ -477,7 +477,7 @@ fn a_recording_without_the_rerun_feature_is_a_clear_error() {
 
 /// `--devices cpu,cpu` trains data-parallel on two CPU workers (burn-train's multi-device step),
 /// reproducibly: two runs write the same weights, with dropout on. Its gradients equal one
-/// device's on full-mask batches (`train::trainer::parallel` tests).
+/// device's (`train::trainer::parallel` tests).
 #[test]
 fn two_cpu_workers_train_reproducibly() {
     let dir = fixture().join("two-workers");

@@ -54,6 +54,8 @@ pub struct ShardInput {
     pub shard: usize,
     /// The backend seed of its forward.
     pub seed: u64,
+    /// Its worker's device (a method without parameters has no device of its own).
+    pub device: Device,
     /// Where the shards meet at each masked mean.
     pub exchange: Arc<Exchange>,
 }
@@ -87,9 +89,7 @@ impl<M: Method + 'static> TrainStep for Replica<M> {
             let e = exchange.fail(format!("shard {shard} of the batch: {e}"));
             TrainOutput { grads: GradientsParams::new(), item: report(Err(e), false) }
         };
-        let Some(device) = self.method.devices().into_iter().next() else {
-            return fail("the method has no parameters".into());
-        };
+        let device = x.device;
         let (batch, out) = {
             let _one_at_a_time = FORWARD.lock().unwrap_or_else(std::sync::PoisonError::into_inner);
             device.seed(x.seed);
@@ -122,17 +122,13 @@ impl<M: Method + 'static> InferenceStep for Replica<M> {
     type Output = ShardOutput;
 
     fn step(&self, x: ShardInput) -> ShardOutput {
-        let values = match self.method.devices().into_iter().next() {
-            Some(device) => {
-                let batch = x.batch.to_batch(&device);
-                self.method
-                    .forward_train(&batch)
-                    .and_then(|out| self.method.loss(&batch, &out))
-                    .map(|r| r.values())
-                    .map_err(|e| e.to_string())
-            }
-            None => Err("no parameters".into()),
-        };
+        let batch = x.batch.to_batch(&x.device);
+        let values = self
+            .method
+            .forward_train(&batch)
+            .and_then(|out| self.method.loss(&batch, &out))
+            .map(|r| r.values())
+            .map_err(|e| e.to_string());
         ShardOutput { shard: x.shard, values, tracked: false }
     }
 }
@@ -299,11 +295,15 @@ impl<M: Method + 'static> DataParallel<M> {
             .enumerate()
             .map(|(k, batch)| {
                 let seed = if k == 0 { seed } else { sub_seed(seed, "shard", k as u64) };
-                let exchange = Arc::clone(&exchange);
-                Box::new(OneShard(Some(ShardInput { batch, shard: k, seed, exchange })))
+                let (exchange, device) = (Arc::clone(&exchange), self.devices[k].clone());
+                Box::new(OneShard(Some(ShardInput { batch, shard: k, seed, device, exchange })))
                     as Box<dyn burn::data::dataloader::DataLoaderIterator<ShardInput>>
             })
             .collect();
+        // A batch smaller than the device list leaves the last workers without a shard.
+        while loaders.len() < self.devices.len() {
+            loaders.push(Box::new(OneShard(None)));
+        }
         let replica = Replica { method: model.clone() };
         let (items, _) = self
             .step
@@ -438,7 +438,8 @@ mod tests {
 
     /// Two CPU workers (burn-train's multi-device step on two flex devices) give the one-device
     /// gradient and loss terms of the same global batch, on batches as they come (partly valid
-    /// joints, windows at episode ends): 5 windows (shards of 3 and 2) and 16 (8 and 8).
+    /// joints, windows at episode ends): 1 window (the second worker idle), 5 (shards of 3 and 2)
+    /// and 16 (8 and 8).
     #[test]
     fn two_cpu_workers_give_the_one_device_gradient() {
         let mut cfg = Exo2EgoPoseConfig::tiny();
@@ -450,7 +451,7 @@ mod tests {
         let model = cfg.init(&device).expect("init");
         let dp = DataParallel::<models::Exo2EgoPose>::new(vec![device.clone(), device.clone()]);
         let replica = Replica { method: model.clone() };
-        for n in [5, 16] {
+        for n in [1, 5, 16] {
             let picked: Vec<_> = windows.iter().step_by(windows.len() / n).take(n).copied().collect();
             let hb = data.host_batch(&picked);
             device.seed(7);
