@@ -476,23 +476,37 @@ fn a_recording_without_the_rerun_feature_is_a_clear_error() {
 }
 
 /// `--devices cpu,cpu` trains data-parallel on two CPU workers (burn-train's multi-device step),
-/// reproducibly: two runs write the same weights, with dropout on. Its gradients equal one
-/// device's (`train::trainer::parallel` tests).
+/// reproducibly: two runs write the same weights, with dropout on, and so does a run stopped
+/// and resumed; a parameterless method runs on it too. Its gradients equal one device's
+/// (`train::trainer::parallel` tests).
 #[test]
 fn two_cpu_workers_train_reproducibly() {
     let dir = fixture().join("two-workers");
-    let runs = [dir.join("a"), dir.join("b")];
-    for run in &runs {
-        ok(
-            train_cmd(run)
-                .args(["--devices", "cpu,cpu", "--set", "model.dropout=0.1"])
-                .output()
-                .expect("train"),
-            "train on two workers",
-        );
+    let runs = [dir.join("a"), dir.join("b"), dir.join("stopped")];
+    let two = ["--devices", "cpu,cpu", "--set", "model.dropout=0.1"];
+    for run in &runs[..2] {
+        ok(train_cmd(run).args(two).output().expect("train"), "train on two workers");
     }
     assert_eq!(step_of(&runs[0]), 8);
     assert_eq!(weights(&runs[0]), weights(&runs[1]), "two identical two-worker runs differ");
+    // Stopped after 3 steps and resumed: the weights of the unbroken run.
+    ok(train_cmd(&runs[2]).args(two).args(["--stop-after-steps", "3"]).output().expect("train"), "stop");
+    assert_eq!(step_of(&runs[2]), 3);
+    ok(train_cmd(&runs[2]).args(two).arg("--resume").output().expect("resume"), "resume on two workers");
+    assert_eq!(step_of(&runs[2]), 8);
+    assert_eq!(weights(&runs[0]), weights(&runs[2]), "a resumed two-worker run differs from an unbroken one");
+    // A method without parameters goes through the same path (its loss is logged, nothing updated).
+    let baseline = dir.join("constant-pose");
+    ok(
+        train_cmd(&baseline)
+            .args(["--method", "constant-pose", "--devices", "cpu,cpu"])
+            .output()
+            .expect("train"),
+        "a parameterless method on two workers",
+    );
+    let log = std::fs::read_to_string(baseline.join("metrics.jsonl")).expect("metrics");
+    let first: serde_json::Value = serde_json::from_str(log.lines().next().expect("a line")).expect("json");
+    assert!(first["loss_pose"].as_f64().is_some_and(|v| v.is_finite() && v > 0.0), "{first}");
     let e = err(
         train_cmd(&dir.join("bad")).args(["--devices", "cpu,gpu"]).output().expect("train"),
         "bad device",
