@@ -60,7 +60,7 @@ pub struct LossReport {
 }
 
 /// Host values of a [`LossReport`] (for logs).
-#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct LossValues {
     /// L_overall.
     pub total: f64,
@@ -77,6 +77,19 @@ pub struct LossValues {
     /// The method's own term.
     #[serde(default)]
     pub method: f64,
+}
+
+impl std::ops::AddAssign for LossValues {
+    /// Term by term (the parts of one batch computed on several devices).
+    fn add_assign(&mut self, o: LossValues) {
+        self.total += o.total;
+        self.pose += o.pose;
+        self.validity += o.validity;
+        self.video += o.video;
+        self.frame += o.frame;
+        self.ego += o.ego;
+        self.method += o.method;
+    }
 }
 
 impl LossReport {

@@ -21,6 +21,7 @@
 //! burn-flex keeps one random state for the whole process: runs stay reproducible. The losses
 //! (which meet at the exchange) and the backwards run concurrently.
 
+use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::{Arc, Condvar, Mutex};
 
 use burn::module::Module;
@@ -98,7 +99,7 @@ impl<M: Method + 'static> TrainStep for Replica<M> {
             (batch, out)
         };
         let means: Arc<dyn ShardedMeans> =
-            Arc::new(ShardMeans { exchange: Arc::clone(&exchange), shard, calls: Mutex::new(0) });
+            Arc::new(ShardMeans { exchange: Arc::clone(&exchange), shard, calls: AtomicUsize::new(0) });
         let rep = match out.and_then(|out| with_sharded_means(means, || self.method.loss(&batch, &out))) {
             Ok(r) => r,
             Err(e) => return fail(e.to_string()),
@@ -228,17 +229,12 @@ impl Drop for Finished<'_> {
 struct ShardMeans {
     exchange: Arc<Exchange>,
     shard: usize,
-    calls: Mutex<usize>,
+    calls: AtomicUsize,
 }
 
 impl ShardedMeans for ShardMeans {
     fn global(&self, local: f64) -> Result<f64, String> {
-        let call = {
-            let mut c = self.calls.lock().unwrap_or_else(std::sync::PoisonError::into_inner);
-            *c += 1;
-            *c - 1
-        };
-        self.exchange.meet(self.shard, call, local)
+        self.exchange.meet(self.shard, self.calls.fetch_add(1, Ordering::Relaxed), local)
     }
 }
 
@@ -280,11 +276,6 @@ impl<M: Method + 'static> DataParallel<M> {
         DataParallel { devices, step }
     }
 
-    /// The devices.
-    pub fn devices(&self) -> &[Device] {
-        &self.devices
-    }
-
     /// Forward, loss and backward of `hb` split over the devices; `seed` is the step's backend
     /// seed. `model` is on the main device and is not changed.
     pub fn grads(&self, model: &M, hb: &HostBatch, seed: u64) -> Result<ParallelGrads, TrainError> {
@@ -311,33 +302,17 @@ impl<M: Method + 'static> DataParallel<M> {
             .map_err(|e| TrainError::Parallel { message: e.to_string() })?;
         let mut items: Vec<TrainOutput<ShardOutput>> = items.into_iter().map(|o| o.output).collect();
         items.sort_by_key(|o| o.item.shard);
-        let mut acc = GradientsAccumulator::<Replica<M>>::new();
-        let mut values = LossValues {
-            total: 0.0,
-            pose: 0.0,
-            validity: 0.0,
-            video: 0.0,
-            frame: 0.0,
-            ego: 0.0,
-            method: 0.0,
-        };
-        let mut tracked = false;
-        let main = &self.devices[0];
         if let Some(message) = exchange.failure() {
             return Err(TrainError::Parallel { message });
         }
+        let mut acc = GradientsAccumulator::<Replica<M>>::new();
+        let mut values = LossValues::default();
+        let mut tracked = false;
         for o in items {
-            let v = o.item.values.map_err(|message| TrainError::Parallel { message })?;
-            values.total += v.total;
-            values.pose += v.pose;
-            values.validity += v.validity;
-            values.video += v.video;
-            values.frame += v.frame;
-            values.ego += v.ego;
-            values.method += v.method;
+            values += o.item.values.map_err(|message| TrainError::Parallel { message })?;
             tracked |= o.item.tracked;
             if o.item.tracked {
-                acc.accumulate(&replica, o.grads.to_device(main, &replica));
+                acc.accumulate(&replica, o.grads.to_device(&self.devices[0], &replica));
             }
         }
         let grads = tracked.then(|| acc.grads());

@@ -3,7 +3,7 @@
 use std::time::Instant;
 
 use burn::optim::GradientsParams;
-use models::{Forecaster, MethodConfig};
+use models::{Method, MethodConfig};
 
 use crate::data::{DataError, HostBatch};
 use crate::guard::{BatchId, check_losses};
@@ -35,6 +35,19 @@ fn named_terms(v: &models::LossValues) -> Vec<(&'static str, f64)> {
     TERMS.iter().copied().zip([v.total, v.pose, v.validity, v.video, v.frame, v.ego, v.method]).collect()
 }
 
+/// Forward, loss and backward of `hb` on one device: the loss terms and the gradients (`None`
+/// when the loss has none).
+fn one_device<M: Method>(
+    model: &M,
+    hb: &HostBatch,
+    device: &burn::tensor::Device,
+) -> Result<(models::LossValues, Option<GradientsParams>), TrainError> {
+    let batch = hb.to_batch(device);
+    let rep = model.loss(&batch, &model.forward_train(&batch)?)?;
+    let grads = rep.total.is_tracked().then(|| GradientsParams::from_grads(rep.total.backward(), model));
+    Ok((rep.values(), grads))
+}
+
 impl<C: MethodConfig> Session<C> {
     /// One step on the host batch `hb` of `epoch`: forward, loss, non-finite check, backward and
     /// AdamW (skipped for a method whose loss has no gradient), progress, logs and the
@@ -45,39 +58,22 @@ impl<C: MethodConfig> Session<C> {
         let Some(model) = self.model.take() else { unreachable!("the model is put back after every step") };
         let id = BatchId { epoch, batch: self.progress.step_in_epoch, step, windows: hb.labels.clone() };
         let lr = self.sched.lr(step);
-        let (model, v, grads) = match &self.parallel {
+        let computed = match &self.parallel {
             None => {
                 self.device.seed(seed);
-                let batch = hb.to_batch(&self.device);
-                let rep = match model.forward_train(&batch).and_then(|out| model.loss(&batch, &out)) {
-                    Ok(r) => r,
-                    Err(e) => {
-                        self.model = Some(model);
-                        return Err(e.into());
-                    }
-                };
-                let v = rep.values();
-                if let Err(e) = check_losses(&named_terms(&v), &id) {
-                    self.model = Some(model);
-                    return Err(e.into());
-                }
-                let grads =
-                    rep.total.is_tracked().then(|| GradientsParams::from_grads(rep.total.backward(), &model));
-                (model, v, grads)
+                one_device(&model, hb, &self.device)
             }
-            Some(dp) => {
-                let pg = dp.grads(&model, hb, seed).and_then(|pg| {
-                    check_losses(&named_terms(&pg.values), &id)?;
-                    Ok(pg)
-                });
-                let pg = match pg {
-                    Ok(pg) => pg,
-                    Err(e) => {
-                        self.model = Some(model);
-                        return Err(e);
-                    }
-                };
-                (model, pg.values, pg.grads)
+            Some(dp) => dp.grads(&model, hb, seed).map(|pg| (pg.values, pg.grads)),
+        }
+        .and_then(|(v, grads)| {
+            check_losses(&named_terms(&v), &id)?;
+            Ok((v, grads))
+        });
+        let (v, grads) = match computed {
+            Ok(c) => c,
+            Err(e) => {
+                self.model = Some(model);
+                return Err(e);
             }
         };
         let named = named_terms(&v);
