@@ -1197,6 +1197,42 @@ def cmd_matmul(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_profile(args: argparse.Namespace) -> int:
+    """Training steps of `bench --train` under `torch.profiler`: the ops by self CPU time, the
+    account to set beside `scripts/perf_ops.py` on a `perf` profile of `exo2egopose bench`."""
+    from torch.profiler import ProfilerActivity, profile, record_function
+
+    torch.set_num_threads(args.threads)
+    torch.manual_seed(0)
+    cfg, ck = load_config(args.config)
+    model = load_model(cfg, ck)
+    batch = args.batch or (2 if cfg["hidden"] >= 384 else 8)
+    x, y = random_batch(cfg, batch, torch.Generator().manual_seed(1))
+    model.train()
+    params = [p for p in model.parameters() if p.requires_grad]
+    opt = torch.optim.AdamW(params, lr=1e-4, betas=(0.9, 0.999), eps=1e-8, weight_decay=1e-4)
+
+    def step() -> None:
+        with record_function("forward+loss"):
+            terms = loss_terms(cfg, x, y, model(x, aux=True))
+            terms["total"].item()
+        with record_function("backward"):
+            terms["total"].backward()
+        with record_function("optimiser"):
+            torch.nn.utils.clip_grad_norm_(params, 1.0)
+            opt.step()
+            opt.zero_grad(set_to_none=True)
+
+    step()  # warm-up
+    with profile(activities=[ProfilerActivity.CPU], record_shapes=args.shapes) as prof:
+        for _ in range(args.repeats):
+            step()
+    avg = prof.key_averages(group_by_input_shape=args.shapes)
+    print(f"torch {torch.__version__}, {torch.get_num_threads()} threads, batch {batch}, {args.repeats} steps")
+    print(avg.table(sort_by="self_cpu_time_total", row_limit=args.top, max_name_column_width=60))
+    return 0
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     sub = ap.add_subparsers(dest="cmd", required=True)
@@ -1233,6 +1269,14 @@ def main() -> int:
                    help="torch.optim.AdamW implementation with --train (default: torch's choice, the "
                         "per-tensor loop on CPU)")
     p.set_defaults(func=cmd_bench)
+    p = sub.add_parser("profile", help="training steps under torch.profiler: ops by self CPU time")
+    p.add_argument("--config", default="paper", help="fixture dir, config JSON, checkpoint or preset (paper, tiny)")
+    p.add_argument("--batch", type=int, default=0, help="batch (default 8 for tiny, 2 for paper)")
+    p.add_argument("--threads", type=int, default=2)
+    p.add_argument("--repeats", type=int, default=3, help="profiled steps, after one warm-up")
+    p.add_argument("--top", type=int, default=30, help="rows of the table")
+    p.add_argument("--shapes", action="store_true", help="group the ops by input shape too")
+    p.set_defaults(func=cmd_profile)
     args = ap.parse_args()
     return args.func(args)
 

@@ -45,6 +45,9 @@ pub fn merge_heads(x: Tensor<4>) -> Tensor<3> {
 /// - q: `[n, heads, sq, d]`, k/v: `[n, heads, sk, d]`, mask: `[n, heads, sq, sk]` (true = masked)
 /// - output: `[n, heads, sq, d]`
 pub fn sdpa(q: Tensor<4>, k: Tensor<4>, v: Tensor<4>, mask: Option<Tensor<4, Bool>>) -> Tensor<4> {
+    if crate::fused::applies(&q) {
+        return crate::fused::attention(q, k, v, mask);
+    }
     attention(q, k, v, mask, None, AttentionModuleOptions::default())
 }
 

@@ -909,16 +909,12 @@ where
     )
 }
 
-/// Process a single (batch, head) pair with naive (non-tiled) attention.
-///
-/// 1. scores[seq_q, seq_kv] = Q @ K^T              (one gemm)
-/// 2. Apply scale/softcap/mask/causal/bias + softmax (per-row)
-/// 3. output[seq_q, val_dim] = scores @ V            (one gemm)
-fn naive_attention_head<T: FlashGemm>(
+/// The attention probabilities of one (batch, head) pair: `scores[seq_q, seq_kv] = Q @ K^T`
+/// (one gemm), then scale/softcap/mask/causal/bias and a softmax per row; a row with every
+/// position masked is all zeros.
+fn head_probs<T: FlashGemm>(
     q: &[T],
     k: &[T],
-    v: &[T],
-    output: &mut [T],
     scores: &mut [T],
     p: &AttentionParams<T>,
     mask_bias: (Option<&[u8]>, Option<&[T]>),
@@ -932,7 +928,7 @@ fn naive_attention_head<T: FlashGemm>(
         seq_q,
         seq_kv,
         head_dim,
-        val_dim,
+        ..
     } = *p;
 
     // scores = Q @ K^T
@@ -1006,6 +1002,28 @@ fn naive_attention_head<T: FlashGemm>(
             *s = *s * inv_sum;
         }
     }
+}
+
+/// Process a single (batch, head) pair with naive (non-tiled) attention.
+///
+/// 1. scores[seq_q, seq_kv] = softmax(Q @ K^T ...)   ([`head_probs`])
+/// 2. output[seq_q, val_dim] = scores @ V            (one gemm)
+fn naive_attention_head<T: FlashGemm>(
+    q: &[T],
+    k: &[T],
+    v: &[T],
+    output: &mut [T],
+    scores: &mut [T],
+    p: &AttentionParams<T>,
+    mask_bias: (Option<&[u8]>, Option<&[T]>),
+) {
+    head_probs(q, k, scores, p, mask_bias);
+    let AttentionParams {
+        seq_q,
+        seq_kv,
+        val_dim,
+        ..
+    } = *p;
 
     // output = softmax(scores) @ V
     unsafe {
@@ -1027,6 +1045,239 @@ fn naive_attention_head<T: FlashGemm>(
             beta: T::one(),
         });
     }
+}
+
+/// Gradients of [`attention`] with respect to query, key and value, given the gradient of its
+/// output: `(d_query, d_key, d_value)`, each of its input's shape.
+///
+/// The probabilities are recomputed per (batch, head) pair exactly as the naive forward computes
+/// them ([`head_probs`]), then, with `P` the probabilities and `dO` the output gradient:
+/// `dV = Pᵀ dO`, `dP = dO Vᵀ`, `dS = P ⊙ (dP − rowsum(P ⊙ dP))`, `dQ = scale · dS K` and
+/// `dK = scale · dSᵀ Q` (five gemms and one pass over the scores; rows with every position masked
+/// get zero gradients, as their output is the constant zero). Pairs run in parallel (rayon).
+///
+/// Returns `None` for what it does not cover: dtypes other than f32 and f64, an additive bias,
+/// softcap, and grouped key/value heads (fewer key heads than query heads).
+pub fn attention_backward(
+    query: FlexTensor,
+    key: FlexTensor,
+    value: FlexTensor,
+    grad: FlexTensor,
+    mask: Option<FlexTensor>,
+    options: AttentionModuleOptions,
+) -> Option<(FlexTensor, FlexTensor, FlexTensor)> {
+    if options.softcap.is_some() {
+        return None;
+    }
+    let dtype = query.dtype();
+    if key.dtype() != dtype || value.dtype() != dtype || grad.dtype() != dtype {
+        return None;
+    }
+    match dtype {
+        DType::F32 => attention_backward_impl::<f32>(query, key, value, grad, mask, options),
+        DType::F64 => attention_backward_impl::<f64>(query, key, value, grad, mask, options),
+        _ => None,
+    }
+}
+
+fn attention_backward_impl<T>(
+    query: FlexTensor,
+    key: FlexTensor,
+    value: FlexTensor,
+    grad: FlexTensor,
+    mask: Option<FlexTensor>,
+    options: AttentionModuleOptions,
+) -> Option<(FlexTensor, FlexTensor, FlexTensor)>
+where
+    T: FlashGemm + burn_backend::Element,
+{
+    let query = query.to_contiguous();
+    let key = key.to_contiguous();
+    let value = value.to_contiguous();
+    let grad = grad.to_contiguous();
+    let q_shape = query.layout().shape().clone();
+    let k_shape = key.layout().shape().clone();
+    let v_shape = value.layout().shape().clone();
+    if q_shape.num_dims() != 4 || k_shape.num_dims() != 4 || v_shape.num_dims() != 4 {
+        return None;
+    }
+    let [batch, heads, seq_q, head_dim] = [q_shape[0], q_shape[1], q_shape[2], q_shape[3]];
+    let [seq_kv, val_dim] = [k_shape[2], v_shape[3]];
+    if k_shape[0] != batch
+        || k_shape[1] != heads
+        || k_shape[3] != head_dim
+        || v_shape[0] != batch
+        || v_shape[1] != heads
+        || v_shape[2] != seq_kv
+        || grad.layout().shape().dims::<4>() != [batch, heads, seq_q, val_dim]
+    {
+        return None;
+    }
+
+    let target = [batch, heads, seq_q, seq_kv];
+    let mask_bcast = mask.map(|m| broadcast_attn_mask_bias(m, target, "mask"));
+    let scale = T::from(
+        options
+            .scale
+            .unwrap_or_else(|| 1.0 / (head_dim as f64).sqrt()),
+    )
+    .unwrap();
+    let params = AttentionParams {
+        scale,
+        softcap: None,
+        causal_offset: options
+            .is_causal
+            .then_some(seq_kv as isize - seq_q as isize),
+        seq_q,
+        seq_kv,
+        head_dim,
+        val_dim,
+    };
+
+    let q_data: &[T] = query.storage();
+    let k_data: &[T] = key.storage();
+    let v_data: &[T] = value.storage();
+    let g_data: &[T] = grad.storage();
+    let mask_data: Option<&[u8]> = mask_bcast.as_ref().map(|b| b.tensor.bytes());
+    let (mask_batch_step, mask_head_step) = mask_bcast
+        .as_ref()
+        .map(|b| (b.batch_step, b.head_step))
+        .unwrap_or((0, 0));
+    let tile = seq_q * seq_kv;
+    let (q_len, k_len, v_len, o_len) = (
+        seq_q * head_dim,
+        seq_kv * head_dim,
+        seq_kv * val_dim,
+        seq_q * val_dim,
+    );
+    let mut dq = vec![T::zero(); batch * heads * q_len];
+    let mut dk = vec![T::zero(); batch * heads * k_len];
+    let mut dv = vec![T::zero(); batch * heads * v_len];
+
+    let run_head = |scratch: &mut (Vec<T>, Vec<T>),
+                    (pair, ((dq_h, dk_h), dv_h)): (
+        usize,
+        ((&mut [T], &mut [T]), &mut [T]),
+    )| {
+        let (probs, dprobs) = scratch;
+        let (b, h) = (pair / heads, pair % heads);
+        let q_h = &q_data[pair * q_len..(pair + 1) * q_len];
+        let k_h = &k_data[pair * k_len..(pair + 1) * k_len];
+        let v_h = &v_data[pair * v_len..(pair + 1) * v_len];
+        let g_h = &g_data[pair * o_len..(pair + 1) * o_len];
+        let mask_off = b * mask_batch_step + h * mask_head_step;
+        let mask_h = mask_data.map(|m| &m[mask_off..mask_off + tile]);
+        head_probs(q_h, k_h, probs, &params, (mask_h, None));
+        attention_backward_head(q_h, k_h, v_h, g_h, probs, dprobs, (dq_h, dk_h, dv_h), &params);
+    };
+    if tile > 0 && q_len > 0 && k_len > 0 && v_len > 0 {
+        let new_scratch = || (vec![T::zero(); tile], vec![T::zero(); tile]);
+        #[cfg(feature = "rayon")]
+        if params.should_parallelize(batch * heads) {
+            use rayon::prelude::*;
+            dq.par_chunks_exact_mut(q_len)
+                .zip(dk.par_chunks_exact_mut(k_len))
+                .zip(dv.par_chunks_exact_mut(v_len))
+                .enumerate()
+                .for_each_init(new_scratch, run_head);
+            return Some(finish(dq, dk, dv, q_shape, k_shape, v_shape));
+        }
+        let mut scratch = new_scratch();
+        dq.chunks_exact_mut(q_len)
+            .zip(dk.chunks_exact_mut(k_len))
+            .zip(dv.chunks_exact_mut(v_len))
+            .enumerate()
+            .for_each(|x| run_head(&mut scratch, x));
+    }
+    Some(finish(dq, dk, dv, q_shape, k_shape, v_shape))
+}
+
+/// The three gradients as contiguous tensors of their inputs' shapes.
+fn finish<T: FlashGemm + burn_backend::Element>(
+    dq: Vec<T>,
+    dk: Vec<T>,
+    dv: Vec<T>,
+    q_shape: burn_std::Shape,
+    k_shape: burn_std::Shape,
+    v_shape: burn_std::Shape,
+) -> (FlexTensor, FlexTensor, FlexTensor) {
+    let tensor = |data: Vec<T>, shape: burn_std::Shape| {
+        FlexTensor::new(Bytes::from_elems(data), Layout::contiguous(shape), T::dtype())
+    };
+    (tensor(dq, q_shape), tensor(dk, k_shape), tensor(dv, v_shape))
+}
+/// The backward of one (batch, head) pair, given its probabilities `probs` ([`head_probs`]);
+/// `dprobs` is scratch of the same size. Writes `dq`, `dk` and `dv` of the pair.
+#[allow(clippy::too_many_arguments)]
+fn attention_backward_head<T: FlashGemm>(
+    q: &[T],
+    k: &[T],
+    v: &[T],
+    grad: &[T],
+    probs: &[T],
+    dprobs: &mut [T],
+    (dq, dk, dv): (&mut [T], &mut [T], &mut [T]),
+    p: &AttentionParams<T>,
+) {
+    let AttentionParams {
+        scale,
+        seq_q,
+        seq_kv,
+        head_dim,
+        val_dim,
+        ..
+    } = *p;
+    // Every product below: dst = 0 · dst + 1 · (lhs @ rhs), operands addressed by strides.
+    let gemm = |m: usize,
+                n: usize,
+                kk: usize,
+                dst: &mut [T],
+                lhs: (&[T], isize, isize),
+                rhs: (&[T], isize, isize),
+                beta: T| unsafe {
+        T::block_gemm(BlockGemmArgs {
+            m,
+            n,
+            k: kk,
+            dst: dst.as_mut_ptr(),
+            dst_cs: 1,
+            dst_rs: n as isize,
+            read_dst: false,
+            lhs: lhs.0.as_ptr(),
+            lhs_cs: lhs.1,
+            lhs_rs: lhs.2,
+            rhs: rhs.0.as_ptr(),
+            rhs_cs: rhs.1,
+            rhs_rs: rhs.2,
+            alpha: T::zero(),
+            beta,
+        });
+    };
+    let (skv, hd, vd) = (
+        seq_kv as isize,
+        head_dim as isize,
+        val_dim as isize,
+    );
+    // dV[seq_kv, val_dim] = Pᵀ @ dO
+    gemm(seq_kv, val_dim, seq_q, dv, (probs, skv, 1), (grad, 1, vd), T::one());
+    // dP[seq_q, seq_kv] = dO @ Vᵀ
+    gemm(seq_q, seq_kv, val_dim, dprobs, (grad, 1, vd), (v, vd, 1), T::one());
+    // dS = P ⊙ (dP − rowsum(P ⊙ dP)), in place of dP
+    for (p_row, d_row) in probs
+        .chunks_exact(seq_kv)
+        .zip(dprobs.chunks_exact_mut(seq_kv))
+    {
+        let mut dot = T::zero();
+        for (&pv, &dv) in p_row.iter().zip(d_row.iter()) {
+            dot += pv * dv;
+        }
+        for (&pv, dv) in p_row.iter().zip(d_row.iter_mut()) {
+            *dv = pv * (*dv - dot);
+        }
+    }
+    // dQ[seq_q, head_dim] = scale · dS @ K;  dK[seq_kv, head_dim] = scale · dSᵀ @ Q
+    gemm(seq_q, head_dim, seq_kv, dq, (dprobs, 1, skv), (k, 1, hd), scale);
+    gemm(seq_kv, head_dim, seq_q, dk, (dprobs, skv, 1), (q, 1, hd), scale);
 }
 
 // Tests kept here exercise flex-specific internals: direct calls into

@@ -40,10 +40,18 @@ impl FloatTensorOps<Flex> for Flex {
     ) -> FloatTensor<Flex> {
         let mut seed = crate::backend::SEED.lock();
         let mut rng = seed.take().unwrap_or_else(crate::backend::get_seeded_rng);
+        // f32 and f64 build the sampler once; `TensorData::random` builds one per element. The
+        // draws and their order are the same, so are the values (workspace patch, PATCH.md).
         let data = match dtype {
-            FloatDType::F64 => TensorData::random::<f64, _, _>(shape, distribution, &mut rng),
+            FloatDType::F64 => {
+                let n = shape.num_elements();
+                let mut sampler = distribution.sampler::<_, f64>(&mut rng);
+                TensorData::new((0..n).map(|_| sampler.sample()).collect::<Vec<f64>>(), shape)
+            }
             FloatDType::F32 | FloatDType::Flex32 => {
-                TensorData::random::<f32, _, _>(shape, distribution, &mut rng)
+                let n = shape.num_elements();
+                let mut sampler = distribution.sampler::<_, f32>(&mut rng);
+                TensorData::new((0..n).map(|_| sampler.sample()).collect::<Vec<f32>>(), shape)
             }
             FloatDType::F16 => TensorData::random::<f16, _, _>(shape, distribution, &mut rng),
             FloatDType::BF16 => TensorData::random::<bf16, _, _>(shape, distribution, &mut rng),
