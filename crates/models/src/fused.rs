@@ -4,8 +4,8 @@
 //! fallback, eleven differentiable ops (`QKᵀ`, scale, mask fill, max, subtract, exp, sum, divide,
 //! `·V`, two clamps), each of them recorded, and its backward runs the backward of each. On the
 //! flex backend those element-wise ops run on one thread over `[batch, heads, sq, sk]` score
-//! tensors, and a `perf` profile of a `paper` training step put more time in them than in every
-//! other element-wise op together (docs/performance.md).
+//! tensors; in a `perf` profile of a `paper` training step they were the largest item of the time
+//! that runs on one thread (docs/performance.md).
 //!
 //! [`attention`] is one autodiff node instead (burn's backend-extension API): the forward is
 //! flex's fused attention (the one inference uses), and the backward is

@@ -41,7 +41,16 @@ impl FloatTensorOps<Flex> for Flex {
         let mut seed = crate::backend::SEED.lock();
         let mut rng = seed.take().unwrap_or_else(crate::backend::get_seeded_rng);
         // f32 and f64 build the sampler once; `TensorData::random` builds one per element. The
-        // draws and their order are the same, so are the values (workspace patch, PATCH.md).
+        // draws and their order are the same, so are the values. Bernoulli samples (dropout
+        // masks) come from a counter-based stream instead (`bernoulli_f32`). Workspace patch,
+        // PATCH.md.
+        if let (Distribution::Bernoulli(p), FloatDType::F32 | FloatDType::Flex32) = (distribution, dtype)
+        {
+            use burn_std::rand::RngExt;
+            let key: u64 = rng.random();
+            *seed = Some(rng);
+            return FlexTensor::from_data(bernoulli_f32(shape, p, key));
+        }
         let data = match dtype {
             FloatDType::F64 => {
                 let n = shape.num_elements();
@@ -1288,6 +1297,45 @@ impl FloatTensorOps<Flex> for Flex {
 // When adding new tests, keep them here only if they probe flex dtype
 // storage or flex internals; otherwise add them to
 // crates/burn-backend-tests/tests/tensor/float/ops/.
+
+/// `shape` elements of 1.0 with probability `p`, else 0.0, from a counter-based stream keyed by
+/// `key`: element `i` takes the `i`-th output of SplitMix64 seeded with `key` (its finaliser on
+/// `key + (i + 1)·γ`, Steele et al. 2014) and compares it with `p · 2⁶⁴` as `rand`'s `Bernoulli`
+/// does. The value of an element depends only on `key` and `i`, so the elements are filled in
+/// parallel and the result does not depend on the number of threads (workspace patch, PATCH.md).
+fn bernoulli_f32(shape: Shape, p: f64, key: u64) -> TensorData {
+    const GAMMA: u64 = 0x9E37_79B9_7F4A_7C15;
+    const CHUNK: usize = 1 << 16;
+    let n = shape.num_elements();
+    let mut out = vec![0.0f32; n];
+    if p >= 1.0 {
+        out.fill(1.0);
+        return TensorData::new(out, shape);
+    }
+    if p <= 0.0 || p.is_nan() {
+        return TensorData::new(out, shape);
+    }
+    let threshold = (p * 18_446_744_073_709_551_616.0) as u64;
+    let fill = |(c, chunk): (usize, &mut [f32])| {
+        for (j, x) in chunk.iter_mut().enumerate() {
+            let i = (c * CHUNK + j) as u64;
+            let mut z = key.wrapping_add(i.wrapping_add(1).wrapping_mul(GAMMA));
+            z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+            z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+            z ^= z >> 31;
+            *x = if z < threshold { 1.0 } else { 0.0 };
+        }
+    };
+    #[cfg(feature = "rayon")]
+    {
+        use rayon::prelude::*;
+        out.par_chunks_mut(CHUNK).enumerate().for_each(fill);
+    }
+    #[cfg(not(feature = "rayon"))]
+    out.chunks_mut(CHUNK).enumerate().for_each(fill);
+    TensorData::new(out, shape)
+}
+
 #[cfg(test)]
 mod tests {
     use burn_backend::TensorData;
