@@ -71,9 +71,13 @@ impl ActivationOps<Flex> for Flex {
         use crate::ops::unary::{erf_f32, erf_f64};
         let sqrt2_f32: f32 = core::f32::consts::SQRT_2;
         let sqrt2_f64: f64 = core::f64::consts::SQRT_2;
+        let gelu_f32 = move |x: f32| 0.5 * x * (1.0 + erf_f32(x / sqrt2_f32));
+        if let Some(out) = par_map_f32(&tensor, None, |x, _| gelu_f32(x)) {
+            return out;
+        }
         unary_op(
             tensor,
-            move |x: f32| 0.5 * x * (1.0 + erf_f32(x / sqrt2_f32)),
+            gelu_f32,
             move |x: f64| 0.5 * x * (1.0 + erf_f64(x / sqrt2_f64)),
         )
     }
@@ -85,14 +89,18 @@ impl ActivationOps<Flex> for Flex {
         let sqrt2_f64: f64 = core::f64::consts::SQRT_2;
         let inv_sqrt_2pi_f32: f32 = 1.0 / (2.0 * core::f32::consts::PI).sqrt();
         let inv_sqrt_2pi_f64: f64 = 1.0 / (2.0 * core::f64::consts::PI).sqrt();
+        let backward_f32 = move |x: f32, g: f32| {
+            let cdf = 0.5 * (1.0 + erf_f32(x / sqrt2_f32));
+            let pdf = inv_sqrt_2pi_f32 * (-0.5 * x * x).exp();
+            g * (cdf + x * pdf)
+        };
+        if let Some(out) = par_map_f32(&x, Some(&grad), backward_f32) {
+            return out;
+        }
         binary_op(
             x,
             grad,
-            move |x: f32, g| {
-                let cdf = 0.5 * (1.0 + erf_f32(x / sqrt2_f32));
-                let pdf = inv_sqrt_2pi_f32 * (-0.5 * x * x).exp();
-                g * (cdf + x * pdf)
-            },
+            backward_f32,
             move |x: f64, g| {
                 let cdf = 0.5 * (1.0 + erf_f64(x / sqrt2_f64));
                 let pdf = inv_sqrt_2pi_f64 * (-0.5 * x * x).exp();
@@ -1052,6 +1060,67 @@ fn layer_norm_row_f32_simd<S: macerator::Simd>(
 // migrated to burn-backend-tests so they cover every backend. When adding
 // new tests, keep them here only if they probe flex internals; otherwise
 // add them to crates/burn-backend-tests/tests/tensor/float/activation/.
+
+/// `f(x[i], y[i])` (`y` absent: `f(x[i], 0)`) over contiguous f32 tensors of one shape, split
+/// across rayon's threads, for the compute-heavy activations (GELU and its gradient: erf and exp
+/// per element). `None` where it does not apply (other dtypes, strided or broadcast operands,
+/// fewer than 32 K elements, no `rayon`); the caller then takes its one-thread path, which applies
+/// the same closure, so the values are the same either way (workspace patch, PATCH.md).
+fn par_map_f32(
+    x: &FlexTensor,
+    y: Option<&FlexTensor>,
+    f: impl Fn(f32, f32) -> f32 + Sync,
+) -> Option<FlexTensor> {
+    #[cfg(feature = "rayon")]
+    {
+        use rayon::prelude::*;
+        const PARALLEL_ELEMENTS: usize = 1 << 15;
+        const CHUNK: usize = 1 << 13;
+        let xs = x.as_slice::<f32>()?;
+        let n = xs.len();
+        if n < PARALLEL_ELEMENTS
+            || n != x.layout().num_elements()
+            || rayon::current_num_threads() < 2
+        {
+            return None;
+        }
+        let ys = match y {
+            Some(y) if y.layout().shape() == x.layout().shape() => Some(y.as_slice::<f32>()?),
+            Some(_) => return None,
+            None => None,
+        };
+        let mut out = vec![0.0f32; n];
+        match ys {
+            Some(ys) => out
+                .par_chunks_mut(CHUNK)
+                .zip(xs.par_chunks(CHUNK).zip(ys.par_chunks(CHUNK)))
+                .for_each(|(o, (a, b))| {
+                    for ((o, &a), &b) in o.iter_mut().zip(a).zip(b) {
+                        *o = f(a, b);
+                    }
+                }),
+            None => out
+                .par_chunks_mut(CHUNK)
+                .zip(xs.par_chunks(CHUNK))
+                .for_each(|(o, a)| {
+                    for (o, &a) in o.iter_mut().zip(a) {
+                        *o = f(a, 0.0);
+                    }
+                }),
+        }
+        Some(FlexTensor::new(
+            Bytes::from_elems(out),
+            Layout::contiguous(x.layout().shape().clone()),
+            DType::F32,
+        ))
+    }
+    #[cfg(not(feature = "rayon"))]
+    {
+        let _ = (x, y, f);
+        None
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use alloc::vec;
