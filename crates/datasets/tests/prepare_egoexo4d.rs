@@ -14,11 +14,27 @@ use serde_json::{Value, json};
 use std::collections::{BTreeMap, BTreeSet};
 use std::path::{Path, PathBuf};
 
-fn tmp(name: &str) -> PathBuf {
+/// A scratch directory, removed when the test is done with it.
+struct Scratch(PathBuf);
+
+impl std::ops::Deref for Scratch {
+    type Target = PathBuf;
+    fn deref(&self) -> &PathBuf {
+        &self.0
+    }
+}
+
+impl Drop for Scratch {
+    fn drop(&mut self) {
+        let _ = std::fs::remove_dir_all(&self.0);
+    }
+}
+
+fn tmp(name: &str) -> Scratch {
     let d = std::env::temp_dir().join(format!("exo2egopose-egoexo4d-{}-{name}", std::process::id()));
     let _ = std::fs::remove_dir_all(&d);
     std::fs::create_dir_all(&d).expect("tmp dir");
-    d
+    Scratch(d)
 }
 
 fn write(out: &Path, p: Prepared) -> datasets::Result<Written> {
@@ -58,7 +74,7 @@ fn example_root() -> PathBuf {
 }
 
 /// Frames for the example's take: ego 512×512, exo `cam01` 64×48, take frames 3460–3480.
-fn example_frames(name: &str) -> (PathBuf, PathBuf, PathBuf) {
+fn example_frames(name: &str) -> (Scratch, PathBuf, PathBuf) {
     let d = tmp(name);
     let ego = d.join("ego");
     let exo = d.join("exo");
@@ -435,7 +451,7 @@ impl Fixture {
 /// Writes the generated dataset under `<tmp>/src` with extracted frames (ego 512×512 PNGs in
 /// `<tmp>/ego/<split>/<take>/` for the val take, `<tmp>/ego/<take>/` otherwise; exo 64×48 PNGs of
 /// every camera), and returns (tmp, src, options reading those frames).
-fn generated(name: &str, fixture: &Fixture, frames: bool) -> (PathBuf, PathBuf, Options) {
+fn generated(name: &str, fixture: &Fixture, frames: bool) -> (Scratch, PathBuf, Options) {
     let d = tmp(name);
     let src = d.join("src");
     fixture.write(&src);

@@ -71,6 +71,13 @@ pub struct Fixture {
     pub root: PathBuf,
 }
 
+/// The fixture's directory goes with it (tests would otherwise leave one per run in the temp dir).
+impl Drop for Fixture {
+    fn drop(&mut self) {
+        let _ = std::fs::remove_dir_all(&self.root);
+    }
+}
+
 pub fn tmp(name: &str) -> PathBuf {
     let d = std::env::temp_dir().join(format!("e2e-ah-{name}-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&d);
