@@ -1061,6 +1061,13 @@ def peak_bytes() -> int | None:
     return None
 
 
+def trainer_adamw(model: nn.Module, impl: str = "default") -> tuple[list, torch.optim.AdamW]:
+    """The trainable parameters and the trainer's AdamW over them (lr 1e-4, weight decay 1e-4)."""
+    params = [p for p in model.parameters() if p.requires_grad]
+    opt_kw = {"foreach": True} if impl == "foreach" else {"fused": True} if impl == "fused" else {}
+    return params, torch.optim.AdamW(params, lr=1e-4, betas=(0.9, 0.999), eps=1e-8, weight_decay=1e-4, **opt_kw)
+
+
 def cmd_bench_train(args: argparse.Namespace, cfg: dict, model: Exo2EgoPose) -> int:
     """Training steps as `train::bench::run_bench`: forward (aux heads, dropout on) + loss with
     the loss read back, backward, global-norm clipping to 1.0 + AdamW (burn's semantics:
@@ -1070,9 +1077,7 @@ def cmd_bench_train(args: argparse.Namespace, cfg: dict, model: Exo2EgoPose) -> 
     repeats = 5 if args.repeats is None else args.repeats
     x, y = random_batch(cfg, batch, torch.Generator().manual_seed(1))
     model.train()
-    params = [p for p in model.parameters() if p.requires_grad]
-    opt_kw = {"foreach": True} if args.adamw == "foreach" else {"fused": True} if args.adamw == "fused" else {}
-    opt = torch.optim.AdamW(params, lr=1e-4, betas=(0.9, 0.999), eps=1e-8, weight_decay=1e-4, **opt_kw)
+    params, opt = trainer_adamw(model, args.adamw)
     fwd, bwd, optim, step, norms = [], [], [], [], []
     reset_peak()
     for r in range(warmup + repeats):
@@ -1209,8 +1214,7 @@ def cmd_profile(args: argparse.Namespace) -> int:
     batch = args.batch or (2 if cfg["hidden"] >= 384 else 8)
     x, y = random_batch(cfg, batch, torch.Generator().manual_seed(1))
     model.train()
-    params = [p for p in model.parameters() if p.requires_grad]
-    opt = torch.optim.AdamW(params, lr=1e-4, betas=(0.9, 0.999), eps=1e-8, weight_decay=1e-4)
+    params, opt = trainer_adamw(model)
 
     def step() -> None:
         with record_function("forward+loss"):
