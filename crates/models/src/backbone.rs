@@ -18,12 +18,12 @@
 
 use burn::config::Config;
 use burn::module::Module;
-use burn::nn::{Dropout, DropoutConfig, LayerNorm, LayerNormConfig, Linear};
+use burn::nn::{Dropout, DropoutConfig, Linear};
 use burn::tensor::activation::{relu, softmax};
 use burn::tensor::module::linear;
 use burn::tensor::{Bool, Device, Tensor, TensorData};
 
-use crate::layers::{linear_normal, merge_heads, sdpa, split_heads};
+use crate::layers::{LayerNorm, linear_normal, merge_heads, sdpa, split_heads};
 
 /// Config of [`Backbone`] (GR-1 `logs/configs.json`, §4.1.3).
 #[derive(Config, Debug)]
@@ -117,7 +117,7 @@ impl BackboneConfig {
     pub fn init(&self, device: &Device) -> Backbone {
         let c = self.d_model;
         assert!(c.is_multiple_of(self.n_head), "d_model {c} not divisible by n_head {}", self.n_head);
-        let ln = || LayerNormConfig::new(c).with_epsilon(self.layer_norm_eps).init(device);
+        let ln = || LayerNorm::new(c, self.layer_norm_eps, device);
         let h = (0..self.n_layer)
             .map(|_| GptBlock {
                 ln_1: ln(),

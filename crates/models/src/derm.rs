@@ -8,11 +8,11 @@
 
 use burn::config::Config;
 use burn::module::{Module, Param};
-use burn::nn::{Initializer, LayerNorm, LayerNormConfig, Linear};
+use burn::nn::{Initializer, Linear};
 use burn::tensor::activation::gelu;
 use burn::tensor::{Device, Tensor, TensorData};
 
-use crate::layers::{linear_default, merge_heads, sdpa, sincos_2d, split_heads};
+use crate::layers::{LayerNorm, linear_default, merge_heads, sdpa, sincos_2d, split_heads};
 
 /// Config of [`EgoDecoder`] (GR-1 forward-prediction head).
 #[derive(Config, Debug)]
@@ -107,7 +107,7 @@ impl EgoDecoderConfig {
     /// Builds the decoder.
     pub fn init(&self, device: &Device) -> EgoDecoder {
         let d = self.dim;
-        let ln = || LayerNormConfig::new(d).with_epsilon(self.layer_norm_eps).init(device);
+        let ln = || LayerNorm::new(d, self.layer_norm_eps, device);
         let blocks = (0..self.depth)
             .map(|_| VitBlock {
                 norm1: ln(),

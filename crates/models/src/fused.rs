@@ -1,27 +1,34 @@
-//! Attention with its own backward pass for training on the CPU backend.
+//! Attention and LayerNorm with their own backward passes, for training on the CPU backend.
 //!
 //! burn 0.22's autodiff has no attention node: `Autodiff<B>::attention` runs the backend-generic
 //! fallback, eleven differentiable ops (`QKᵀ`, scale, mask fill, max, subtract, exp, sum, divide,
 //! `·V`, two clamps), each of them recorded, and its backward runs the backward of each. On the
 //! flex backend those element-wise ops run on one thread over `[batch, heads, sq, sk]` score
 //! tensors; in a `perf` profile of a `paper` training step they were the largest item of the time
-//! that runs on one thread (docs/performance.md).
+//! that runs on one thread (docs/performance.md). LayerNorm is the same story on a smaller scale:
+//! autodiff records the default decomposition (mean, subtract, square, mean, add, sqrt, divide,
+//! multiply, add), each op a pass on one thread, and as many in the backward.
 //!
 //! [`attention`] is one autodiff node instead (burn's backend-extension API): the forward is
 //! flex's fused attention (the one inference uses), and the backward is
 //! `burn_flex::ops::attention::attention_backward`, which recomputes the probabilities per
-//! (batch, head) pair and forms the three gradients with five products, pairs in parallel. That
-//! kernel is part of the carried burn-flex patch (`patches/burn-flex/PATCH.md`).
+//! (batch, head) pair and forms the three gradients with five products, pairs in parallel.
+//! [`layer_norm`] is one node the same way: flex's fused `layer_norm` forward (rows in parallel)
+//! and `burn_flex::ops::activation::layer_norm_backward`, which recomputes each row's mean and
+//! variance and forms the input's gradient and the parameters', rows in parallel. Both kernels are
+//! part of the carried burn-flex patch (`patches/burn-flex/PATCH.md`).
 //!
-//! It covers what that kernel covers (float32 and float64, query and key/value heads equal, a
-//! boolean mask, no bias or softcap); for anything else and on other backends
-//! [`crate::layers::sdpa`] calls burn's `attention` as before. The values are those of burn's
-//! op: the tests below compare outputs and gradients with it.
+//! The attention node covers what its kernel covers (float32 and float64, query and key/value
+//! heads equal, a boolean mask, no bias or softcap); for anything else and on other backends
+//! [`crate::layers::sdpa`] calls burn's `attention` as before. The LayerNorm node covers float32
+//! and float64. The values are those of burn's ops: the tests below compare outputs and gradients
+//! with them.
 
 use burn::backend::autodiff::checkpoint::base::Checkpointer;
 use burn::backend::autodiff::checkpoint::strategy::CheckpointStrategy;
 use burn::backend::autodiff::grads::Gradients;
 use burn::backend::autodiff::ops::{Backward, Ops, OpsKind};
+use burn::backend::flex::ops::activation::layer_norm_backward;
 use burn::backend::flex::ops::attention::attention_backward;
 use burn::backend::ops::{AttentionModuleOptions, ModuleOps};
 use burn::backend::tensor::{BoolTensor, FloatTensor};
@@ -167,8 +174,9 @@ fn covered(
         && vs[1] == qs[1]
 }
 
-/// Whether `x` lives on an autodiff device over flex, where [`attention`] runs as one node.
-pub fn applies(x: &Tensor<4>) -> bool {
+/// Whether `x` lives on an autodiff device over flex, where [`attention`] and [`layer_norm`] run
+/// as one node each.
+pub fn applies<const D: usize>(x: &Tensor<D>) -> bool {
     match x.device().as_dispatch() {
         DispatchDevice::Autodiff(inner) => matches!(**inner, DispatchDevice::Flex(_)),
         _ => false,
@@ -189,10 +197,106 @@ pub fn attention(q: Tensor<4>, k: Tensor<4>, v: Tensor<4>, mask: Option<Tensor<4
     })
 }
 
+/// LayerNorm over the last axis as one operation with its own backward.
+#[backend_extension(Flex, Autodiff)]
+pub trait FusedLayerNorm: Backend {
+    /// `(x − mean) / √(var + ε) · gamma + beta`, as `ModuleOps::layer_norm` with a shift.
+    fn fused_layer_norm(
+        input: FloatTensor<Self>,
+        gamma: FloatTensor<Self>,
+        beta: FloatTensor<Self>,
+        epsilon: f64,
+    ) -> FloatTensor<Self>;
+}
+
+impl FusedLayerNorm for Flex {
+    fn fused_layer_norm(
+        input: FloatTensor<Self>,
+        gamma: FloatTensor<Self>,
+        beta: FloatTensor<Self>,
+        epsilon: f64,
+    ) -> FloatTensor<Self> {
+        Flex::layer_norm(input, gamma, Some(beta), epsilon)
+    }
+}
+
+#[derive(Debug)]
+struct LayerNormBackward;
+
+impl Backward<Flex, 3> for LayerNormBackward {
+    /// Input, gamma, epsilon.
+    type State = (FloatTensor<Flex>, FloatTensor<Flex>, f64);
+
+    fn backward(self, ops: Ops<Self::State, 3>, grads: &mut Gradients, _checkpointer: &mut Checkpointer) {
+        let [node_x, node_gamma, node_beta] = ops.parents;
+        let grad = grads.consume::<Flex>(&ops.node);
+        let (x, gamma, epsilon) = ops.state;
+        let params = node_gamma.is_some() || node_beta.is_some();
+        // `fused_layer_norm` records this node only for dtypes the kernel covers.
+        let Some((dx, dparams)) = layer_norm_backward(x, Some(gamma), grad, epsilon, params) else {
+            unreachable!("layer_norm_backward covers every input fused_layer_norm records")
+        };
+        if let Some(node) = node_x {
+            grads.register::<Flex>(node.id, dx);
+        }
+        if let Some((dgamma, dbeta)) = dparams {
+            for (node, g) in [(node_gamma, dgamma), (node_beta, dbeta)] {
+                if let Some(node) = node {
+                    grads.register::<Flex>(node.id, g);
+                }
+            }
+        }
+    }
+}
+
+impl<C: CheckpointStrategy> FusedLayerNorm for Autodiff<Flex, C> {
+    fn fused_layer_norm(
+        input: FloatTensor<Self>,
+        gamma: FloatTensor<Self>,
+        beta: FloatTensor<Self>,
+        epsilon: f64,
+    ) -> FloatTensor<Self> {
+        let dtype = input.primitive().dtype();
+        if !matches!(dtype, DType::F32 | DType::F64)
+            || gamma.primitive().dtype() != dtype
+            || beta.primitive().dtype() != dtype
+        {
+            return <Self as ModuleOps<Self>>::layer_norm(input, gamma, Some(beta), epsilon);
+        }
+        let nodes = [input.node(), gamma.node(), beta.node()];
+        let (x, g, b) = (input.into_primitive(), gamma.into_primitive(), beta.into_primitive());
+        match LayerNormBackward.prepare::<C>(nodes).compute_bound().stateful() {
+            OpsKind::Tracked(prep) => {
+                let out = Flex::layer_norm(x.clone(), g.clone(), Some(b), epsilon);
+                prep.finish((x, g, epsilon), out)
+            }
+            OpsKind::UnTracked(prep) => prep.finish(Flex::layer_norm(x, g, Some(b), epsilon)),
+        }
+    }
+}
+
+/// LayerNorm over the last axis as one autodiff node; call it where [`applies`].
+///
+/// # Shapes
+/// - x: `[..., c]`, gamma, beta: `[c]` → `[..., c]`
+pub fn layer_norm<const D: usize>(
+    x: Tensor<D>,
+    gamma: Tensor<1>,
+    beta: Tensor<1>,
+    epsilon: f64,
+) -> Tensor<D> {
+    Tensor::from_dispatch(<Dispatch as FusedLayerNorm>::fused_layer_norm(
+        x.into_dispatch(),
+        gamma.into_dispatch(),
+        beta.into_dispatch(),
+        epsilon,
+    ))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
-    use burn::tensor::module::attention as burn_attention;
+    use burn::tensor::module::{attention as burn_attention, layer_norm as burn_layer_norm};
     use burn::tensor::{Device, TensorData};
 
     fn max_diff(a: Tensor<4>, b: Tensor<4>) -> f32 {
@@ -201,7 +305,7 @@ mod tests {
 
     /// Values in [-1.5, 1.5) from a fixed sequence (tests run in parallel and share flex's one
     /// random state, so the inputs of the two runs are not drawn from it).
-    fn data(shape: [usize; 4], salt: u64) -> TensorData {
+    fn data<const D: usize>(shape: [usize; D], salt: u64) -> TensorData {
         let n = shape.iter().product::<usize>() as u64;
         let v = (0..n).map(|i| {
             let x = (i + 1).wrapping_mul(0x9E37_79B9_7F4A_7C15) ^ salt.wrapping_mul(0xD1B5_4A32_D192_ED03);
@@ -301,6 +405,81 @@ mod tests {
             Some(padded_causal(b, h, sq, sk)),
             [true; 3],
         );
+    }
+
+    /// Output and the gradients of x, gamma and beta of `sum(layer_norm(x) ⊙ w)`, through the
+    /// fused node or through burn's op; the parameters are tracked where `params` says so.
+    fn run_layer_norm(fused: bool, shape: [usize; 3], params: bool) -> Vec<Option<Tensor<3>>> {
+        let dev = Device::flex().autodiff();
+        let c = shape[2];
+        let x = Tensor::<3>::from_data(data(shape, 7), &dev).mul_scalar(3.0).add_scalar(0.5).require_grad();
+        let gamma = Tensor::<1>::from_data(data([c], 8), &dev).add_scalar(1.0);
+        let beta = Tensor::<1>::from_data(data([c], 9), &dev);
+        let (gamma, beta) = if params { (gamma.require_grad(), beta.require_grad()) } else { (gamma, beta) };
+        let out = if fused {
+            assert!(applies(&x));
+            layer_norm(x.clone(), gamma.clone(), beta.clone(), 1e-5)
+        } else {
+            burn_layer_norm(x.clone(), gamma.clone(), Some(beta.clone()), 1e-5)
+        };
+        let w = Tensor::<3>::from_data(data(shape, 10), &dev);
+        let grads = (out.clone() * w).sum().backward();
+        let as3 = |t: Option<Tensor<1>>| t.map(|t| t.reshape([1, 1, c]));
+        vec![Some(out.inner()), x.grad(&grads), as3(gamma.grad(&grads)), as3(beta.grad(&grads))]
+    }
+
+    fn compare_layer_norm(shape: [usize; 3], params: bool) {
+        let a = run_layer_norm(true, shape, params);
+        let b = run_layer_norm(false, shape, params);
+        for (i, (x, y)) in a.into_iter().zip(b).enumerate() {
+            match (x, y) {
+                (Some(x), Some(y)) => {
+                    let scale = y.clone().abs().max().into_scalar::<f32>().max(1.0);
+                    let d = (x - y).abs().max().into_scalar::<f32>();
+                    assert!(d <= 1e-5 * scale, "output/grad {i}: max difference {d} (largest {scale})");
+                }
+                (None, None) => assert!(i >= 2 && !params, "gradient {i} missing"),
+                (x, y) => panic!("gradient {i}: fused {} vs burn {}", x.is_some(), y.is_some()),
+            }
+        }
+    }
+
+    #[test]
+    fn layer_norm_matches_burns_op() {
+        compare_layer_norm([2, 5, 24], true);
+    }
+
+    /// More than one block of 64 rows, so rows run in parallel and the parameter gradients are
+    /// summed over blocks; a width that is not a multiple of the SIMD lanes.
+    #[test]
+    fn layer_norm_over_several_row_blocks_matches_burns_op() {
+        compare_layer_norm([3, 50, 37], true);
+    }
+
+    #[test]
+    fn layer_norm_with_constant_parameters_gives_only_the_input_gradient() {
+        compare_layer_norm([2, 70, 16], false);
+    }
+
+    /// The affine-free LayerNorm of AdaLN takes the node with constant ones and zeros.
+    #[test]
+    fn plain_layer_norm_matches_its_decomposition() {
+        let dev = Device::flex().autodiff();
+        let grad_of = |fused: bool| {
+            let x = Tensor::<3>::from_data(data([2, 9, 20], 11), &dev).require_grad();
+            let y = if fused {
+                crate::layers::layer_norm_plain(x.clone(), 1e-6)
+            } else {
+                let (var, mean) = x.clone().var_mean_bias(2);
+                (x.clone() - mean).div(var.add_scalar(1e-6).sqrt())
+            };
+            let w = Tensor::<3>::from_data(data([2, 9, 20], 12), &dev);
+            let grads = (y.clone() * w).sum().backward();
+            (y.inner(), x.grad(&grads).expect("x is tracked"))
+        };
+        let ((y1, g1), (y2, g2)) = (grad_of(true), grad_of(false));
+        assert!((y1 - y2).abs().max().into_scalar::<f32>() <= 1e-5);
+        assert!((g1 - g2).abs().max().into_scalar::<f32>() <= 1e-4);
     }
 
     #[test]

@@ -20,12 +20,12 @@
 
 use burn::config::Config;
 use burn::module::Module;
-use burn::nn::{Dropout, DropoutConfig, LayerNorm, LayerNormConfig, Linear};
+use burn::nn::{Dropout, DropoutConfig, Linear};
 use burn::tensor::activation::{gelu, relu, sigmoid};
 use burn::tensor::{Device, Tensor};
 
 use crate::amu::Amu;
-use crate::layers::{MultiHeadAttention, adaln, linear_default};
+use crate::layers::{LN_EPS, LayerNorm, MultiHeadAttention, adaln, linear_default};
 
 /// Which GLMM variant is built (Table 2).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
@@ -176,11 +176,11 @@ impl VanillaLayer {
     fn new(cfg: &GlmmConfig, device: &Device) -> Self {
         let d = cfg.dim;
         Self {
-            norm1: LayerNormConfig::new(d).init(device),
+            norm1: LayerNorm::new(d, LN_EPS, device),
             self_attn: MultiHeadAttention::new(d, d, cfg.heads, device),
-            norm2: LayerNormConfig::new(d).init(device),
+            norm2: LayerNorm::new(d, LN_EPS, device),
             cross_attn: MultiHeadAttention::new(d, cfg.exo_dim, cfg.heads, device),
-            norm3: LayerNormConfig::new(d).init(device),
+            norm3: LayerNorm::new(d, LN_EPS, device),
             fc1: linear_default(d, 4 * d, true, device),
             fc2: linear_default(4 * d, d, true, device),
             dropout: DropoutConfig::new(cfg.dropout).init(),
@@ -237,7 +237,7 @@ impl GlmmConfig {
                 eps: self.layer_norm_eps,
             }),
             lmm: (modulation && self.lmm).then(|| Lmm {
-                norm: LayerNormConfig::new(d).init(device),
+                norm: LayerNorm::new(d, LN_EPS, device),
                 attn: MultiHeadAttention::new(d, e, h, device),
                 gate: linear_default(d, d, true, device),
                 amu: Amu::new(d, 3, device),

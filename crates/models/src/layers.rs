@@ -1,7 +1,8 @@
 //! Small building blocks shared by several paper blocks: initialisers, multi-head
-//! (cross-)attention with PyTorch `nn.MultiheadAttention` shapes, head split/merge, AdaLN.
+//! (cross-)attention with PyTorch `nn.MultiheadAttention` shapes, head split/merge, LayerNorm,
+//! AdaLN.
 
-use burn::module::Module;
+use burn::module::{Module, Param};
 use burn::nn::{Initializer, Linear, LinearConfig};
 use burn::tensor::module::attention;
 use burn::tensor::ops::AttentionModuleOptions;
@@ -51,11 +52,67 @@ pub fn sdpa(q: Tensor<4>, k: Tensor<4>, v: Tensor<4>, mask: Option<Tensor<4, Boo
     attention(q, k, v, mask, None, AttentionModuleOptions::default())
 }
 
+/// The LayerNorm epsilon of the blocks that do not configure one (PyTorch's and burn's
+/// default).
+pub const LN_EPS: f64 = 1e-5;
+
+/// LayerNorm over the last axis with a learned scale and shift (PyTorch `nn.LayerNorm(c, eps)`,
+/// burn's `nn::LayerNorm` with the same parameter names, `gamma` and `beta`, so checkpoints
+/// read and write as before).
+///
+/// The model's own type rather than burn's because burn's keeps its epsilon private: in
+/// training on the CPU backend the forward and backward run as one autodiff node
+/// ([`crate::fused::layer_norm`]), which needs it. Everywhere else it is burn's `layer_norm` op.
+#[derive(Module, Debug)]
+pub struct LayerNorm {
+    /// Scale `[c]`, initialised to ones (PyTorch `weight`).
+    pub gamma: Param<Tensor<1>>,
+    /// Shift `[c]`, initialised to zeros (PyTorch `bias`).
+    pub beta: Param<Tensor<1>>,
+    /// Added to the variance.
+    pub epsilon: f64,
+}
+
+impl LayerNorm {
+    /// A LayerNorm of width `c` (ones and zeros, as PyTorch).
+    pub fn new(c: usize, epsilon: f64, device: &Device) -> Self {
+        Self {
+            gamma: Initializer::Ones.init([c], device),
+            beta: Initializer::Zeros.init([c], device),
+            epsilon,
+        }
+    }
+
+    /// `(x − mean) / √(var + ε) · gamma + beta`, biased variance over the last axis.
+    ///
+    /// # Shapes
+    /// - x: `[..., c]` → `[..., c]`
+    pub fn forward<const D: usize>(&self, x: Tensor<D>) -> Tensor<D> {
+        let [c] = self.gamma.dims();
+        assert_eq!(x.dims()[D - 1], c, "LayerNorm of width {c} applied to width {}", x.dims()[D - 1]);
+        layer_norm(x, self.gamma.val(), self.beta.val(), self.epsilon)
+    }
+}
+
+/// `(x − mean) / √(var + ε) · gamma + beta` over the last axis: one autodiff node where
+/// [`crate::fused::applies`], burn's `layer_norm` op elsewhere.
+fn layer_norm<const D: usize>(x: Tensor<D>, gamma: Tensor<1>, beta: Tensor<1>, eps: f64) -> Tensor<D> {
+    if crate::fused::applies(&x) {
+        return crate::fused::layer_norm(x, gamma, beta, eps);
+    }
+    burn::tensor::module::layer_norm(x, gamma, Some(beta), eps)
+}
+
 /// LayerNorm over the last axis without affine parameters (biased variance).
 ///
 /// # Shapes
 /// - x: `[..., c]` → `[..., c]`
 pub fn layer_norm_plain<const D: usize>(x: Tensor<D>, eps: f64) -> Tensor<D> {
+    if crate::fused::applies(&x) {
+        let c = x.dims()[D - 1];
+        let device = x.device();
+        return crate::fused::layer_norm(x, Tensor::ones([c], &device), Tensor::zeros([c], &device), eps);
+    }
     let (var, mean) = x.clone().var_mean_bias(D - 1);
     (x - mean).div(var.add_scalar(eps).sqrt())
 }

@@ -6,11 +6,11 @@
 
 use burn::config::Config;
 use burn::module::{Module, Param};
-use burn::nn::{LayerNorm, LayerNormConfig, Linear};
+use burn::nn::Linear;
 use burn::tensor::activation::gelu;
 use burn::tensor::{Device, Distribution, Tensor};
 
-use crate::layers::{linear_default, merge_heads, sdpa, split_heads};
+use crate::layers::{LN_EPS, LayerNorm, linear_default, merge_heads, sdpa, split_heads};
 
 /// Config of [`Perceiver`].
 #[derive(Config, Debug)]
@@ -88,7 +88,7 @@ impl PerceiverConfig {
     /// Builds the resampler.
     pub fn init(&self, device: &Device) -> Perceiver {
         let inner = self.dim_head * self.heads;
-        let ln = || LayerNormConfig::new(self.dim).init(device);
+        let ln = || LayerNorm::new(self.dim, LN_EPS, device);
         let layers = (0..self.depth)
             .map(|_| PerceiverLayer {
                 attn: PerceiverAttention {

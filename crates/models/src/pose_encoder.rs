@@ -20,12 +20,12 @@
 
 use burn::config::Config;
 use burn::module::{Module, Param};
-use burn::nn::{Dropout, DropoutConfig, LayerNorm, LayerNormConfig, Linear};
+use burn::nn::{Dropout, DropoutConfig, Linear};
 use burn::tensor::activation::relu;
 use burn::tensor::{Device, Distribution, Int, Tensor, TensorData};
 
 use crate::anchor::WRISTS;
-use crate::layers::{MultiHeadAttention, linear_default};
+use crate::layers::{LN_EPS, LayerNorm, MultiHeadAttention, linear_default};
 use crate::{HAND_JOINTS, JOINTS};
 
 /// Scale of wrist-relative joint coordinates (m): a hand spans about ±0.2 m around its wrist, so
@@ -135,9 +135,9 @@ impl PoseEncoderConfig {
         let d = self.joint_dim;
         let layers = (0..self.layers)
             .map(|_| JointLayer {
-                norm1: LayerNormConfig::new(d).init(device),
+                norm1: LayerNorm::new(d, LN_EPS, device),
                 attn: MultiHeadAttention::new(d, d, self.heads, device),
-                norm2: LayerNormConfig::new(d).init(device),
+                norm2: LayerNorm::new(d, LN_EPS, device),
                 fc1: linear_default(d, 4 * d, true, device),
                 fc2: linear_default(4 * d, d, true, device),
                 dropout: DropoutConfig::new(self.dropout).init(),
@@ -150,7 +150,7 @@ impl PoseEncoderConfig {
             joint_pos: Param::from_tensor(Tensor::random([HAND_JOINTS + 1, d], normal, device)),
             hand_embed: Param::from_tensor(Tensor::random([2, d], normal, device)),
             layers,
-            norm: LayerNormConfig::new(d).init(device),
+            norm: LayerNorm::new(d, LN_EPS, device),
             out: linear_default(2 * d, self.out_dim, true, device),
             window: self.window,
         }

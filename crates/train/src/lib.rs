@@ -8,6 +8,7 @@
 //! ([`guard`]) and device parsing ([`device`]). The training loop that ties a `models::Forecaster`
 //! to these pieces builds on them.
 
+pub mod adamw;
 pub mod bench;
 pub mod checkpoint;
 pub mod clip;

@@ -13,13 +13,13 @@
 //! ([`Exo2EgoPose::heads_with`]).
 
 use burn::module::Module;
-use burn::nn::{LayerNorm, LayerNormConfig, Linear};
+use burn::nn::Linear;
 use burn::tensor::activation::{log_softmax, relu, softmax};
 use burn::tensor::{Device, Distribution, Tensor};
 
 use crate::error::ModelError;
 use crate::exo2egopose::Exo2EgoPoseConfig;
-use crate::layers::{l2_normalise, linear_default};
+use crate::layers::{LN_EPS, LayerNorm, l2_normalise, linear_default};
 use crate::{JOINTS, Targets};
 
 /// The shared backbone of preset `name` (`paper` or `tiny`): [`Exo2EgoPoseConfig`] without Exo
@@ -80,7 +80,7 @@ impl GoalEncoder {
             fc1: linear_default(text_dim, hidden, true, device),
             fc2: linear_default(hidden, hidden, true, device),
             fc3: linear_default(hidden, goal_dim, true, device),
-            norm: LayerNormConfig::new(goal_dim).init(device),
+            norm: LayerNorm::new(goal_dim, LN_EPS, device),
         }
     }
 

@@ -5,11 +5,12 @@ use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
 use burn::module::Module;
-use burn::optim::{AdamWConfig, ModuleOptimizer};
+use burn::optim::ModuleOptimizer;
 use burn::tensor::Device;
 use datasets::window::Window;
 use models::{Method, MethodConfig};
 
+use crate::adamw::AdamW;
 use crate::checkpoint::{TrainProgress, WeightsIo, load_checkpoint, read_checkpoint_state, save_checkpoint};
 use crate::config::{ConfigError, ExperimentConfig, Layer, Resolved, resolve};
 use crate::data::{Dims, FeatureSource, SplitData, open_benchmark};
@@ -92,17 +93,13 @@ impl<M: Method> WeightsIo<M> for MethodWeights {
     }
 }
 
-/// AdamW of the config (docs/design.md §4: weight decay 1e-4). Clipping is not burn's (which
-/// clips each parameter tensor by its own norm): the step clips by the global norm
-/// (`crate::clip`) before the update.
+/// AdamW of the config (docs/design.md §4: weight decay 1e-4): burn's update, one pass per
+/// parameter on the CPU backend (`crate::adamw`). Clipping is not burn's (which clips each
+/// parameter tensor by its own norm): the step clips by the global norm (`crate::clip`) before
+/// the update.
 pub fn optimizer<C>(e: &Experiment<C>) -> ModuleOptimizer {
     let o = &e.optim;
-    AdamWConfig::new()
-        .with_beta_1(o.beta1 as f32)
-        .with_beta_2(o.beta2 as f32)
-        .with_epsilon(o.eps as f32)
-        .with_weight_decay(o.weight_decay as f32)
-        .init()
+    ModuleOptimizer::from(AdamW::new(o.beta1 as f32, o.beta2 as f32, o.eps as f32, o.weight_decay as f32))
 }
 
 /// A run in progress: everything the steps, the validation and the checkpoints share.
