@@ -261,8 +261,7 @@ fn matmul_2d_strided<T: GemmScalar>(lhs: FlexTensor, rhs: FlexTensor) -> FlexTen
     let rhs_ptr = unsafe { rhs_data.as_ptr().add(rhs.layout().start_offset()) };
 
     let out_shape = Shape::from(vec![m, n]);
-    let mut output = FlexTensor::empty(out_shape, T::dtype());
-    let out_data: &mut [T] = output.storage_mut();
+    let mut out = GemmOutput::<T>::new(m * n, k);
 
     let parallelism = get_parallelism(m, n, k);
 
@@ -271,7 +270,7 @@ fn matmul_2d_strided<T: GemmScalar>(lhs: FlexTensor, rhs: FlexTensor) -> FlexTen
             m,
             n,
             k,
-            out_data.as_mut_ptr(),
+            out.ptr(),
             1,
             n as isize,
             lhs_ptr,
@@ -284,7 +283,54 @@ fn matmul_2d_strided<T: GemmScalar>(lhs: FlexTensor, rhs: FlexTensor) -> FlexTen
         );
     }
 
-    output
+    // SAFETY: the one gemm call above wrote all m·n elements.
+    unsafe { out.finish(out_shape) }
+}
+
+/// The output buffer of a product (workspace patch, PATCH.md): capacity for `len` elements that
+/// the gemm calls write, through raw pointers, before anything reads them, instead of a zeroed
+/// buffer that every product used to fill first (`FlexTensor::empty`). With `k == 0` gemm
+/// multiplies nothing, and the buffer starts as zeros.
+struct GemmOutput<T> {
+    buf: Vec<T>,
+    len: usize,
+}
+
+impl<T: GemmScalar> GemmOutput<T> {
+    fn new(len: usize, k: usize) -> Self {
+        let buf = if k == 0 { vec![T::zero(); len] } else { Vec::with_capacity(len) };
+        Self { buf, len }
+    }
+
+    /// Start of the buffer, for gemm to write to.
+    fn ptr(&mut self) -> *mut T {
+        self.buf.as_mut_ptr()
+    }
+
+    /// The written buffer as a contiguous tensor of `shape`.
+    ///
+    /// # Safety
+    /// Every one of the `len` elements has been written (gemm with `read_dst = false` writes
+    /// each element of its `m × n` output when `k > 0`).
+    unsafe fn finish(mut self, shape: Shape) -> FlexTensor {
+        debug_assert_eq!(shape.num_elements(), self.len);
+        unsafe { self.buf.set_len(self.len) };
+        FlexTensor::new(Bytes::from_elems(self.buf), Layout::contiguous(shape), T::dtype())
+    }
+}
+
+/// A raw output pointer that rayon tasks may share: each task writes a disjoint matrix.
+#[derive(Clone, Copy)]
+struct SharedOut<T>(*mut T);
+unsafe impl<T> Send for SharedOut<T> {}
+unsafe impl<T> Sync for SharedOut<T> {}
+
+impl<T> SharedOut<T> {
+    /// The pointer `offset` elements on (a method, so closures capture the wrapper, not the
+    /// raw pointer).
+    fn at(self, offset: usize) -> *mut T {
+        self.0.wrapping_add(offset)
+    }
 }
 
 /// Strided gemm call for one matrix. Wraps `gemm::gemm` with GemmScalar zero/one.
@@ -364,13 +410,13 @@ fn matmul_batched_gemm<T: GemmScalar>(lhs: FlexTensor, rhs: FlexTensor) -> FlexT
     out_dims.push(n);
     let out_shape = Shape::from(out_dims);
 
-    let mut output = FlexTensor::empty(out_shape, T::dtype());
+    let mut output = GemmOutput::<T>::new(batch_size * out_matrix_size, k);
+    let out_data = SharedOut(output.ptr());
 
     let lhs_data: &[T] = lhs.storage();
     let rhs_data: &[T] = rhs.storage();
     let lhs_start = lhs.layout().start_offset() as isize;
     let rhs_start = rhs.layout().start_offset() as isize;
-    let out_data: &mut [T] = output.storage_mut();
 
     let per_matrix_ops = m.saturating_mul(n).saturating_mul(k);
 
@@ -409,24 +455,17 @@ fn matmul_batched_gemm<T: GemmScalar>(lhs: FlexTensor, rhs: FlexTensor) -> FlexT
         if per_matrix_ops >= PARALLEL_THRESHOLD && !prefer_batch_parallel {
             let parallelism = gemm::Parallelism::Rayon(0);
             for b in 0..batch_size {
-                run_one(out_data[b * out_matrix_size..].as_mut_ptr(), b, parallelism);
+                run_one(out_data.at(b * out_matrix_size), b, parallelism);
             }
         } else if total_ops >= BATCH_PARALLEL_THRESHOLD && batch_size > 1 {
             use rayon::prelude::*;
 
-            out_data
-                .par_chunks_mut(out_matrix_size)
-                .enumerate()
-                .for_each(|(b, out_chunk)| {
-                    run_one(out_chunk.as_mut_ptr(), b, gemm::Parallelism::None);
-                });
+            (0..batch_size).into_par_iter().for_each(|b| {
+                run_one(out_data.at(b * out_matrix_size), b, gemm::Parallelism::None);
+            });
         } else {
             for b in 0..batch_size {
-                run_one(
-                    out_data[b * out_matrix_size..].as_mut_ptr(),
-                    b,
-                    gemm::Parallelism::None,
-                );
+                run_one(out_data.at(b * out_matrix_size), b, gemm::Parallelism::None);
             }
         }
     }
@@ -435,15 +474,13 @@ fn matmul_batched_gemm<T: GemmScalar>(lhs: FlexTensor, rhs: FlexTensor) -> FlexT
     {
         let _ = per_matrix_ops;
         for b in 0..batch_size {
-            run_one(
-                out_data[b * out_matrix_size..].as_mut_ptr(),
-                b,
-                gemm::Parallelism::None,
-            );
+            run_one(out_data.at(b * out_matrix_size), b, gemm::Parallelism::None);
         }
     }
 
-    output
+    // SAFETY: one gemm call per batch wrote that batch's m·n elements, and the batches tile
+    // the buffer.
+    unsafe { output.finish(out_shape) }
 }
 
 // ============================================================================
