@@ -151,6 +151,11 @@ impl AdamW {
         Self { beta_1, beta_2, epsilon, weight_decay, burn }
     }
 
+    /// AdamW with the coefficients of a config's `[optim]`.
+    pub fn from_config(o: &crate::config::OptimConfig) -> Self {
+        Self::new(o.beta1 as f32, o.beta2 as f32, o.eps as f32, o.weight_decay as f32)
+    }
+
     /// Whether the one-pass update takes this parameter.
     fn covers<const D: usize>(tensor: &Tensor<D>, grad: &Tensor<D>) -> bool {
         let on_flex = |t: &Tensor<D>| matches!(t.device().as_dispatch(), DispatchDevice::Flex(_));

@@ -254,8 +254,9 @@ pub fn run_bench(opts: &BenchOptions, base: &Device) -> Result<BenchReport, Benc
     let ad = base.clone().autodiff();
     let mut model = cfg.init(&ad)?;
     let params = model.num_params();
-    // The trainer's optimiser (`trainer::optimizer`) with the default recipe's coefficients.
-    let mut opt = burn::optim::ModuleOptimizer::from(crate::adamw::AdamW::new(0.9, 0.999, 1e-8, 1e-4));
+    // The trainer's optimiser (`trainer::optimizer`) with the paper recipe's coefficients.
+    let recipe = crate::config::ExperimentConfig::paper(cfg.clone()).optim;
+    let mut opt = burn::optim::ModuleOptimizer::from(crate::adamw::AdamW::from_config(&recipe));
     let batch = Batch::random(&cfg, opts.batch.max(1), &ad);
     let (mut fwd, mut bwd, mut optim, mut step) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
     reset_peak();

@@ -98,8 +98,7 @@ impl<M: Method> WeightsIo<M> for MethodWeights {
 /// parameter tensor by its own norm): the step clips by the global norm (`crate::clip`) before
 /// the update.
 pub fn optimizer<C>(e: &Experiment<C>) -> ModuleOptimizer {
-    let o = &e.optim;
-    ModuleOptimizer::from(AdamW::new(o.beta1 as f32, o.beta2 as f32, o.eps as f32, o.weight_decay as f32))
+    ModuleOptimizer::from(AdamW::from_config(&e.optim))
 }
 
 /// A run in progress: everything the steps, the validation and the checkpoints share.
