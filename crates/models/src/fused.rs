@@ -407,6 +407,41 @@ mod tests {
         );
     }
 
+    /// The model's own call: q, k and v are head splits of one `[b, s, 3c]` projection (strided
+    /// views the kernels read in place), the mask is `[b, 1, s, s]` expanded over the heads, and
+    /// the output is merged back; the output and the projection's gradient, fused or burn's op.
+    fn run_split_heads(fused: bool, [b, s, heads, d]: [usize; 4]) -> [Tensor<3>; 2] {
+        let dev = Device::flex().autodiff();
+        let c = heads * d;
+        let x = Tensor::<3>::from_data(data([b, s, 3 * c], 7), &dev).require_grad();
+        let mut parts = x.clone().chunk(3, 2).into_iter().map(|p| crate::layers::split_heads(p, heads));
+        let (q, k, v) = (parts.next().expect("q"), parts.next().expect("k"), parts.next().expect("v"));
+        let mask = Tensor::<4, Bool>::from_data(padded_causal(b, 1, s, s), &dev).expand([b, heads, s, s]);
+        let ctx = if fused {
+            assert!(applies(&q));
+            attention(q, k, v, Some(mask))
+        } else {
+            burn_attention(q, k, v, Some(mask), None, AttentionModuleOptions::default())
+        };
+        let out = crate::layers::merge_heads(ctx);
+        let w = Tensor::<3>::from_data(data(out.dims(), 8), &dev);
+        let grads = (out.clone() * w).sum().backward();
+        [out.inner(), x.grad(&grads).expect("projection gradient")]
+    }
+
+    #[test]
+    fn attention_of_head_split_projections_matches_burns_op() {
+        for shape in [[2, 9, 3, 4], [2, 40, 6, 16]] {
+            let fused = run_split_heads(true, shape);
+            let reference = run_split_heads(false, shape);
+            for (i, (x, y)) in fused.into_iter().zip(reference).enumerate() {
+                let scale = y.clone().abs().max().into_scalar::<f32>().max(1.0);
+                let d = (x - y).abs().max().into_scalar::<f32>();
+                assert!(d <= 1e-5 * scale, "{shape:?} output/grad {i}: max difference {d}");
+            }
+        }
+    }
+
     /// Output and the gradients of x, gamma and beta of `sum(layer_norm(x) ⊙ w)`, through the
     /// fused node or through burn's op; the parameters are tracked where `params` says so.
     fn run_layer_norm(fused: bool, shape: [usize; 3], params: bool) -> Vec<Option<Tensor<3>>> {

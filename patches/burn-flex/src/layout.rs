@@ -307,22 +307,76 @@ impl Layout {
         )
     }
 
-    /// Reshape to a new shape. Only works if contiguous.
+    /// Reshape to a new shape without moving data, where strides can express it.
     ///
-    /// Preserves start_offset for zero-copy view of contiguous slices.
-    /// Returns None if not contiguous (would require data copy).
+    /// A contiguous layout always can (start_offset is kept, for a zero-copy view of a
+    /// contiguous slice). A strided one can when every run of its dims that the new shape
+    /// splits or merges is itself laid out contiguously (PyTorch's `view` rule): splitting
+    /// the last dim of a narrowed `[b, s, 3c]` projection into heads, say.
+    /// Returns None otherwise (the reshape needs a copy).
     pub fn reshape(&self, new_shape: Shape) -> Option<Self> {
-        if !self.is_contiguous() {
-            return None;
-        }
         debug_assert_eq!(
             self.num_elements(),
             new_shape.num_elements(),
             "reshape must preserve total elements"
         );
-        let mut layout = Self::contiguous(new_shape);
-        layout.start_offset = self.start_offset;
-        Some(layout)
+        if self.is_contiguous() {
+            let mut layout = Self::contiguous(new_shape);
+            layout.start_offset = self.start_offset;
+            return Some(layout);
+        }
+        let strides = self.view_strides(&new_shape)?;
+        Some(Self {
+            shape: new_shape,
+            strides,
+            start_offset: self.start_offset,
+        })
+    }
+
+    /// Strides under which `new_shape` addresses this layout's elements in the same row-major
+    /// order, or None where none exist. Dims of size 1 carry no stride and are skipped; the
+    /// others are grouped into runs that are contiguous among themselves (`stride[i] ==
+    /// stride[i + 1] · size[i + 1]`), and each run must be covered exactly by consecutive new
+    /// dims, which then take strides from the run's innermost stride outwards. Layouts with a
+    /// zero or negative stride (broadcast, flipped) are left to a copy.
+    fn view_strides(&self, new_shape: &Shape) -> Option<Vec<isize>> {
+        if self.num_elements() == 0 {
+            return None;
+        }
+        let old: Vec<(usize, isize)> = (0..self.num_dims())
+            .filter(|&d| self.shape[d] != 1)
+            .map(|d| (self.shape[d], self.strides[d]))
+            .collect();
+        if old.iter().any(|&(_, stride)| stride <= 0) {
+            return None;
+        }
+        let new_dims = new_shape.num_dims();
+        let mut strides = vec![1isize; new_dims];
+        let (mut o, mut n) = (0, 0);
+        while o < old.len() {
+            let mut end = o + 1;
+            let mut run = old[o].0;
+            while end < old.len() && old[end - 1].1 == old[end].1 * old[end].0 as isize {
+                run *= old[end].0;
+                end += 1;
+            }
+            let start = n;
+            let mut covered = 1usize;
+            while n < new_dims && (covered < run || new_shape[n] == 1) {
+                covered *= new_shape[n];
+                n += 1;
+            }
+            if covered != run {
+                return None;
+            }
+            let mut stride = old[end - 1].1;
+            for d in (start..n).rev() {
+                strides[d] = stride;
+                stride *= new_shape[d] as isize;
+            }
+            o = end;
+        }
+        (n..new_dims).all(|d| new_shape[d] == 1).then_some(strides)
     }
 
     /// Compute linear index from multi-dimensional indices.

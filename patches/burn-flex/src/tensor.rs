@@ -1352,6 +1352,42 @@ mod tests {
         assert_eq!(values, vec![4.0, 5.0, 6.0, 7.0, 8.0, 9.0, 10.0, 11.0]);
     }
 
+    /// `reshape` of `view`, checked against a copy made contiguous first; returns whether the
+    /// reshape shared the buffer.
+    fn reshape_matches_copy(view: &FlexTensor, shape: &[usize]) -> bool {
+        let reshaped = view.reshape(Shape::from(shape.to_vec()));
+        let copied = view.to_contiguous().reshape(Shape::from(shape.to_vec()));
+        assert_eq!(reshaped.shape().to_vec(), shape.to_vec());
+        let (a, b): (Vec<f32>, Vec<f32>) = (
+            reshaped.clone().into_data().try_into_vec().unwrap(),
+            copied.into_data().try_into_vec().unwrap(),
+        );
+        assert_eq!(a, b, "reshape of a strided view to {shape:?}");
+        core::ptr::eq(reshaped.bytes().as_ptr(), view.bytes().as_ptr())
+    }
+
+    #[test]
+    fn test_reshape_strided_views_without_copy() {
+        // A [2, 5, 12] projection narrowed to its middle third, split into 2 heads of 2.
+        let data: Vec<f32> = (0..120).map(|i| i as f32).collect();
+        let qkv = FlexTensor::from_data(TensorData::new(data, vec![2, 5, 12]));
+        let k = qkv.narrow(2, 4, 4);
+        assert!(!k.is_contiguous());
+        assert!(reshape_matches_copy(&k, &[2, 5, 2, 2]));
+        assert!(reshape_matches_copy(&k, &[2, 1, 5, 4, 1]));
+        assert!(reshape_matches_copy(&k, &[10, 4]));
+        // [b, s, h, d] read as [b, h, s, d], then merged back after swapping again.
+        let heads = qkv.reshape(Shape::from(vec![2, 5, 3, 4])).transpose(1, 2);
+        assert!(reshape_matches_copy(&heads.transpose(1, 2), &[2, 5, 12]));
+        // A strided [2, 5, 4] view whose rows are not adjacent cannot flatten its first two
+        // dims with the last: the reshape copies.
+        assert!(!reshape_matches_copy(&k, &[40]));
+        assert!(!reshape_matches_copy(&k, &[2, 20]));
+        // Heads-major order cannot merge seq with the head width without a copy.
+        assert!(!reshape_matches_copy(&heads, &[2, 3, 20]));
+        assert!(!reshape_matches_copy(&heads, &[6, 5, 4]));
+    }
+
     #[test]
     fn test_transpose_unit_dim_zero_copy() {
         // [6, 1] tensor transposed to [1, 6] has stride [1, 6].

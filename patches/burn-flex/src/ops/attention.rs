@@ -17,6 +17,7 @@ use burn_std::Bytes;
 use bytemuck::Pod;
 use num_traits::Float;
 
+use crate::ops::matmul::SharedOut;
 use crate::{FlexTensor, Layout};
 
 /// KV tile size for flash attention.
@@ -151,6 +152,14 @@ fn broadcast_attn_mask_bias(
 ) -> BroadcastMaskBias {
     let ndim = tensor.layout().shape().num_dims();
     assert!(ndim == 4, "attention: {name} must be 4D, got {ndim}D");
+    // A leading dim expanded with stride 0 (`[batch, 1, ..]` expanded over the heads, say)
+    // reads as a dim of 1: one tile for every pair, instead of a copy of all of them.
+    let mut tensor = tensor;
+    for dim in 0..2 {
+        if tensor.layout().shape()[dim] > 1 && tensor.layout().strides()[dim] == 0 {
+            tensor = tensor.narrow(dim, 0, 1);
+        }
+    }
     let shape = tensor.layout().shape();
     let src = [shape[0], shape[1], shape[2], shape[3]];
     for i in 0..4 {
@@ -422,6 +431,75 @@ trait FlashGemm: Float + Pod + Copy + core::ops::AddAssign + Send + Sync {
     /// # Safety
     /// All pointers must be valid for the given dimensions and strides.
     unsafe fn block_gemm(args: BlockGemmArgs<Self>);
+
+    /// `row[i] = exp(row[i] − max)`, returning the sum of the new values (a softmax's
+    /// numerator and denominator; `−∞` gives exactly 0).
+    fn exp_shifted(row: &mut [Self], max: Self) -> Self {
+        let mut sum = Self::zero();
+        for s in row.iter_mut() {
+            let e = (*s - max).exp();
+            *s = e;
+            sum += e;
+        }
+        sum
+    }
+}
+
+/// `exp` of an f32 as Cephes' `expf` computes it (range reduction by `n · ln 2` with a
+/// two-part `ln 2`, a degree-5 polynomial, and `2ⁿ` built in the exponent bits), without
+/// branches so that loops over it vectorise: within 2 ulp of the correctly rounded value for
+/// arguments down to −87.3 (where `2ⁿ` leaves the normal range), 0 below −87.9 and for `−∞`.
+/// Only used on softmax numerators, whose arguments are at most 0.
+#[inline(always)]
+fn exp_f32_poly(x: f32) -> f32 {
+    const LN2_HI: f32 = 0.693_359_375;
+    const LN2_LO: f32 = -2.121_944_4e-4;
+    // 1.5 · 2²³: adding it rounds to the nearest integer, which lands in the mantissa bits.
+    const ROUND: f32 = 12_582_912.0;
+    let xc = x.clamp(-87.9, 88.0);
+    let t = xc * core::f32::consts::LOG2_E + ROUND;
+    let n = t - ROUND;
+    let r = xc - n * LN2_HI - n * LN2_LO;
+    let p = ((((1.987_569_2e-4 * r + 1.398_2e-3) * r + 8.333_452e-3) * r + 4.166_579_6e-2) * r
+        + 1.666_666_5e-1)
+        * r
+        + 5.000_000_1e-1;
+    let y = p * r * r + r + 1.0;
+    // n + 127 in the exponent field: n ≥ −127 after the clamp, and −127 gives +0.
+    let scale = f32::from_bits(((t.to_bits() as i32 - 0x4B40_0000 + 127) as u32) << 23);
+    let e = y * scale;
+    if x.is_nan() { x } else { e }
+}
+
+/// [`FlashGemm::exp_shifted`] for f32 through [`exp_f32_poly`], eight partial sums.
+#[inline(always)]
+fn exp_shifted_f32_body(row: &mut [f32], max: f32) -> f32 {
+    for s in row.iter_mut() {
+        *s = exp_f32_poly(*s - max);
+    }
+    let mut acc = [0.0f32; 8];
+    let mut chunks = row.chunks_exact(8);
+    for c in &mut chunks {
+        for (a, &v) in acc.iter_mut().zip(c) {
+            *a += v;
+        }
+    }
+    let tail: f32 = chunks.remainder().iter().sum();
+    acc.iter().sum::<f32>() + tail
+}
+
+#[cfg(feature = "simd")]
+#[macerator::with_simd]
+fn exp_shifted_f32_simd<S: macerator::Simd>(row: &mut [f32], max: f32) -> f32 {
+    // The body is compiled with the dispatched instruction set, so its loops vectorise.
+    exp_shifted_f32_body(row, max)
+}
+
+fn exp_shifted_f32(row: &mut [f32], max: f32) -> f32 {
+    #[cfg(feature = "simd")]
+    return exp_shifted_f32_simd(row, max);
+    #[cfg(not(feature = "simd"))]
+    exp_shifted_f32_body(row, max)
 }
 
 /// Arguments for a block matrix multiply: dst = alpha * dst + beta * (lhs @ rhs).
@@ -444,8 +522,13 @@ struct BlockGemmArgs<T> {
 }
 
 macro_rules! impl_flash_gemm {
-    ($ty:ty) => {
+    ($ty:ty $(, $exp:ident)?) => {
         impl FlashGemm for $ty {
+            $(
+                fn exp_shifted(row: &mut [Self], max: Self) -> Self {
+                    $exp(row, max)
+                }
+            )?
             unsafe fn block_gemm(a: BlockGemmArgs<Self>) {
                 unsafe {
                     gemm::gemm(
@@ -475,7 +558,7 @@ macro_rules! impl_flash_gemm {
     };
 }
 
-impl_flash_gemm!(f32);
+impl_flash_gemm!(f32, exp_shifted_f32);
 impl_flash_gemm!(f64);
 
 /// Scratch buffers reused across heads within a Rayon job or the serial loop.
@@ -753,9 +836,11 @@ where
         assert!(softcap > 0.0, "softcap must be positive, got {softcap}");
     }
 
-    let query = query.to_contiguous();
-    let key = key.to_contiguous();
-    let value = value.to_contiguous();
+    // Read in place: a head split of a projection is a strided view, and copying it would
+    // be a pass over q, k and v on one thread.
+    let query = readable(query);
+    let key = readable(key);
+    let value = readable(value);
 
     let q_shape = query.layout().shape();
     let k_shape = key.layout().shape();
@@ -810,9 +895,11 @@ where
         None
     };
 
-    let q_data: &[T] = query.storage();
-    let k_data: &[T] = key.storage();
-    let v_data: &[T] = value.storage();
+    let (q_op, k_op, v_op) = (
+        Operand::<T>::of(&query),
+        Operand::<T>::of(&key),
+        Operand::<T>::of(&value),
+    );
     let mask_data: Option<&[u8]> = mask_bcast.as_ref().map(|b| b.tensor.bytes());
     let bias_data: Option<&[T]> = bias_bcast.as_ref().map(|b| b.tensor.storage());
     let (mask_batch_step, mask_head_step) = mask_bcast
@@ -824,23 +911,12 @@ where
         .map(|b| (b.batch_step, b.head_step))
         .unwrap_or((0, 0));
 
-    let mut output = vec![T::zero(); batch * heads * seq_q * val_dim];
-
-    let q_head_stride = seq_q * head_dim;
-    let q_batch_stride = heads * q_head_stride;
-    let k_head_stride = seq_kv * head_dim;
-    let k_batch_stride = kv_heads * k_head_stride;
-    let v_head_stride = seq_kv * val_dim;
-    let v_batch_stride = kv_heads * v_head_stride;
-    let o_head_stride = seq_q * val_dim;
+    let out = HeadsInterleaved::new(batch, heads, seq_q, val_dim);
+    let mut output = vec![T::zero(); out.len()];
     let mask_tile_len = seq_q * seq_kv;
 
     if output.is_empty() || seq_kv == 0 {
-        return FlexTensor::new(
-            Bytes::from_elems(output),
-            Layout::contiguous(burn_std::Shape::from(vec![batch, heads, seq_q, val_dim])),
-            T::dtype(),
-        );
+        return out.tensor(output);
     }
 
     let params = AttentionParams {
@@ -853,34 +929,33 @@ where
         val_dim,
     };
 
-    let run_head = |scores: &mut Vec<T>, (head_idx, o_chunk): (usize, &mut [T])| {
-        let b = head_idx / heads;
-        let h = head_idx % heads;
+    let dst = SharedOut(output.as_mut_ptr());
+    let run_head = |scores: &mut Vec<T>, pair: usize| {
+        let b = pair / heads;
+        let h = pair % heads;
         // Map query head `h` to its shared K/V head (GQA/MQA).
         let kv_h = h / q_per_kv;
-        let q_off = b * q_batch_stride + h * q_head_stride;
-        let k_off = b * k_batch_stride + kv_h * k_head_stride;
-        let v_off = b * v_batch_stride + kv_h * v_head_stride;
         let mask_off = b * mask_batch_step + h * mask_head_step;
         let bias_off = b * bias_batch_step + h * bias_head_step;
-
-        naive_attention_head(
-            &q_data[q_off..q_off + q_head_stride],
-            &k_data[k_off..k_off + k_head_stride],
-            &v_data[v_off..v_off + v_head_stride],
-            o_chunk,
-            scores,
-            &params,
-            (
-                mask_data.map(|m| &m[mask_off..mask_off + mask_tile_len]),
-                bias_data.map(|bd| &bd[bias_off..bias_off + mask_tile_len]),
-            ),
-        );
+        // SAFETY: every pair writes its own `[seq_q, val_dim]` block of `output`
+        // (`HeadsInterleaved`), which outlives the loop.
+        unsafe {
+            naive_attention_head(
+                (q_op.head(b, h), k_op.head(b, kv_h), v_op.head(b, kv_h)),
+                (dst.at(out.offset(b, h)), out.row_stride()),
+                scores,
+                &params,
+                (
+                    mask_data.map(|m| &m[mask_off..mask_off + mask_tile_len]),
+                    bias_data.map(|bd| &bd[bias_off..bias_off + mask_tile_len]),
+                ),
+            );
+        }
     };
-    let run_serial = |output: &mut [T]| {
+    let run_serial = || {
         let mut scores = vec![T::zero(); seq_q * seq_kv];
-        for head in output.chunks_exact_mut(o_head_stride).enumerate() {
-            run_head(&mut scores, head);
+        for pair in 0..batch * heads {
+            run_head(&mut scores, pair);
         }
     };
 
@@ -890,31 +965,175 @@ where
     {
         if params.should_parallelize(batch * heads) {
             use rayon::prelude::*;
-            output
-                .par_chunks_exact_mut(o_head_stride)
-                .enumerate()
+            (0..batch * heads)
+                .into_par_iter()
                 .for_each_init(|| vec![T::zero(); seq_q * seq_kv], run_head);
         } else {
-            run_serial(&mut output);
+            run_serial();
         }
     }
     #[cfg(not(feature = "rayon"))]
-    run_serial(&mut output);
+    run_serial();
 
-    let shape = burn_std::Shape::from(vec![batch, heads, seq_q, val_dim]);
-    FlexTensor::new(
-        Bytes::from_elems(output),
-        Layout::contiguous(shape),
-        T::dtype(),
-    )
+    out.tensor(output)
+}
+
+/// A `[batch, seq, heads, dim]` buffer (the layout of a projection before its head split)
+/// holding a `[batch, heads, seq, dim]` tensor: what the naive kernel and the backward write,
+/// so that merging the heads back (`swap_dims(1, 2)` then a reshape to `[batch, seq,
+/// heads·dim]`), and the gradients' way back through a head split, need no copy.
+#[derive(Clone, Copy)]
+struct HeadsInterleaved {
+    batch: usize,
+    heads: usize,
+    seq: usize,
+    dim: usize,
+}
+
+impl HeadsInterleaved {
+    fn new(batch: usize, heads: usize, seq: usize, dim: usize) -> Self {
+        Self {
+            batch,
+            heads,
+            seq,
+            dim,
+        }
+    }
+
+    fn len(&self) -> usize {
+        self.batch * self.seq * self.heads * self.dim
+    }
+
+    /// Element offset of row 0 of the (b, h) matrix.
+    fn offset(&self, b: usize, h: usize) -> usize {
+        b * self.seq * self.heads * self.dim + h * self.dim
+    }
+
+    /// Distance between two rows of one (b, h) matrix.
+    fn row_stride(&self) -> isize {
+        (self.heads * self.dim) as isize
+    }
+
+    fn tensor<T: burn_backend::Element + Pod>(&self, data: Vec<T>) -> FlexTensor {
+        let (s, h, d) = (self.seq, self.heads, self.dim);
+        let layout = Layout::new(
+            burn_std::Shape::from(vec![self.batch, h, s, d]),
+            vec![(s * h * d) as isize, d as isize, (h * d) as isize, 1],
+            0,
+        );
+        FlexTensor::new(Bytes::from_elems(data), layout, T::dtype())
+    }
+}
+
+/// `tensor`, or a contiguous copy of it where a stride is negative (a flipped view), so that
+/// [`Operand`] can address it with non-negative strides.
+fn readable(tensor: FlexTensor) -> FlexTensor {
+    if tensor.layout().strides().iter().all(|&s| s >= 0) {
+        tensor
+    } else {
+        tensor.to_contiguous()
+    }
+}
+
+/// A 4-D `[batch, heads, seq, dim]` operand read in place through its strides (non-negative,
+/// see [`readable`]).
+struct Operand<'a, T> {
+    data: &'a [T],
+    start: usize,
+    strides: [usize; 4],
+}
+
+impl<'a, T: burn_backend::Element + Pod> Operand<'a, T> {
+    fn of(tensor: &'a FlexTensor) -> Self {
+        let s = tensor.layout().strides();
+        debug_assert!(s.len() == 4 && s.iter().all(|&x| x >= 0));
+        Self {
+            data: tensor.storage(),
+            start: tensor.layout().start_offset(),
+            strides: [s[0] as usize, s[1] as usize, s[2] as usize, s[3] as usize],
+        }
+    }
+
+    /// The (b, h) matrix: a pointer to its first element, its row stride and column stride.
+    fn head(&self, b: usize, h: usize) -> Mat<T> {
+        let off = self.start + b * self.strides[0] + h * self.strides[1];
+        Mat {
+            ptr: self.data.as_ptr().wrapping_add(off),
+            rs: self.strides[2] as isize,
+            cs: self.strides[3] as isize,
+        }
+    }
+}
+
+/// A matrix read through strides (elements).
+#[derive(Clone, Copy)]
+struct Mat<T> {
+    ptr: *const T,
+    rs: isize,
+    cs: isize,
+}
+
+impl<T> Mat<T> {
+    /// The transpose (the same elements).
+    fn t(self) -> Self {
+        Self {
+            ptr: self.ptr,
+            rs: self.cs,
+            cs: self.rs,
+        }
+    }
+
+    /// A row-major `[rows, cols]` buffer.
+    fn dense(data: &[T], cols: usize) -> Self {
+        Self {
+            ptr: data.as_ptr(),
+            rs: cols as isize,
+            cs: 1,
+        }
+    }
+}
+
+/// `dst[m, n] = beta · (lhs @ rhs)` (`dst` row-major with row stride `dst.1`, not read).
+///
+/// # Safety
+/// The pointers must address valid `[m, k]`, `[k, n]` and `[m, n]` matrices under their strides.
+unsafe fn product<T: FlashGemm>(
+    (m, n, k): (usize, usize, usize),
+    dst: (*mut T, isize),
+    lhs: Mat<T>,
+    rhs: Mat<T>,
+    beta: T,
+) {
+    unsafe {
+        T::block_gemm(BlockGemmArgs {
+            m,
+            n,
+            k,
+            dst: dst.0,
+            dst_cs: 1,
+            dst_rs: dst.1,
+            read_dst: false,
+            lhs: lhs.ptr,
+            lhs_cs: lhs.cs,
+            lhs_rs: lhs.rs,
+            rhs: rhs.ptr,
+            rhs_cs: rhs.cs,
+            rhs_rs: rhs.rs,
+            alpha: T::zero(),
+            beta,
+        });
+    }
 }
 
 /// The attention probabilities of one (batch, head) pair: `scores[seq_q, seq_kv] = Q @ K^T`
 /// (one gemm), then scale/softcap/mask/causal/bias and a softmax per row; a row with every
 /// position masked is all zeros.
-fn head_probs<T: FlashGemm>(
-    q: &[T],
-    k: &[T],
+///
+/// # Safety
+/// `q` and `k` must address valid `[seq_q, head_dim]` and `[seq_kv, head_dim]` matrices.
+unsafe fn head_probs<T: FlashGemm>(
+    q: Mat<T>,
+    k: Mat<T>,
     scores: &mut [T],
     p: &AttentionParams<T>,
     mask_bias: (Option<&[u8]>, Option<&[T]>),
@@ -933,23 +1152,13 @@ fn head_probs<T: FlashGemm>(
 
     // scores = Q @ K^T
     unsafe {
-        T::block_gemm(BlockGemmArgs {
-            m: seq_q,
-            n: seq_kv,
-            k: head_dim,
-            dst: scores.as_mut_ptr(),
-            dst_cs: 1,
-            dst_rs: seq_kv as isize,
-            read_dst: false,
-            lhs: q.as_ptr(),
-            lhs_cs: 1,
-            lhs_rs: head_dim as isize,
-            rhs: k.as_ptr(),
-            rhs_cs: head_dim as isize,
-            rhs_rs: 1,
-            alpha: T::zero(),
-            beta: T::one(),
-        });
+        product(
+            (seq_q, seq_kv, head_dim),
+            (scores.as_mut_ptr(), seq_kv as isize),
+            q,
+            k.t(),
+            T::one(),
+        );
     }
 
     for qi in 0..seq_q {
@@ -990,15 +1199,15 @@ fn head_probs<T: FlashGemm>(
             continue;
         }
 
-        let mut sum = T::zero();
-        for s in row.iter_mut() {
-            let e = (*s - row_max).exp();
-            *s = e;
-            sum += e;
-        }
-
-        let inv_sum = T::one() / sum;
-        for s in row.iter_mut() {
+        // Positions outside the first and last unmasked one (the masked tail of a causal
+        // row, say) are zeros without an exp.
+        let first = row.iter().position(|&v| v != neg_inf).unwrap_or(0);
+        let last = row.iter().rposition(|&v| v != neg_inf).unwrap_or(0);
+        row[..first].fill(T::zero());
+        row[last + 1..].fill(T::zero());
+        let live = &mut row[first..=last];
+        let inv_sum = T::one() / T::exp_shifted(live, row_max);
+        for s in live.iter_mut() {
             *s = *s * inv_sum;
         }
     }
@@ -1007,43 +1216,34 @@ fn head_probs<T: FlashGemm>(
 /// Process a single (batch, head) pair with naive (non-tiled) attention.
 ///
 /// 1. scores[seq_q, seq_kv] = softmax(Q @ K^T ...)   ([`head_probs`])
-/// 2. output[seq_q, val_dim] = scores @ V            (one gemm)
-fn naive_attention_head<T: FlashGemm>(
-    q: &[T],
-    k: &[T],
-    v: &[T],
-    output: &mut [T],
+/// 2. output[seq_q, val_dim] = scores @ V            (one gemm, rows `output.1` apart)
+///
+/// # Safety
+/// `q`, `k` and `v` must address valid `[seq_q, head_dim]`, `[seq_kv, head_dim]` and
+/// `[seq_kv, val_dim]` matrices, and `output` a writable `[seq_q, val_dim]` one.
+unsafe fn naive_attention_head<T: FlashGemm>(
+    (q, k, v): (Mat<T>, Mat<T>, Mat<T>),
+    output: (*mut T, isize),
     scores: &mut [T],
     p: &AttentionParams<T>,
     mask_bias: (Option<&[u8]>, Option<&[T]>),
 ) {
-    head_probs(q, k, scores, p, mask_bias);
     let AttentionParams {
         seq_q,
         seq_kv,
         val_dim,
         ..
     } = *p;
-
-    // output = softmax(scores) @ V
     unsafe {
-        T::block_gemm(BlockGemmArgs {
-            m: seq_q,
-            n: val_dim,
-            k: seq_kv,
-            dst: output.as_mut_ptr(),
-            dst_cs: 1,
-            dst_rs: val_dim as isize,
-            read_dst: false,
-            lhs: scores.as_ptr(),
-            lhs_cs: 1,
-            lhs_rs: seq_kv as isize,
-            rhs: v.as_ptr(),
-            rhs_cs: 1,
-            rhs_rs: val_dim as isize,
-            alpha: T::zero(),
-            beta: T::one(),
-        });
+        head_probs(q, k, scores, p, mask_bias);
+        // output = softmax(scores) @ V
+        product(
+            (seq_q, val_dim, seq_kv),
+            output,
+            Mat::dense(scores, seq_kv),
+            v,
+            T::one(),
+        );
     }
 }
 
@@ -1055,6 +1255,9 @@ fn naive_attention_head<T: FlashGemm>(
 /// `dV = Pᵀ dO`, `dP = dO Vᵀ`, `dS = P ⊙ (dP − rowsum(P ⊙ dP))`, `dQ = scale · dS K` and
 /// `dK = scale · dSᵀ Q` (five gemms and one pass over the scores; rows with every position masked
 /// get zero gradients, as their output is the constant zero). Pairs run in parallel (rayon).
+/// The inputs are read in place through their strides, and the gradients are
+/// `[batch, seq, heads, dim]` buffers viewed as `[batch, heads, seq, dim]` (as the naive
+/// forward's output), so that their way back through a head split needs no copy.
 ///
 /// Returns `None` for what it does not cover: dtypes other than f32 and f64, an additive bias,
 /// softcap, and grouped key/value heads (fewer key heads than query heads).
@@ -1091,10 +1294,10 @@ fn attention_backward_impl<T>(
 where
     T: FlashGemm + burn_backend::Element,
 {
-    let query = query.to_contiguous();
-    let key = key.to_contiguous();
-    let value = value.to_contiguous();
-    let grad = grad.to_contiguous();
+    let query = readable(query);
+    let key = readable(key);
+    let value = readable(value);
+    let grad = readable(grad);
     let q_shape = query.layout().shape().clone();
     let k_shape = key.layout().shape().clone();
     let v_shape = value.layout().shape().clone();
@@ -1134,89 +1337,90 @@ where
         val_dim,
     };
 
-    let q_data: &[T] = query.storage();
-    let k_data: &[T] = key.storage();
-    let v_data: &[T] = value.storage();
-    let g_data: &[T] = grad.storage();
+    let (q_op, k_op, v_op, g_op) = (
+        Operand::<T>::of(&query),
+        Operand::<T>::of(&key),
+        Operand::<T>::of(&value),
+        Operand::<T>::of(&grad),
+    );
     let mask_data: Option<&[u8]> = mask_bcast.as_ref().map(|b| b.tensor.bytes());
     let (mask_batch_step, mask_head_step) = mask_bcast
         .as_ref()
         .map(|b| (b.batch_step, b.head_step))
         .unwrap_or((0, 0));
     let tile = seq_q * seq_kv;
-    let (q_len, k_len, v_len, o_len) = (
-        seq_q * head_dim,
-        seq_kv * head_dim,
-        seq_kv * val_dim,
-        seq_q * val_dim,
+    let (dq_out, dk_out, dv_out) = (
+        HeadsInterleaved::new(batch, heads, seq_q, head_dim),
+        HeadsInterleaved::new(batch, heads, seq_kv, head_dim),
+        HeadsInterleaved::new(batch, heads, seq_kv, val_dim),
     );
-    let mut dq = vec![T::zero(); batch * heads * q_len];
-    let mut dk = vec![T::zero(); batch * heads * k_len];
-    let mut dv = vec![T::zero(); batch * heads * v_len];
+    let mut dq = vec![T::zero(); dq_out.len()];
+    let mut dk = vec![T::zero(); dk_out.len()];
+    let mut dv = vec![T::zero(); dv_out.len()];
+    let dst = (
+        SharedOut(dq.as_mut_ptr()),
+        SharedOut(dk.as_mut_ptr()),
+        SharedOut(dv.as_mut_ptr()),
+    );
 
-    let run_head = |scratch: &mut (Vec<T>, Vec<T>),
-                    (pair, ((dq_h, dk_h), dv_h)): (
-        usize,
-        ((&mut [T], &mut [T]), &mut [T]),
-    )| {
+    let run_head = |scratch: &mut (Vec<T>, Vec<T>), pair: usize| {
         let (probs, dprobs) = scratch;
         let (b, h) = (pair / heads, pair % heads);
-        let q_h = &q_data[pair * q_len..(pair + 1) * q_len];
-        let k_h = &k_data[pair * k_len..(pair + 1) * k_len];
-        let v_h = &v_data[pair * v_len..(pair + 1) * v_len];
-        let g_h = &g_data[pair * o_len..(pair + 1) * o_len];
         let mask_off = b * mask_batch_step + h * mask_head_step;
         let mask_h = mask_data.map(|m| &m[mask_off..mask_off + tile]);
-        head_probs(q_h, k_h, probs, &params, (mask_h, None));
-        attention_backward_head(q_h, k_h, v_h, g_h, probs, dprobs, (dq_h, dk_h, dv_h), &params);
+        let (q_h, k_h, v_h, g_h) = (
+            q_op.head(b, h),
+            k_op.head(b, h),
+            v_op.head(b, h),
+            g_op.head(b, h),
+        );
+        // SAFETY: the operands are valid views of their tensors, and every pair writes its own
+        // blocks of `dq`, `dk` and `dv` (`HeadsInterleaved`), which outlive the loop.
+        unsafe {
+            head_probs(q_h, k_h, probs, &params, (mask_h, None));
+            attention_backward_head(
+                (q_h, k_h, v_h, g_h),
+                probs,
+                dprobs,
+                (
+                    (dst.0.at(dq_out.offset(b, h)), dq_out.row_stride()),
+                    (dst.1.at(dk_out.offset(b, h)), dk_out.row_stride()),
+                    (dst.2.at(dv_out.offset(b, h)), dv_out.row_stride()),
+                ),
+                &params,
+            );
+        }
     };
-    if tile > 0 && q_len > 0 && k_len > 0 && v_len > 0 {
+    if tile > 0 && head_dim > 0 && val_dim > 0 {
         let new_scratch = || (vec![T::zero(); tile], vec![T::zero(); tile]);
         #[cfg(feature = "rayon")]
         if params.should_parallelize(batch * heads) {
             use rayon::prelude::*;
-            dq.par_chunks_exact_mut(q_len)
-                .zip(dk.par_chunks_exact_mut(k_len))
-                .zip(dv.par_chunks_exact_mut(v_len))
-                .enumerate()
+            (0..batch * heads)
+                .into_par_iter()
                 .for_each_init(new_scratch, run_head);
-            return Some(finish(dq, dk, dv, q_shape, k_shape, v_shape));
+            return Some((dq_out.tensor(dq), dk_out.tensor(dk), dv_out.tensor(dv)));
         }
         let mut scratch = new_scratch();
-        dq.chunks_exact_mut(q_len)
-            .zip(dk.chunks_exact_mut(k_len))
-            .zip(dv.chunks_exact_mut(v_len))
-            .enumerate()
-            .for_each(|x| run_head(&mut scratch, x));
+        for pair in 0..batch * heads {
+            run_head(&mut scratch, pair);
+        }
     }
-    Some(finish(dq, dk, dv, q_shape, k_shape, v_shape))
+    Some((dq_out.tensor(dq), dk_out.tensor(dk), dv_out.tensor(dv)))
 }
 
-/// The three gradients as contiguous tensors of their inputs' shapes.
-fn finish<T: FlashGemm + burn_backend::Element>(
-    dq: Vec<T>,
-    dk: Vec<T>,
-    dv: Vec<T>,
-    q_shape: burn_std::Shape,
-    k_shape: burn_std::Shape,
-    v_shape: burn_std::Shape,
-) -> (FlexTensor, FlexTensor, FlexTensor) {
-    let tensor = |data: Vec<T>, shape: burn_std::Shape| {
-        FlexTensor::new(Bytes::from_elems(data), Layout::contiguous(shape), T::dtype())
-    };
-    (tensor(dq, q_shape), tensor(dk, k_shape), tensor(dv, v_shape))
-}
 /// The backward of one (batch, head) pair, given its probabilities `probs` ([`head_probs`]);
-/// `dprobs` is scratch of the same size. Writes `dq`, `dk` and `dv` of the pair.
-#[allow(clippy::too_many_arguments)]
-fn attention_backward_head<T: FlashGemm>(
-    q: &[T],
-    k: &[T],
-    v: &[T],
-    grad: &[T],
+/// `dprobs` is scratch of the same size. Writes `dq`, `dk` and `dv` of the pair (each a
+/// pointer and a row stride).
+///
+/// # Safety
+/// The operands must address valid matrices of their shapes, and the destinations writable
+/// `[seq_q, head_dim]`, `[seq_kv, head_dim]` and `[seq_kv, val_dim]` ones.
+unsafe fn attention_backward_head<T: FlashGemm>(
+    (q, k, v, grad): (Mat<T>, Mat<T>, Mat<T>, Mat<T>),
     probs: &[T],
     dprobs: &mut [T],
-    (dq, dk, dv): (&mut [T], &mut [T], &mut [T]),
+    (dq, dk, dv): ((*mut T, isize), (*mut T, isize), (*mut T, isize)),
     p: &AttentionParams<T>,
 ) {
     let AttentionParams {
@@ -1227,41 +1431,19 @@ fn attention_backward_head<T: FlashGemm>(
         val_dim,
         ..
     } = *p;
-    // Every product below: dst = 0 · dst + 1 · (lhs @ rhs), operands addressed by strides.
-    let gemm = |m: usize,
-                n: usize,
-                kk: usize,
-                dst: &mut [T],
-                lhs: (&[T], isize, isize),
-                rhs: (&[T], isize, isize),
-                beta: T| unsafe {
-        T::block_gemm(BlockGemmArgs {
-            m,
-            n,
-            k: kk,
-            dst: dst.as_mut_ptr(),
-            dst_cs: 1,
-            dst_rs: n as isize,
-            read_dst: false,
-            lhs: lhs.0.as_ptr(),
-            lhs_cs: lhs.1,
-            lhs_rs: lhs.2,
-            rhs: rhs.0.as_ptr(),
-            rhs_cs: rhs.1,
-            rhs_rs: rhs.2,
-            alpha: T::zero(),
-            beta,
-        });
-    };
-    let (skv, hd, vd) = (
-        seq_kv as isize,
-        head_dim as isize,
-        val_dim as isize,
-    );
-    // dV[seq_kv, val_dim] = Pᵀ @ dO
-    gemm(seq_kv, val_dim, seq_q, dv, (probs, skv, 1), (grad, 1, vd), T::one());
-    // dP[seq_q, seq_kv] = dO @ Vᵀ
-    gemm(seq_q, seq_kv, val_dim, dprobs, (grad, 1, vd), (v, vd, 1), T::one());
+    let pm = Mat::dense(probs, seq_kv);
+    unsafe {
+        // dV[seq_kv, val_dim] = Pᵀ @ dO
+        product((seq_kv, val_dim, seq_q), dv, pm.t(), grad, T::one());
+        // dP[seq_q, seq_kv] = dO @ Vᵀ
+        product(
+            (seq_q, seq_kv, val_dim),
+            (dprobs.as_mut_ptr(), seq_kv as isize),
+            grad,
+            v.t(),
+            T::one(),
+        );
+    }
     // dS = P ⊙ (dP − rowsum(P ⊙ dP)), in place of dP
     for (p_row, d_row) in probs
         .chunks_exact(seq_kv)
@@ -1275,9 +1457,12 @@ fn attention_backward_head<T: FlashGemm>(
             *dv = pv * (*dv - dot);
         }
     }
-    // dQ[seq_q, head_dim] = scale · dS @ K;  dK[seq_kv, head_dim] = scale · dSᵀ @ Q
-    gemm(seq_q, head_dim, seq_kv, dq, (dprobs, 1, skv), (k, 1, hd), scale);
-    gemm(seq_kv, head_dim, seq_q, dk, (dprobs, skv, 1), (q, 1, hd), scale);
+    let ds = Mat::dense(dprobs, seq_kv);
+    unsafe {
+        // dQ[seq_q, head_dim] = scale · dS @ K;  dK[seq_kv, head_dim] = scale · dSᵀ @ Q
+        product((seq_q, head_dim, seq_kv), dq, ds, k, scale);
+        product((seq_kv, head_dim, seq_q), dk, ds.t(), q, scale);
+    }
 }
 
 // Tests kept here exercise flex-specific internals: direct calls into
@@ -1299,6 +1484,32 @@ mod tests {
     use burn_std::{BoolStore, Bytes, Shape, f16};
 
     use crate::{FlexTensor, Layout};
+
+    #[test]
+    fn test_exp_poly_matches_libm() {
+        // Softmax numerators: exp(x − max) for x − max in [−87, 0], then the masked −∞.
+        let mut worst = 0.0f64;
+        for i in 0..=200_000 {
+            let x = -87.0f32 * i as f32 / 200_000.0;
+            let got = super::exp_f32_poly(x) as f64;
+            let want = (x as f64).exp();
+            worst = worst.max(((got - want) / want).abs());
+        }
+        assert!(worst < 3.0e-7, "largest relative error {worst:e}");
+        assert_eq!(super::exp_f32_poly(f32::NEG_INFINITY).to_bits(), 0.0f32.to_bits());
+        assert_eq!(super::exp_f32_poly(-1.0e4), 0.0);
+        assert_eq!(super::exp_f32_poly(0.0), 1.0);
+        assert!(super::exp_f32_poly(f32::NAN).is_nan());
+        // The row form: values and their sum, with a masked tail.
+        let mut row: Vec<f32> = (0..37).map(|i| -(i as f32) * 0.37).collect();
+        row.extend([f32::NEG_INFINITY; 5]);
+        let want: Vec<f64> = row.iter().map(|&x| ((x - 0.5) as f64).exp()).collect();
+        let sum = super::exp_shifted_f32(&mut row, 0.5);
+        for (g, w) in row.iter().zip(&want) {
+            assert!((*g as f64 - w).abs() <= 3.0e-7 * w, "{g} vs {w}");
+        }
+        assert!((sum as f64 - want.iter().sum::<f64>()).abs() < 1e-6);
+    }
 
     fn flex_f32(data: Vec<f32>, shape: &[usize]) -> FlexTensor {
         FlexTensor::new(
@@ -1424,8 +1635,8 @@ mod tests {
                 Default::default(),
             );
             assert_attention_outputs_close(
-                out_gqa.storage(),
-                out_ref.storage(),
+                out_gqa.to_contiguous().storage(),
+                out_ref.to_contiguous().storage(),
                 &alloc::format!("{label} gqa(q={q_heads},kv={kv_heads}) vs repeated-kv"),
             );
         }
@@ -1495,7 +1706,9 @@ mod tests {
         );
         let out_full = super::attention_flash(q, k, v, None, Some(bias_full), Default::default());
 
+        let out_bcast = out_bcast.to_contiguous();
         let bcast: &[f32] = out_bcast.storage();
+        let out_full = out_full.to_contiguous();
         let full: &[f32] = out_full.storage();
         assert_attention_outputs_close(bcast, full, "flash bias[1,1,sq,skv]");
     }
@@ -1550,7 +1763,9 @@ mod tests {
         );
         let out_full = super::attention_flash(q, k, v, Some(mask_full), None, Default::default());
 
+        let out_bcast = out_bcast.to_contiguous();
         let bcast: &[f32] = out_bcast.storage();
+        let out_full = out_full.to_contiguous();
         let full: &[f32] = out_full.storage();
         assert_attention_outputs_close(bcast, full, "flash bool mask[1,1,sq,skv]");
     }
@@ -1602,6 +1817,7 @@ mod tests {
         let v = flex_f32(v_data, &[1, 1, seq_kv, val_dim]);
 
         let result = super::attention(q, k, v, None, None, Default::default());
+        let result = result.to_contiguous();
         let data: &[f32] = result.storage();
 
         // All scores equal -> output = mean of 0..127 = 63.5 for both cols.
@@ -1647,6 +1863,7 @@ mod tests {
             ..Default::default()
         };
         let result = super::attention(q, k, v, None, None, opts);
+        let result = result.to_contiguous();
         let data: &[f32] = result.storage();
 
         // causal_offset = seq_kv - seq_q = 124
@@ -1679,6 +1896,7 @@ mod tests {
         let mask = flex_bool(mask_data, &[1, 1, seq_q, seq_kv]);
 
         let result = super::attention(q, k, v, Some(mask), None, Default::default());
+        let result = result.to_contiguous();
         let data: &[f32] = result.storage();
 
         // Visible = 64..128 -> mean of 64..=127 = 95.5.
@@ -1717,6 +1935,7 @@ mod tests {
         let v = flex_f32(v_data, &[1, 1, seq_kv, val_dim]);
 
         let result = super::attention(q, k, v, None, None, Default::default());
+        let result = result.to_contiguous();
         let data: &[f32] = result.storage();
 
         // Large-score keys (tile 2) dominate softmax -> output ~ 1.0.
@@ -1742,6 +1961,7 @@ mod tests {
         let v = flex_f32(v_data, &[1, 1, seq_kv, val_dim]);
 
         let result = super::attention(q, k, v, None, None, Default::default());
+        let result = result.to_contiguous();
         let data: &[f32] = result.storage();
 
         // Uniform attention -> mean of 0..99 = 49.5.
@@ -1819,7 +2039,9 @@ mod tests {
             );
             let naive = super::attention_naive(q, k, v, mask, bias, options);
 
+            let flash = flash.to_contiguous();
             let flash_data: &[f32] = flash.storage();
+            let naive = naive.to_contiguous();
             let naive_data: &[f32] = naive.storage();
             assert_eq!(
                 flash_data.len(),
@@ -1902,6 +2124,7 @@ mod tests {
         let v = flex_f64(vec![10.0f64, 20.0], &[1, 1, 2, 1]);
 
         let result = super::attention(q, k, v, None, None, Default::default());
+        let result = result.to_contiguous();
         let data: &[f64] = result.storage();
 
         assert!((data[0] - 13.30).abs() < 0.1, "got {}", data[0]);
@@ -1931,7 +2154,9 @@ mod tests {
         );
         let naive = super::attention_naive(q, k, v, None, None, Default::default());
 
+        let flash = flash.to_contiguous();
         let flash_data: &[f16] = flash.storage();
+        let naive = naive.to_contiguous();
         let naive_data: &[f16] = naive.storage();
 
         // softmax([1/sqrt(2), 0]) = [0.670, 0.330] -> row0: ~13.3, row1: ~16.7
@@ -1993,7 +2218,7 @@ mod tests {
                         Some(flex_f32(bias.to_vec(), &[1, 1, seq_q, seq_kv])),
                         options,
                     );
-                    expected.extend_from_slice(out.storage::<f32>());
+                    expected.extend_from_slice(out.to_contiguous().storage::<f32>());
                 }
 
                 for run in [super::attention_flash, super::attention_naive] {
@@ -2010,7 +2235,7 @@ mod tests {
                         &Shape::new([batch, heads, seq_q, val_dim])
                     );
                     assert_attention_outputs_close(
-                        out.storage(),
+                        out.to_contiguous().storage(),
                         &expected,
                         "multihead vs independent heads",
                     );
@@ -2036,7 +2261,9 @@ mod tests {
             let out_flash =
                 super::attention_flash(q.clone(), k.clone(), v.clone(), None, None, opts);
             let out_naive = super::attention_naive(q, k, v, None, None, opts);
+            let out_flash = out_flash.to_contiguous();
             let flash_out: &[f32] = out_flash.storage();
+            let out_naive = out_naive.to_contiguous();
             let naive_out: &[f32] = out_naive.storage();
             assert_eq!(flash_out.len(), 0, "flash: seq_q=0 output must be empty");
             assert_eq!(naive_out.len(), 0, "naive: seq_q=0 output must be empty");
@@ -2050,7 +2277,9 @@ mod tests {
             let out_flash =
                 super::attention_flash(q.clone(), k.clone(), v.clone(), None, None, opts);
             let out_naive = super::attention_naive(q, k, v, None, None, opts);
+            let out_flash = out_flash.to_contiguous();
             let flash_out: &[f32] = out_flash.storage();
+            let out_naive = out_naive.to_contiguous();
             let naive_out: &[f32] = out_naive.storage();
             assert_eq!(flash_out.len(), 0, "flash: batch=0 output must be empty");
             assert_eq!(naive_out.len(), 0, "naive: batch=0 output must be empty");
@@ -2065,7 +2294,9 @@ mod tests {
             let out_flash =
                 super::attention_flash(q.clone(), k.clone(), v.clone(), None, None, opts);
             let out_naive = super::attention_naive(q, k, v, None, None, opts);
+            let out_flash = out_flash.to_contiguous();
             let flash_out: &[f32] = out_flash.storage();
+            let out_naive = out_naive.to_contiguous();
             let naive_out: &[f32] = out_naive.storage();
             assert_eq!(
                 flash_out.len(),

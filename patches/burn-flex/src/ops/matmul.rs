@@ -319,16 +319,17 @@ impl<T: GemmScalar> GemmOutput<T> {
     }
 }
 
-/// A raw output pointer that rayon tasks may share: each task writes a disjoint matrix.
+/// A raw output pointer that rayon tasks may share: each task writes a disjoint matrix (also
+/// the attention kernels' per-head outputs).
 #[derive(Clone, Copy)]
-struct SharedOut<T>(*mut T);
+pub(crate) struct SharedOut<T>(pub(crate) *mut T);
 unsafe impl<T> Send for SharedOut<T> {}
 unsafe impl<T> Sync for SharedOut<T> {}
 
 impl<T> SharedOut<T> {
     /// The pointer `offset` elements on (a method, so closures capture the wrapper, not the
     /// raw pointer).
-    fn at(self, offset: usize) -> *mut T {
+    pub(crate) fn at(self, offset: usize) -> *mut T {
         self.0.wrapping_add(offset)
     }
 }
