@@ -1165,6 +1165,9 @@ unsafe fn head_probs<T: FlashGemm>(
         let row = &mut scores[qi * seq_kv..(qi + 1) * seq_kv];
 
         let mut row_max = neg_inf;
+        // The first and last position left unmasked: outside them (the masked tail of a causal
+        // row, say) the probabilities are zeros without an exp.
+        let (mut first, mut last) = (seq_kv, 0);
         for (ki, s) in row.iter_mut().enumerate() {
             let mut val = *s * scale;
 
@@ -1192,6 +1195,10 @@ unsafe fn head_probs<T: FlashGemm>(
             if val > row_max {
                 row_max = val;
             }
+            if val != neg_inf {
+                first = first.min(ki);
+                last = ki;
+            }
         }
 
         if row_max == neg_inf {
@@ -1199,10 +1206,6 @@ unsafe fn head_probs<T: FlashGemm>(
             continue;
         }
 
-        // Positions outside the first and last unmasked one (the masked tail of a causal
-        // row, say) are zeros without an exp.
-        let first = row.iter().position(|&v| v != neg_inf).unwrap_or(0);
-        let last = row.iter().rposition(|&v| v != neg_inf).unwrap_or(0);
         row[..first].fill(T::zero());
         row[last + 1..].fill(T::zero());
         let live = &mut row[first..=last];
