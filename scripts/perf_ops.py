@@ -7,7 +7,7 @@
     python3 scripts/perf_ops.py perf.data [--phase backward] [--top 30] [--by caller]
 
 Every sample is given a phase from the main thread's stack (forward + loss, backward, clipping +
-AdamW, other), and the rayon workers' samples the phase the main thread was in at that moment.
+AdamW, streaming, other), and the rayon workers' samples the phase the main thread was in at that moment.
 Within a phase it is given an op: in the forward the burn tensor op the model called (the outermost
 `Dispatch::float_*` frame) and the model function that called it (`--by caller`); in the backward
 the autodiff node whose backward ran (`float_mul::Mul`, …). The kernel is the innermost burn-flex or
@@ -27,6 +27,7 @@ NODE = re.compile(r"::(\w+)::(\w+) as burn_autodiff::ops::backward::Backward")
 KERNEL = re.compile(r"^(burn_flex::[\w:]+|gemm_\w+::[\w:]+|__\w+|libm::[\w:]+|memset|memcpy)")
 MODEL = re.compile(r"^(?:<)?(models::[\w:]+)")
 PHASES = [
+    ("stream", re.compile(r"models::streaming::Stream::push")),
     ("backward", re.compile(r"AutodiffBackend>::backward|burn_autodiff::runtime::server")),
     ("optimiser", re.compile(r"clip_global_norm|burn_optim::|AdamW")),
     # The training forward is the one whose ops go through autodiff (the inference forward of
@@ -90,7 +91,7 @@ def op_of(stack: list[str], phase: str, by: str) -> str:
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("perf_data")
-    ap.add_argument("--phase", help="only this phase (forward+loss, backward, optimiser, other)")
+    ap.add_argument("--phase", help="only this phase (forward+loss, backward, optimiser, stream, other)")
     ap.add_argument("--top", type=int, default=25)
     ap.add_argument("--by", choices=["op", "caller"], default="op")
     args = ap.parse_args()

@@ -98,12 +98,12 @@ pub struct Backbone {
     pub n_head: usize,
 }
 
-/// Observation-side result of [`Backbone::observe`]: outputs and the per-layer keys/values that
-/// queries (now, or later for streaming) attend to.
+/// Observation-side result of [`Backbone::observe`]: the per-layer keys/values that queries (now,
+/// or later for streaming) attend to. The observation tokens' own outputs feed nothing (GR-1
+/// decodes only its queries), so they are not computed: the last layer stops at its keys and
+/// values.
 #[derive(Debug, Clone)]
 pub struct ObsState {
-    /// Observation outputs after `ln_f`, `[batch, time, obs, C]`.
-    pub out: Tensor<4>,
     /// Per layer, keys and values `[batch, heads, time·obs, head_dim]`.
     pub kv: Vec<(Tensor<4>, Tensor<4>)>,
     /// Key padding (true = masked), `[batch, time·obs]`.
@@ -157,6 +157,17 @@ impl GptBlock {
         }
     }
 
+    /// Key and value projections only (the last 2C columns of `c_attn`) of `ln_1(x)`, each
+    /// `[n, heads, s, d]`.
+    fn kv_only(&self, x: Tensor<3>) -> (Tensor<4>, Tensor<4>) {
+        let w = self.attn.c_attn.weight.val();
+        let c = w.dims()[0];
+        let b = self.attn.c_attn.bias.as_ref().map(|b| b.val().narrow(0, c, 2 * c));
+        let kv = linear(self.ln_1.forward(x), w.narrow(1, c, 2 * c), b);
+        let [k, v] = [0, 1].map(|i| split_heads(kv.clone().narrow(2, i * c, c), self.n_head));
+        (k, v)
+    }
+
     /// Query projection only (the first C columns of `c_attn`) of `ln_1(x)`.
     fn q_only(&self, x: Tensor<3>) -> Tensor<4> {
         let w = self.attn.c_attn.weight.val();
@@ -186,7 +197,8 @@ impl Backbone {
         self.dropout.forward(self.embed_ln.forward(x))
     }
 
-    /// Observation stream: causal self-attention over the `time × obs` tokens with key padding.
+    /// Observation stream: causal self-attention over the `time × obs` tokens with key padding,
+    /// up to the last layer's keys and values.
     ///
     /// # Shapes
     /// - obs: `[batch, time, obs, C]` (token embeddings incl. timestep embedding)
@@ -203,13 +215,17 @@ impl Backbone {
             .expand([b, self.n_head, s, s]);
         let mut x = self.embed(obs.reshape([b, s, c]));
         let mut kv = Vec::with_capacity(self.h.len());
-        for block in &self.h {
+        for (i, block) in self.h.iter().enumerate() {
+            if i + 1 == self.h.len() {
+                kv.push(block.kv_only(x));
+                break;
+            }
             let (q, k, v) = block.qkv(x.clone());
             let ctx = sdpa(q, k.clone(), v.clone(), Some(mask.clone()));
             kv.push((k, v));
             x = block.finish(x, ctx);
         }
-        ObsState { out: self.ln_f.forward(x).reshape([b, l, no, c]), kv, key_pad, obs_per_step: no }
+        ObsState { kv, key_pad, obs_per_step: no }
     }
 
     /// Query read-out: every query at timestep t attends to the valid observation tokens of
@@ -261,20 +277,30 @@ impl Backbone {
         let mut x = self.embed(obs);
         let fresh = kv.is_empty();
         for (i, block) in self.h.iter().enumerate() {
-            let (q, k, v) = block.qkv(x.clone());
+            let last = i + 1 == self.h.len();
+            // The last layer's outputs feed nothing: its keys and values are all that is kept.
+            let (q, k, v) = if last {
+                let (k, v) = block.kv_only(x.clone());
+                (None, k, v)
+            } else {
+                let (q, k, v) = block.qkv(x.clone());
+                (Some(q), k, v)
+            };
             let (k, v) = if fresh {
                 (k, v)
             } else {
                 let (ck, cv) = &kv[i];
                 (Tensor::cat(vec![ck.clone(), k], 2), Tensor::cat(vec![cv.clone(), v], 2))
             };
-            let ctx = sdpa(q, k.clone(), v.clone(), Some(mask.clone()));
             if fresh {
-                kv.push((k, v));
+                kv.push((k.clone(), v.clone()));
             } else {
-                kv[i] = (k, v);
+                kv[i] = (k.clone(), v.clone());
             }
-            x = block.finish(x, ctx);
+            if let Some(q) = q {
+                let ctx = sdpa(q, k, v, Some(mask.clone()));
+                x = block.finish(x, ctx);
+            }
         }
     }
 
@@ -295,27 +321,23 @@ impl Backbone {
         self.ln_f.forward(x)
     }
 
-    /// Split form: [`Backbone::observe`] then [`Backbone::read_queries`].
+    /// Split form: [`Backbone::observe`] then [`Backbone::read_queries`]; the decoded queries.
     ///
     /// # Shapes
     /// - obs: `[batch, time, obs, C]`, queries: `[batch, time, queries, C]`, step_mask: `[batch, time]`
-    /// - output: (`[batch, time, obs, C]`, `[batch, time, queries, C]`)
-    pub fn forward(
-        &self,
-        obs: Tensor<4>,
-        queries: Tensor<4>,
-        step_mask: &Tensor<2>,
-    ) -> (Tensor<4>, Tensor<4>) {
+    /// - output: `[batch, time, queries, C]`
+    pub fn forward(&self, obs: Tensor<4>, queries: Tensor<4>, step_mask: &Tensor<2>) -> Tensor<4> {
         let state = self.observe(obs, step_mask);
-        let q = self.read_queries(queries, &state);
-        (state.out, q)
+        self.read_queries(queries, &state)
     }
 
     /// Reference form: GR-1's plain masked attention over the flattened timestep-major sequence
     /// of `time × (obs + queries)` tokens (manual softmax, −1e9 fill as GR-1's −1e4).
     ///
     /// # Shapes
-    /// same as [`Backbone::forward`]
+    /// - obs: `[batch, time, obs, C]`, queries: `[batch, time, queries, C]`, step_mask: `[batch, time]`
+    /// - output: (observation outputs `[batch, time, obs, C]`, decoded queries `[batch, time,
+    ///   queries, C]`)
     pub fn forward_reference(
         &self,
         obs: Tensor<4>,

@@ -705,6 +705,16 @@ impl Exo2EgoPose {
         self.pose_proj.forward(self.pose_encoder.forward(pose, valid)).reshape([b, l, 1, self.config.hidden])
     }
 
+    /// [`Exo2EgoPose::pose_tokens`] of the timesteps `steps` only (the same rows).
+    ///
+    /// # Shapes
+    /// - pose: `[batch, time, 42, 3]`, valid: `[batch, time, 42]` → `[batch, steps.len(), 1, C]`
+    pub fn pose_tokens_at(&self, pose: Tensor<4>, valid: Tensor<3>, steps: &[usize]) -> Tensor<4> {
+        let b = pose.dims()[0];
+        let tokens = self.pose_encoder.forward_steps(pose, valid, steps);
+        self.pose_proj.forward(tokens).reshape([b, steps.len(), 1, self.config.hidden])
+    }
+
     /// The observation tokens in their order (language, pose state, visual), without the timestep
     /// embedding.
     ///
@@ -790,6 +800,7 @@ impl Exo2EgoPose {
     pub fn split_queries(&self, q: Tensor<4>) -> Decoded {
         let cfg = self.config();
         let h = cfg.horizon;
+        let nq = q.dims()[2];
         let mut at = 0;
         let mut take = |k: usize| {
             let t = q.clone().narrow(2, at, k);
@@ -799,8 +810,25 @@ impl Exo2EgoPose {
         let pose = take(h);
         let video_query = self.video_query.as_ref().map(|_| take(1));
         let frames = self.frame_queries.as_ref().map(|_| take(h));
-        let ego = self.ego_queries.as_ref().map(|_| take(cfg.ego_queries()));
+        // Absent after `without_ego_queries`.
+        let ego = self
+            .ego_queries
+            .as_ref()
+            .filter(|_| nq > self.non_ego_queries())
+            .map(|_| take(cfg.ego_queries()));
         Decoded { pose, video_query, frames, ego }
+    }
+
+    /// Queries per timestep before the ego queries (pose, video, frame queries).
+    fn non_ego_queries(&self) -> usize {
+        let cfg = self.config();
+        cfg.query_tokens() - cfg.ego_queries()
+    }
+
+    /// The query embeddings (`[.., queries, C]` along dim D − 2) without the ego queries, which
+    /// only the ego decoder reads (the auxiliary output): inference decodes the rest alone.
+    pub fn without_ego_queries<const D: usize>(&self, q: Tensor<D>) -> Tensor<D> {
+        q.narrow(D - 2, 0, self.non_ego_queries())
     }
 
     /// DERM projections (eq. 12) of the decoded Exo queries and the GLMM guidance made of them
@@ -840,7 +868,7 @@ impl Exo2EgoPose {
     /// - output: stages `[batch, time, T̄, C]` ×3, q'_v `[batch, time, 1, C]`, q'_f `[batch, time, T̄, C]`
     pub fn modulation_stages(&self, x: &Inputs) -> Result<ModulationStages, ModelError> {
         let (obs, q) = self.tokens(x)?;
-        let (_, q) = self.backbone.forward(obs, q, &x.step_mask);
+        let q = self.backbone.forward(obs, q, &x.step_mask);
         let [b, l, _, c] = q.dims();
         let h = self.config.horizon;
         let d = self.split_queries(q);
@@ -864,7 +892,10 @@ impl Exo2EgoPose {
         aux: bool,
         refine: impl FnOnce(Tensor<4>) -> Tensor<4>,
     ) -> Result<ForecastOutput, ModelError> {
-        let (_, q) = self.backbone.forward(obs, q, &x.step_mask);
+        // Without the auxiliary heads the ego queries feed nothing; queries do not attend to
+        // one another, so leaving them out changes no other output.
+        let q = if aux { q } else { self.without_ego_queries(q) };
+        let q = self.backbone.forward(obs, q, &x.step_mask);
         Ok(self.heads_with(q, aux, self.anchor(x)?, refine))
     }
 

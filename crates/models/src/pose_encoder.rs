@@ -165,13 +165,26 @@ impl PoseEncoder {
     /// - valid: `[batch, time, joints=42]` (0/1)
     /// - output: `[batch, time, out_dim]`
     pub fn forward(&self, pose: Tensor<4>, valid: Tensor<3>) -> Tensor<3> {
-        let [b, l, j, _] = pose.dims();
-        let w = self.window;
+        let l = pose.dims()[1];
+        self.forward_steps(pose, valid, &(0..l).collect::<Vec<_>>())
+    }
+
+    /// [`PoseEncoder::forward`] at the timesteps `steps` only: each output row depends on its own
+    /// causal window alone, so this equals the rows `steps` of the full output (streaming
+    /// recomputes only the timesteps whose window changed).
+    ///
+    /// # Shapes
+    /// - pose: `[batch, time, joints=42, xyz=3]`, valid: `[batch, time, joints=42]`, steps: each
+    ///   `< time`
+    /// - output: `[batch, steps.len(), out_dim]`
+    pub fn forward_steps(&self, pose: Tensor<4>, valid: Tensor<3>, steps: &[usize]) -> Tensor<3> {
+        let [b, _, j, _] = pose.dims();
+        let (l, w) = (steps.len(), self.window);
         let device = pose.device();
-        let (joints, wrists) = hand_features(pose, valid); // [b, l, 2, 21, 4], [b, l, 2, 7]
+        let (joints, wrists) = hand_features(pose, valid); // [b, time, 2, 21, 4], [b, time, 2, 7]
         // Causal window indices, left-padded by repeating state 0.
         let idx: Vec<i64> =
-            (0..l).flat_map(|t| (0..w).map(move |k| (t + k).saturating_sub(w - 1) as i64)).collect();
+            steps.iter().flat_map(|&t| (0..w).map(move |k| (t + k).saturating_sub(w - 1) as i64)).collect();
         let idx = Tensor::<1, Int>::from_data(TensorData::new(idx, [l * w]), &device);
         let (jc, wc) = (JOINT_CHANNELS, WRIST_CHANNELS);
         let jw = joints.select(1, idx.clone()).reshape([b, l, w, 2, HAND_JOINTS, jc]);
@@ -204,6 +217,27 @@ mod tests {
 
     fn host<const D: usize>(t: Tensor<D>) -> Vec<f32> {
         t.into_data().try_to_vec::<f32>().expect("f32")
+    }
+
+    /// Encoding chosen timesteps (in any order) gives those rows of the whole window's output,
+    /// padded early timesteps included.
+    #[test]
+    fn forward_steps_gives_the_rows_of_forward() {
+        let d = Device::flex();
+        let enc = PoseEncoderConfig::new().with_joint_dim(32).with_heads(4).with_out_dim(16).init(&d);
+        let pose = Tensor::<4>::random([2, 7, JOINTS, 3], Distribution::Uniform(-0.3, 0.3), &d);
+        let valid = Tensor::<3>::random([2, 7, JOINTS], Distribution::Uniform(0.0, 1.0), &d)
+            .greater_elem(0.3)
+            .float();
+        let all = enc.forward(pose.clone(), valid.clone());
+        let steps = [6, 0, 3, 1];
+        let some = enc.forward_steps(pose, valid, &steps);
+        assert_eq!(some.dims(), [2, steps.len(), 16]);
+        for (i, &t) in steps.iter().enumerate() {
+            let (a, b) = (host(all.clone().narrow(1, t, 1)), host(some.clone().narrow(1, i, 1)));
+            let diff = a.iter().zip(&b).map(|(x, y)| (x - y).abs()).fold(0.0f32, f32::max);
+            assert!(diff <= 1e-6, "timestep {t}: {diff}");
+        }
     }
 
     /// Translating both hands by the same offset leaves the wrist-relative part and the wrist

@@ -7,8 +7,12 @@
 //! - **the language and visual tokens** of a frame ([`Exo2EgoPose::frame_tokens`]: perceivers and
 //!   projections over its features) depend on that frame alone: computed once per frame, kept
 //!   for the window;
-//! - **the pose-state token** reads a causal window of states left-padded with the model
-//!   window's first state: recomputed over the window's poses (the pose encoder is small);
+//! - **the pose-state token** of a window position reads the causal window of the last
+//!   `pose_window` states, left-padded with the model window's first state: computed once for a
+//!   new frame; while the window grows its first state stays, so every kept token stays valid;
+//!   once it slides, a frame at a position of `pose_window − 1` or more reads the same real
+//!   states at its new position as at its old one, so only the first `pose_window − 1`
+//!   positions, whose padding is a new first state, run again;
 //! - **observation keys/values**: while the window grows (t < L), earlier frames keep their
 //!   positions, so their per-layer keys/values are kept and only the new timestep's tokens run
 //!   through the transformer ([`Backbone::observe_step`](crate::backbone::Backbone::observe_step)).
@@ -35,6 +39,8 @@ pub struct Stream<'m> {
     frames: VecDeque<(Tensor<4>, Tensor<4>)>,
     /// Poses (metres, own ego camera) and validity (0/1) of the window's frames, on the host.
     poses: VecDeque<([f32; JOINTS * 3], [f32; JOINTS])>,
+    /// Pose-state tokens of the window's frames at their present positions, each `[1, 1, 1, C]`.
+    pose_tokens: VecDeque<Tensor<4>>,
     /// Per-layer observation keys/values of the window while it has not slid yet.
     kv: Vec<(Tensor<4>, Tensor<4>)>,
     /// Whether `kv` holds the window (false once it slid).
@@ -59,6 +65,7 @@ impl<'m> Stream<'m> {
             model,
             frames: VecDeque::new(),
             poses: VecDeque::new(),
+            pose_tokens: VecDeque::new(),
             kv: Vec::new(),
             growing: true,
             device: device.clone(),
@@ -74,6 +81,7 @@ impl<'m> Stream<'m> {
     pub fn reset(&mut self) {
         self.frames.clear();
         self.poses.clear();
+        self.pose_tokens.clear();
         self.kv.clear();
         self.growing = true;
     }
@@ -102,6 +110,7 @@ impl<'m> Stream<'m> {
         if self.frames.len() == l {
             self.frames.pop_front();
             self.poses.pop_front();
+            self.pose_tokens.pop_front();
             self.growing = false;
             self.kv.clear();
         }
@@ -117,25 +126,40 @@ impl<'m> Stream<'m> {
             Tensor::<4>::from_data(TensorData::new(flat_pose.clone(), [1, h, JOINTS, 3]), &self.device);
         let valid_t =
             Tensor::<3>::from_data(TensorData::new(flat_valid.clone(), [1, h, JOINTS]), &self.device);
-        let pose_tokens = m.pose_tokens(pose_t, valid_t); // [1, h, 1, C]
+        // The new frame's pose token and, once the window slid, those of the positions whose
+        // causal window reads the (new) first state as padding.
+        let padded = if self.growing { 0 } else { (m.pose_encoder.window - 1).min(h - 1) };
+        let steps: Vec<usize> = (0..padded).chain([h - 1]).collect();
+        let fresh = m.pose_tokens_at(pose_t, valid_t, &steps); // [1, steps, 1, C]
+        for (i, &p) in steps.iter().enumerate() {
+            let token = fresh.clone().narrow(1, i, 1);
+            if p == h - 1 {
+                self.pose_tokens.push_back(token);
+            } else {
+                self.pose_tokens[p] = token;
+            }
+        }
         let embed = m.timestep_embed.val();
         let kind = if self.growing {
             let (text, visual) =
                 self.frames.back().cloned().ok_or_else(|| ModelError::Tensor("no frame".into()))?;
-            let obs = Exo2EgoPose::assemble(text, pose_tokens.narrow(1, h - 1, 1), visual)
-                + embed.narrow(0, h - 1, 1).reshape([1, 1, 1, c]);
+            let pose =
+                self.pose_tokens.back().cloned().ok_or_else(|| ModelError::Tensor("no frame".into()))?;
+            let obs =
+                Exo2EgoPose::assemble(text, pose, visual) + embed.narrow(0, h - 1, 1).reshape([1, 1, 1, c]);
             let no = obs.dims()[2];
             m.backbone.observe_step(obs.reshape([1, no, c]), &mut self.kv);
             StepKind::Grow
         } else {
             let (text, visual): (Vec<_>, Vec<_>) = self.frames.iter().cloned().unzip();
-            let obs = Exo2EgoPose::assemble(Tensor::cat(text, 1), pose_tokens, Tensor::cat(visual, 1))
+            let pose = Tensor::cat(self.pose_tokens.iter().cloned().collect(), 1);
+            let obs = Exo2EgoPose::assemble(Tensor::cat(text, 1), pose, Tensor::cat(visual, 1))
                 + embed.narrow(0, 0, h).reshape([1, h, 1, c]);
             let mask = Tensor::<2>::ones([1, h], &self.device);
             self.kv = m.backbone.observe(obs, &mask).kv;
             StepKind::Slide
         };
-        let q = m.query_tokens();
+        let q = m.without_ego_queries(m.query_tokens());
         let nq = q.dims()[0];
         let q = m.backbone.read_latest(q.reshape([1, nq, c]), &self.kv).reshape([1, 1, nq, c]);
         let anchor = m

@@ -130,13 +130,12 @@ fn split_backbone_equals_masked_reference() {
     let mask = Tensor::<2>::from_floats([[1.0; 10], [1., 1., 1., 1., 1., 1., 1., 0., 0., 0.]], &dev);
     batch.inputs.step_mask = mask;
     let (obs, q) = model.tokens(&batch.inputs).expect("shapes");
-    let (o1, q1) = model.backbone.forward(obs.clone(), q.clone(), &batch.inputs.step_mask);
-    let (o2, q2) = model.backbone.forward_reference(obs, q, &batch.inputs.step_mask);
+    // The decoded queries read every layer's observation keys and values, so they check the
+    // observation stream of every layer the split form computes.
+    let q1 = model.backbone.forward(obs.clone(), q.clone(), &batch.inputs.step_mask);
+    let (_, q2) = model.backbone.forward_reference(obs, q, &batch.inputs.step_mask);
     let dq = max_diff(&q1, &q2);
-    // Valid observation outputs (padded observation rows are never read by anyone).
-    let do0 = max_diff(&o1.clone().narrow(0, 0, 1), &o2.clone().narrow(0, 0, 1));
-    let do1 = max_diff(&o1.narrow(0, 1, 1).narrow(1, 0, 7), &o2.narrow(0, 1, 1).narrow(1, 0, 7));
-    assert!(dq <= 1e-5 && do0 <= 1e-5 && do1 <= 1e-5, "split vs reference: q {dq}, obs {do0} {do1}");
+    assert!(dq <= 1e-5, "split vs reference: q {dq}");
     let a = model.forward(&batch.inputs, true).expect("forward");
     let b = model.forward_reference(&batch.inputs, true).expect("forward");
     assert_prefix_equal(&a, &b, 10, 1e-5);
@@ -185,8 +184,29 @@ fn removing_non_pose_queries_keeps_pose_outputs() {
     let (_, all) = model.backbone.forward_reference(obs.clone(), q.clone(), step);
     let (_, pose_only) = model.backbone.forward_reference(obs.clone(), q.clone().narrow(2, 0, h), step);
     assert!(max_diff(&all.narrow(2, 0, h), &pose_only) <= 1e-5);
-    let (_, split_pose_only) = model.backbone.forward(obs, q.narrow(2, 0, h), step);
+    let split_pose_only = model.backbone.forward(obs, q.narrow(2, 0, h), step);
     assert!(max_diff(&split_pose_only, &pose_only) <= 1e-5);
+}
+
+/// Inference leaves the ego queries out (only the auxiliary ego decoder reads them): the
+/// forecast and the Exo reconstructions equal those of the forward that decodes every query.
+#[test]
+fn inference_without_ego_queries_keeps_every_other_output() {
+    let dev = device(9);
+    let cfg = Exo2EgoPoseConfig::tiny();
+    let model = tiny_model(&cfg, &dev);
+    let batch = with_gaps(Batch::random(&cfg, 2, &dev));
+    let (_, q) = model.tokens(&batch.inputs).expect("shapes");
+    assert_eq!(model.without_ego_queries(q).dims()[2], cfg.query_tokens() - cfg.ego_queries());
+    let all = model.forward(&batch.inputs, true).expect("forward");
+    let inference = model.forward(&batch.inputs, false).expect("forward");
+    assert!(max_diff(&all.pose, &inference.pose) <= 1e-6, "pose changed");
+    assert!(max_diff(&all.validity_logits, &inference.validity_logits) <= 1e-6, "validity changed");
+    assert!(all.aux.ego_frames.is_some() && inference.aux.ego_frames.is_none());
+    let (Some(va), Some(vb)) = (&all.aux.exo_video, &inference.aux.exo_video) else { panic!("VER is on") };
+    assert!(max_diff(va, vb) <= 1e-6);
+    let (Some(fa), Some(fb)) = (&all.aux.exo_frames, &inference.aux.exo_frames) else { panic!("CFER is on") };
+    assert!(max_diff(fa, fb) <= 1e-6);
 }
 
 #[test]

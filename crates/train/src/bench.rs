@@ -305,7 +305,7 @@ pub fn run_bench(opts: &BenchOptions, base: &Device) -> Result<BenchReport, Benc
         let _ = obs.clone().into_data();
         let t = ms(t0);
         let t1 = Instant::now();
-        let (_, q) = model.backbone.forward(obs, q, &full.step_mask);
+        let q = model.backbone.forward(obs, q, &full.step_mask);
         let _ = q.clone().into_data();
         let b = ms(t1);
         let t2 = Instant::now();
