@@ -134,7 +134,7 @@ def main() -> int:
     total = sum(by_phase.values())
     print(f"{total} samples, main thread {main_tid}")
     print(f"{'phase':<14}{'main':>8}{'workers':>9}{'share':>8}")
-    for ph in ["forward+loss", "backward", "optimiser", "other"]:
+    for ph in ["forward+loss", "backward", "optimiser", "stream", "other"]:
         m, w = by_phase[(ph, True)], by_phase[(ph, False)]
         print(f"{ph:<14}{m:>8}{w:>9}{(m + w) / total:>8.1%}")
     shown = sum(count.values())
