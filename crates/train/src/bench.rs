@@ -305,7 +305,9 @@ pub fn run_bench(opts: &BenchOptions, base: &Device) -> Result<BenchReport, Benc
         let _ = obs.clone().into_data();
         let t = ms(t0);
         let t1 = Instant::now();
-        let q = model.backbone.forward(obs, q, &full.step_mask);
+        // As the inference forward: the ego queries, which only the auxiliary decoder reads, are
+        // not decoded.
+        let q = model.backbone.forward(obs, model.without_ego_queries(q), &full.step_mask);
         let _ = q.clone().into_data();
         let b = ms(t1);
         let t2 = Instant::now();
