@@ -157,24 +157,26 @@ impl GptBlock {
         }
     }
 
+    /// Columns `[from, from + width)` of `c_attn` (the fused q | k | v projection) on `ln_1(x)`.
+    fn c_attn_columns(&self, x: Tensor<3>, from: usize, width: usize) -> Tensor<3> {
+        let w = self.attn.c_attn.weight.val().narrow(1, from, width);
+        let b = self.attn.c_attn.bias.as_ref().map(|b| b.val().narrow(0, from, width));
+        linear(self.ln_1.forward(x), w, b)
+    }
+
     /// Key and value projections only (the last 2C columns of `c_attn`) of `ln_1(x)`, each
     /// `[n, heads, s, d]`.
     fn kv_only(&self, x: Tensor<3>) -> (Tensor<4>, Tensor<4>) {
-        let w = self.attn.c_attn.weight.val();
-        let c = w.dims()[0];
-        let b = self.attn.c_attn.bias.as_ref().map(|b| b.val().narrow(0, c, 2 * c));
-        let kv = linear(self.ln_1.forward(x), w.narrow(1, c, 2 * c), b);
+        let c = self.attn.c_attn.weight.dims()[0];
+        let kv = self.c_attn_columns(x, c, 2 * c);
         let [k, v] = [0, 1].map(|i| split_heads(kv.clone().narrow(2, i * c, c), self.n_head));
         (k, v)
     }
 
     /// Query projection only (the first C columns of `c_attn`) of `ln_1(x)`.
     fn q_only(&self, x: Tensor<3>) -> Tensor<4> {
-        let w = self.attn.c_attn.weight.val();
-        let c = w.dims()[0];
-        let b = self.attn.c_attn.bias.as_ref().map(|b| b.val().narrow(0, 0, c));
-        let q = linear(self.ln_1.forward(x), w.narrow(1, 0, c), b);
-        split_heads(q, self.n_head)
+        let c = self.attn.c_attn.weight.dims()[0];
+        split_heads(self.c_attn_columns(x, 0, c), self.n_head)
     }
 
     /// Residual attention output, then the residual MLP.

@@ -701,8 +701,8 @@ impl Exo2EgoPose {
     /// # Shapes
     /// - pose: `[batch, time, 42, 3]`, valid: `[batch, time, 42]` → `[batch, time, 1, C]`
     pub fn pose_tokens(&self, pose: Tensor<4>, valid: Tensor<3>) -> Tensor<4> {
-        let [b, l, _, _] = pose.dims();
-        self.pose_proj.forward(self.pose_encoder.forward(pose, valid)).reshape([b, l, 1, self.config.hidden])
+        let l = pose.dims()[1];
+        self.pose_tokens_at(pose, valid, &(0..l).collect::<Vec<_>>())
     }
 
     /// [`Exo2EgoPose::pose_tokens`] of the timesteps `steps` only (the same rows).
