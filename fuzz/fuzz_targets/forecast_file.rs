@@ -1,4 +1,6 @@
-//! The forecast-file reader (`datasets::forecast_file`), on edits of a valid file.
+//! The forecast-file reader (`datasets::forecast_file`), on edits of a valid file; what it accepts
+//! goes through the metric accumulators of `hands::metrics`, as `eval::report::score_file` scores
+//! it (the `eval` crate itself needs the tensor library, which the fuzz build leaves out).
 #![no_main]
 
 use libfuzzer_sys::fuzz_target;
@@ -26,7 +28,13 @@ fuzz_target!(|data: &[u8]| {
         && let Ok(text) = std::str::from_utf8(&bytes)
         && let Ok(f) = datasets::forecast_file::parse_forecast_str(text, "fuzz.json")
     {
-        let _ = datasets::forecast_file::score_file(&f, "fuzz.json");
+        let mut scores = hands::metrics::MetricsAccumulator::new(f.horizon);
+        let mut breakdown = hands::metrics::BreakdownAccumulator::new(f.horizon);
+        for s in &f.samples {
+            let _ = scores.add_sample(s);
+            let _ = breakdown.add_sample(s);
+        }
+        let _ = (scores.finish(), breakdown.finish());
     }
     // Raw input too, for what edits of one base never reach.
     if let Ok(text) = std::str::from_utf8(data) {

@@ -127,7 +127,7 @@ pub fn write_rrd(
     if let Some(parent) = path.parent().filter(|p| !p.as_os_str().is_empty()) {
         std::fs::create_dir_all(parent).with_context(|| format!("creating {}", parent.display()))?;
     }
-    let tmp = datasets::fsio::temp_sibling(path);
+    let tmp = util::fsio::temp_sibling(path);
     let result = record(&tmp, ep, frames, forecast);
     match result {
         Ok(s) => {

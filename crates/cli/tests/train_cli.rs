@@ -48,7 +48,7 @@ fn temp_entries(run: &Path) -> Vec<PathBuf> {
     while let Some(d) = stack.pop() {
         for e in std::fs::read_dir(&d).into_iter().flatten().flatten() {
             let p = e.path();
-            if e.file_name().to_str().is_some_and(datasets::fsio::is_temp_name) {
+            if e.file_name().to_str().is_some_and(util::fsio::is_temp_name) {
                 found.push(p);
             } else if p.is_dir() {
                 stack.push(p);
@@ -296,7 +296,7 @@ fn identical_runs_write_identical_files() {
     // The checkpoints, by hash.
     for which in ["last", "best"] {
         let hash = |run: &Path| {
-            datasets::fsio::sha256_file(&run.join("checkpoints").join(which).join("model.safetensors"))
+            util::fsio::sha256_file(&run.join("checkpoints").join(which).join("model.safetensors"))
                 .expect("hash")
         };
         assert_eq!(hash(&runs[0]), hash(&runs[1]), "checkpoints/{which}/model.safetensors differ");

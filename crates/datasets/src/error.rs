@@ -1,6 +1,5 @@
 //! The one error type of the data layer: every error names the file, and where it applies the
-//! episode, the frame and the field. Also [`error_chain`], how the workspace shows any error with
-//! its causes.
+//! episode, the frame and the field (`util::error_chain` shows it with its causes).
 
 use std::fmt;
 use std::path::{Path, PathBuf};
@@ -75,44 +74,13 @@ impl DatasetError {
 /// Result alias of the data layer.
 pub type Result<T> = std::result::Result<T, DatasetError>;
 
-/// An error followed by each of its causes (the [`std::error::Error::source`] chain), joined by
-/// `": "`. The workspace's error messages leave their cause to `source()` rather than repeating
-/// it, so this shows every cause exactly once, e.g. `run/config.toml: Permission denied (os error
-/// 13)`.
-pub fn error_chain(err: &dyn std::error::Error) -> String {
-    let mut out = err.to_string();
-    let mut cause = err.source();
-    while let Some(c) = cause {
-        out.push_str(": ");
-        out.push_str(&c.to_string());
-        cause = c.source();
-    }
-    out
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
 
-    #[derive(Debug, thiserror::Error)]
-    enum Outer {
-        #[error("reading {0}")]
-        Read(String, #[source] Middle),
-    }
-
-    #[derive(Debug, thiserror::Error)]
-    enum Middle {
-        #[error(transparent)]
-        Io(#[from] std::io::Error),
-    }
-
     #[test]
-    fn error_chain_shows_each_cause_once() {
-        let io = std::io::Error::other("disk on fire");
-        let e = Outer::Read("a.txt".into(), Middle::Io(io));
-        assert_eq!(e.to_string(), "reading a.txt");
-        assert_eq!(error_chain(&e), "reading a.txt: disk on fire");
+    fn a_dataset_error_has_no_cause_to_repeat() {
         let d = DatasetError::new("x.json", "bad").field("k");
-        assert_eq!(error_chain(&d), d.to_string());
+        assert_eq!(util::error_chain(&d), d.to_string());
     }
 }

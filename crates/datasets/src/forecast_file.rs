@@ -1,4 +1,6 @@
-//! The forecast file (docs/design.md §3): how forecasts are exchanged and re-scored.
+//! The forecast file (docs/design.md §3): how forecasts are exchanged and re-scored — the format
+//! only: its types, the reader (parse and validate), the sample check and the writer. Scoring a
+//! file (`score`) is `eval::report`.
 //!
 //! ```json
 //! {"format": "exo2egopose-forecast", "version": 1, "units": "mm", "horizon": 10,
@@ -16,18 +18,14 @@
 //! recognised so that the error names where they are. The writer is atomic (temporary file +
 //! rename). `docs/forecast-format.md` is the user-facing description.
 
-use crate::fsio::write_atomic_with;
-use hands::metrics::{
-    Breakdown, BreakdownAccumulator, ForecastSample, GroupScores, HistoryBucket, MetricsAccumulator,
-    MetricsError, Scores, breakdown::VALIDITY_THRESHOLD,
-};
+use hands::metrics::{ForecastSample, MetricsError};
 use hands::{NUM_JOINTS, Pose, Validity};
 use serde::ser::{SerializeMap, SerializeSeq};
 use serde::{Serialize, Serializer};
 use serde_json::{Map, Value};
-use std::fmt::Write as _;
 use std::io::{BufWriter, Write};
 use std::path::{Path, PathBuf};
+use util::fsio::write_atomic_with;
 
 /// The value of the `format` field.
 pub const FORMAT: &str = "exo2egopose-forecast";
@@ -96,13 +94,7 @@ pub enum ForecastFileError {
         /// What is wrong.
         message: String,
     },
-    /// The file holds no sample, so there is nothing to score.
-    #[error("{source_name}: no samples to score (`samples` is empty)")]
-    NoSamples {
-        /// The file or input name.
-        source_name: String,
-    },
-    /// The samples given to the writer do not match the horizon.
+    /// The samples given to the writer (or to `eval`'s scoring) do not match the horizon.
     #[error("sample {index}")]
     Shape {
         /// Index of the sample.
@@ -540,165 +532,6 @@ impl Serialize for SamplesSer<'_> {
         }
         q.end()
     }
-}
-
-// ---------------------------------------------------------------------------------------------
-// Scoring and tables
-
-/// What `score` reports on a set of forecasts: the fixed metrics of docs/design.md §3 and the
-/// breakdowns (docs/forecast-format.md). Serialises as one flat object, the [`Scores`] keys first.
-#[derive(Debug, Clone, PartialEq, Serialize)]
-pub struct FileScores {
-    /// The paper's figures and the per-horizon row.
-    #[serde(flatten)]
-    pub scores: Scores,
-    /// Wrist ADE/FDE, in view / out of view, validity precision / recall / F1.
-    #[serde(flatten)]
-    pub breakdown: Breakdown,
-}
-
-/// Scores forecasts of `horizon` steps: one pass over the samples feeds both accumulators
-/// (`score` and `eval` share it). A sample of another horizon is an error naming its index.
-pub fn score_forecasts(horizon: usize, samples: &[ForecastSample]) -> Result<FileScores, ForecastFileError> {
-    let mut acc = MetricsAccumulator::new(horizon);
-    let mut breakdown = BreakdownAccumulator::new(horizon);
-    for (index, s) in samples.iter().enumerate() {
-        acc.add_sample(s).map_err(|source| ForecastFileError::Shape { index, source })?;
-        breakdown.add_sample(s).map_err(|source| ForecastFileError::Shape { index, source })?;
-    }
-    Ok(FileScores { scores: acc.finish(), breakdown: breakdown.finish() })
-}
-
-/// Scores a forecast file. A file without samples, or a sample whose arrays do not match the
-/// horizon (which the reader rejects already), is an error naming `source_name`.
-pub fn score_file(file: &ForecastFile, source_name: &str) -> Result<FileScores, ForecastFileError> {
-    if file.samples.is_empty() {
-        return Err(ForecastFileError::NoSamples { source_name: source_name.to_string() });
-    }
-    score_forecasts(file.horizon, &file.samples).map_err(|e| match e {
-        ForecastFileError::Shape { index, source: MetricsError::Horizon { field, got, expected } } => {
-            ForecastFileError::Sample {
-                source_name: source_name.to_string(),
-                index,
-                episode: file.samples.get(index).map(|s| s.episode.clone()),
-                field: field.to_string(),
-                message: format!("has {got} steps, expected the horizon {expected}"),
-            }
-        }
-        other => other,
-    })
-}
-
-/// The `score --json` object (a figure with nothing counted is `null`). As a [`Value`] its keys
-/// are sorted; [`scores_json_line`] keeps the documented order.
-pub fn scores_json(scores: &FileScores) -> Value {
-    // A flat struct of numbers: converting it cannot fail.
-    serde_json::to_value(scores).expect("scores convert to JSON")
-}
-
-/// The `score --json` line: `{"samples", "mpjpe_mm", "mpjve_mm", "mpjpe_abs_mm", "final_mm",
-/// "per_horizon_mm", "wrist_ade_mm", "wrist_fde_mm", "in_view", "out_of_view",
-/// "validity_precision", "validity_recall", "validity_f1"}` in that order, `{"mpjpe_mm",
-/// "mpjve_mm", "hands"}` inside `in_view` / `out_of_view`.
-pub fn scores_json_line(scores: &FileScores) -> String {
-    json_line(scores)
-}
-
-/// `value` as one JSON line in its field order, with a space after each `:` and `,`.
-pub fn json_line<T: Serialize + ?Sized>(value: &T) -> String {
-    let mut out = Vec::new();
-    let mut ser = serde_json::Serializer::with_formatter(&mut out, Spaced);
-    // Plain structs of numbers and strings into memory: serialising cannot fail.
-    value.serialize(&mut ser).expect("serialising scores to memory");
-    String::from_utf8(out).expect("serde_json writes UTF-8")
-}
-
-/// serde_json's compact layout with `": "` and `", "`.
-struct Spaced;
-
-impl serde_json::ser::Formatter for Spaced {
-    fn begin_array_value<W: ?Sized + Write>(&mut self, w: &mut W, first: bool) -> std::io::Result<()> {
-        if first { Ok(()) } else { w.write_all(b", ") }
-    }
-    fn begin_object_key<W: ?Sized + Write>(&mut self, w: &mut W, first: bool) -> std::io::Result<()> {
-        if first { Ok(()) } else { w.write_all(b", ") }
-    }
-    fn begin_object_value<W: ?Sized + Write>(&mut self, w: &mut W) -> std::io::Result<()> {
-        w.write_all(b": ")
-    }
-}
-
-fn fmt_mm(x: Option<f64>) -> String {
-    x.map_or_else(|| "—".to_string(), |v| format!("{v:.2}"))
-}
-
-fn fmt_ratio(x: Option<f64>) -> String {
-    x.map_or_else(|| "—".to_string(), |v| format!("{v:.3}"))
-}
-
-/// The scores as Markdown tables in the paper's layout (Table 1: method | MPJPE ↓ | MPJVE ↓, mm,
-/// two decimals), followed by the extra figures, the per-horizon row and the breakdowns.
-pub fn format_scores_table(method: &str, file: &FileScores) -> String {
-    let scores = &file.scores;
-    let mut s = String::new();
-    let _ = writeln!(
-        s,
-        "| Method | MPJPE ↓ (mm) | MPJVE ↓ (mm) | abs. MPJPE (mm) | final-step MPJPE (mm) | samples |"
-    );
-    let _ = writeln!(s, "|---|---:|---:|---:|---:|---:|");
-    let _ = writeln!(
-        s,
-        "| {method} | {} | {} | {} | {} | {} |",
-        fmt_mm(scores.mpjpe_mm),
-        fmt_mm(scores.mpjve_mm),
-        fmt_mm(scores.mpjpe_abs_mm),
-        fmt_mm(scores.final_mm),
-        scores.samples
-    );
-    let _ = writeln!(s);
-    let _ = writeln!(s, "Root-aligned MPJPE per horizon step k (mm):");
-    let _ = writeln!(s);
-    let ks: Vec<String> = (1..=scores.per_horizon_mm.len()).map(|k| k.to_string()).collect();
-    let _ = writeln!(s, "| k | {} |", ks.join(" | "));
-    let _ = writeln!(s, "|---|{}", "---:|".repeat(ks.len()));
-    let vals: Vec<String> = scores.per_horizon_mm.iter().map(|v| fmt_mm(*v)).collect();
-    let _ = writeln!(s, "| MPJPE | {} |", vals.join(" | "));
-    let _ = writeln!(s);
-    s.push_str(&format_breakdown(&file.breakdown, &[]));
-    s
-}
-
-/// The breakdowns: one line of wrist and validity figures, then the in-view / out-of-view table
-/// (a row `all`, then one row per bucket of `history` when given — `eval` has them, `score` not).
-pub fn format_breakdown(b: &Breakdown, history: &[HistoryBucket]) -> String {
-    let mut s = String::new();
-    let _ = writeln!(
-        s,
-        "Wrist (not root-aligned): ADE {} mm, FDE {} mm. Validity (pred_valid ≥ {VALIDITY_THRESHOLD}): precision {}, recall {}, F1 {}",
-        fmt_mm(b.wrist_ade_mm),
-        fmt_mm(b.wrist_fde_mm),
-        fmt_ratio(b.validity_precision),
-        fmt_ratio(b.validity_recall),
-        fmt_ratio(b.validity_f1)
-    );
-    let _ = writeln!(s);
-    let _ = writeln!(
-        s,
-        "| Hands (wrist at t) | in view: MPJPE (mm) | MPJVE (mm) | hands | out of view: MPJPE (mm) | MPJVE (mm) | hands |"
-    );
-    let _ = writeln!(s, "|---|---:|---:|---:|---:|---:|---:|");
-    let group = |g: &GroupScores| format!("{} | {} | {}", fmt_mm(g.mpjpe_mm), fmt_mm(g.mpjve_mm), g.hands);
-    let _ = writeln!(s, "| all | {} | {} |", group(&b.in_view), group(&b.out_of_view));
-    for h in history {
-        let _ = writeln!(
-            s,
-            "| out of view in {} observed frames | {} | {} |",
-            h.frames,
-            group(&h.in_view),
-            group(&h.out_of_view)
-        );
-    }
-    s
 }
 
 #[cfg(test)]

@@ -14,7 +14,7 @@
 //! joints are stored as zeros and are zeroed again on load, whatever the file holds.
 
 use crate::error::{DatasetError, Result};
-use crate::fsio::write_atomic;
+use util::fsio::write_atomic;
 use hands::{Intrinsics, NUM_JOINTS, Pose, Rigid, Validity};
 use safetensors::{Dtype, SafeTensors, tensor::TensorView};
 use serde::{Deserialize, Serialize};

@@ -3,7 +3,7 @@
 //! atomically.
 
 use crate::error::{DatasetError, Result};
-use crate::fsio::write_atomic;
+use util::fsio::write_atomic;
 use std::path::Path;
 
 /// An 8-bit RGB image, row-major, `data.len() == width * height * 3`.

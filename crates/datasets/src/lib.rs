@@ -1,23 +1,20 @@
 //! Benchmark data for exo2egopose: the one on-disk episode format (`format`), frames (`image`) and
-//! drawing on them (`draw`, `font`), the synthetic ego-exo benchmark (`synth`), and the
-//! training/evaluation windowing of docs/design.md §3 (`window`). No tensor library: everything
-//! here builds and tests in seconds.
-//!
-//! It is also the lowest crate of the workspace, so it holds the helpers every other crate
-//! shares: the deterministic random numbers and hashing (`rng`), atomic file writes and SHA-256
-//! digests (`fsio`), and the display of an error with its causes ([`error_chain`]).
+//! drawing on them (`draw`, `font`) with charts built on that drawing (`chart`), the synthetic
+//! ego-exo benchmark (`synth`), the training/evaluation windowing of docs/design.md §3 (`window`)
+//! and the forecast file format (`forecast_file`; scoring it is the `eval` crate). No tensor
+//! library: everything here builds and tests in seconds. The helpers every crate shares (random
+//! numbers, atomic writes, `error_chain`) are in the `util` crate.
 
+pub mod chart;
 pub mod draw;
 pub mod error;
 pub mod font;
 pub mod forecast_file;
 pub mod format;
-pub mod fsio;
 pub mod image;
 pub mod prepare;
-pub mod rng;
 pub mod synth;
 pub mod window;
 
-pub use error::{DatasetError, Result, error_chain};
+pub use error::{DatasetError, Result};
 pub use format::{Alignment, Benchmark, EgoCamera, Episode, EpisodeMeta, ExoCamera, Instruction, Manifest};

@@ -5,7 +5,7 @@ use datasets::format::{ARRAYS_FILE, EPISODE_FILE, MANIFEST_FILE, read_episode};
 use datasets::synth::{JOINT_RGB, SynthConfig, generate};
 use datasets::{Benchmark, DatasetError};
 use safetensors::{Dtype, SafeTensors};
-use sha2::{Digest, Sha256};
+
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
@@ -35,8 +35,7 @@ fn hashes(root: &Path) -> BTreeMap<String, String> {
                 stack.push(p);
             } else {
                 let rel = p.strip_prefix(root).expect("prefix").to_string_lossy().into_owned();
-                let h = Sha256::digest(std::fs::read(&p).expect("read"));
-                out.insert(rel, format!("{h:x}"));
+                out.insert(rel, util::fsio::sha256_file(&p).expect("read"));
             }
         }
     }
@@ -304,7 +303,7 @@ fn generation_into_an_empty_directory_leaves_no_temporary_sibling() {
         .expect("ls")
         .filter_map(|e| e.ok())
         .map(|e| e.file_name().to_string_lossy().into_owned())
-        .filter(|n| datasets::fsio::is_temp_name(n) && n.starts_with(&format!(".{name}.")))
+        .filter(|n| util::fsio::is_temp_name(n) && n.starts_with(&format!(".{name}.")))
         .collect();
     assert!(leftovers.is_empty(), "{leftovers:?}");
     assert!(!parent.join(format!("{name}.old")).exists());

@@ -22,7 +22,7 @@ use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
 use burn::tensor::{Device, Tensor, TensorData};
-use datasets::fsio::{sha256_file, sha256_hex, write_atomic};
+use util::fsio::{sha256_file, sha256_hex, write_atomic};
 use half::f16;
 use safetensors::tensor::{Dtype, SafeTensors, TensorView};
 use serde::{Deserialize, Serialize};
@@ -360,7 +360,7 @@ impl CacheWriter {
     /// Creates `dir` or reopens it to resume. An existing cache with another spec is an error
     /// ([`EncoderError::StaleCache`]); episode files of this spec that the manifest does not list
     /// (an interrupted run, or another `extract --shard` into the same directory) are adopted; temporary files an interrupted write left (the project's
-    /// temporary-name pattern, `datasets::fsio::is_temp_name`) are removed
+    /// temporary-name pattern, `util::fsio::is_temp_name`) are removed
     /// ([`CacheWriter::removed_temporaries`]).
     pub fn create_or_resume(dir: &Path, spec: CacheSpec) -> Result<Self> {
         let manifest_path = dir.join("manifest.json");
@@ -377,7 +377,7 @@ impl CacheWriter {
         };
         let ep_dir = dir.join("episodes");
         std::fs::create_dir_all(&ep_dir).map_err(|e| EncoderError::io(&ep_dir, e))?;
-        let removed = datasets::fsio::remove_temp_entries(dir).map_err(|e| EncoderError::io(dir, e))?;
+        let removed = util::fsio::remove_temp_entries(dir).map_err(|e| EncoderError::io(dir, e))?;
         // Drop manifest entries whose file vanished.
         manifest.episodes.retain(|id, _| episode_path(dir, id).exists());
         // Adopt complete episode files of this spec that the manifest does not list (written by a
@@ -461,7 +461,7 @@ impl CacheWriter {
         md.insert("instructions".to_string(), serde_json::to_string(&f.instructions).unwrap_or_default());
         let bytes = safetensors::serialize(views, Some(md)).map_err(|e| bad(e.to_string()))?;
         // Canonical header: the same features give the same bytes.
-        let bytes = datasets::fsio::canonical_safetensors(&bytes).map_err(bad)?;
+        let bytes = util::fsio::canonical_safetensors(&bytes).map_err(bad)?;
         write_atomic(&path, &bytes).map_err(|e| EncoderError::io(&path, e))?;
         self.manifest.episodes.insert(
             f.episode.clone(),

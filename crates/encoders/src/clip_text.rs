@@ -8,11 +8,11 @@ use burn::module::Module;
 use burn::nn::{Embedding, LayerNorm, Linear};
 use burn::tensor::activation::sigmoid;
 use burn::tensor::{Device, Int, Tensor, TensorData};
+use nn::{merge_heads, sdpa, split_heads};
 
 use crate::error::EncoderError;
 use crate::frozen::{FrozenEncoder, inherent_frozen_encoder_api};
 use crate::loader::{Init, ModelKind, Specs, TensorSpec, Weights};
-use crate::vit::{merge_heads, sdpa, split_heads};
 
 /// CLIP text hyper-parameters (Hugging Face `CLIPTextConfig` names).
 #[derive(Config, Debug, PartialEq)]
@@ -188,7 +188,7 @@ impl ClipAttention {
         let q = split_heads(self.q_proj.forward(x.clone()), h);
         let k = split_heads(self.k_proj.forward(x.clone()), h);
         let v = split_heads(self.v_proj.forward(x), h);
-        self.out_proj.forward(merge_heads(sdpa(q, k, v, true)))
+        self.out_proj.forward(merge_heads(sdpa(q, k, v, None, true)))
     }
 }
 

@@ -129,8 +129,8 @@ mod tests {
     fn causes_are_sources_and_shown_once() {
         let e = EncoderError::io("ckpt/model.safetensors", std::io::Error::other("disk on fire"));
         assert_eq!(e.to_string(), "ckpt/model.safetensors");
-        assert_eq!(datasets::error_chain(&e), "ckpt/model.safetensors: disk on fire");
+        assert_eq!(util::error_chain(&e), "ckpt/model.safetensors: disk on fire");
         let d = EncoderError::from(datasets::DatasetError::new("frames/000000.png", "cannot decode image"));
-        assert_eq!(datasets::error_chain(&d), "frames/000000.png: cannot decode image");
+        assert_eq!(util::error_chain(&d), "frames/000000.png: cannot decode image");
     }
 }

@@ -436,7 +436,7 @@ pub fn dataset_id(data_root: &Path) -> Result<DatasetId> {
     let v: serde_json::Value = serde_json::from_str(&text)
         .map_err(|e| datasets::DatasetError::new(&path, format!("not valid JSON: {e}")))?;
     let name = v.get("benchmark").and_then(|b| b.as_str()).unwrap_or("unknown").to_string();
-    let fingerprint = datasets::fsio::sha256_file(&path).map_err(|e| EncoderError::io(&path, e))?;
+    let fingerprint = util::fsio::sha256_file(&path).map_err(|e| EncoderError::io(&path, e))?;
     Ok(DatasetId { name, fingerprint })
 }
 

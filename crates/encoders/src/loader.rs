@@ -19,7 +19,7 @@ use burn::nn::conv::{Conv2d, Conv2dConfig};
 use burn::nn::{Embedding, EmbeddingConfig, LayerNorm, LayerNormConfig, Linear, LinearConfig};
 use burn::store::{ModuleStore, PytorchStore, SafetensorsStore, bridge};
 use burn::tensor::{Device, Tensor, TensorData};
-use datasets::rng::{SplitMix64, fnv1a};
+use util::rng::{SplitMix64, fnv1a};
 
 use crate::error::{EncoderError, Result};
 
@@ -178,7 +178,7 @@ impl Weights {
                 }
                 Init::SinCos2d { grid } => {
                     let dim = *s.shape.last().unwrap_or(&0);
-                    crate::vit::sincos_2d_table(dim, *grid, true)
+                    nn::sincos_2d(dim, *grid, true)
                 }
             };
             tensors.insert(s.name.clone(), RawTensor::new(s.shape.clone(), data));

@@ -16,12 +16,11 @@ use burn::nn::{LayerNorm, LayerNormConfig, Linear, LinearConfig};
 use burn::optim::{AdamWConfig, GradientsParams};
 use burn::store::{BurnToPyTorchAdapter, ModuleSnapshot, SafetensorsStore};
 use burn::tensor::{Device, Int, Tensor, TensorData};
-use datasets::rng::SplitMix64;
+use util::rng::SplitMix64;
 
 use crate::error::{EncoderError, Result};
 use crate::mae::{MaeConfig, MaeEncoder, MaeLayer};
 use crate::preprocess::{PreprocessConfig, RgbView, preprocess};
-use crate::vit::sincos_2d_table;
 
 /// Settings of [`pretrain_mae`].
 #[derive(Debug, Clone, PartialEq)]
@@ -159,7 +158,7 @@ impl MaePretrainer {
         let tokens = Tensor::cat(vec![x.clone().narrow(1, 1, keep), masks], 1); // shuffled order
         let tokens = tokens.gather(1, restore.unsqueeze_dim::<3>(2).expand([b, n, dd]));
         let grid = (n as f64).sqrt().round() as usize; // square patch grid
-        let table = sincos_2d_table(dd, grid, true);
+        let table = nn::sincos_2d(dd, grid, true);
         let dpos = Tensor::<3>::from_data(TensorData::new(table, [1, n + 1, dd]), &device);
         let mut y = Tensor::cat(vec![x.narrow(1, 0, 1), tokens], 1) + dpos;
         for layer in &self.decoder_layers {
@@ -214,7 +213,7 @@ impl Steps {
 /// Writes `module` to `out` as safetensors with PyTorch / Hugging Face names, through a
 /// temporary sibling and a rename.
 fn save_hf<M: Module>(module: &M, out: &Path) -> Result<()> {
-    let tmp = datasets::fsio::temp_sibling(out);
+    let tmp = util::fsio::temp_sibling(out);
     let mut store = SafetensorsStore::from_file(&tmp).with_to_adapter(BurnToPyTorchAdapter).overwrite(true);
     module
         .save_into(&mut store)

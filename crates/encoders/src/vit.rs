@@ -1,38 +1,16 @@
 //! Blocks shared by the MAE ViT-B/16 and DINOv2 ViT-B/14 encoders (paper §3.2, §4.1.3): the
 //! patch embedding, the Hugging Face `ViTAttention` (separate query/key/value projections and an
-//! output dense layer, no mask), MAE's fixed 2-D sin-cos table and the bicubic resampling of a
+//! output dense layer, no mask) and the bicubic resampling of a
 //! learned position grid (PyTorch `interpolate(mode="bicubic", align_corners=False)`).
 
 use burn::module::Module;
 use burn::nn::Linear;
 use burn::nn::conv::Conv2d;
-use burn::tensor::module::attention;
-use burn::tensor::ops::AttentionModuleOptions;
 use burn::tensor::{Device, Tensor};
+use nn::{merge_heads, sdpa, split_heads};
 
 use crate::error::Result;
 use crate::loader::{Init, Specs, Weights};
-
-/// Splits `[batch, tokens, heads·head_dim]` into `[batch, heads, tokens, head_dim]`.
-pub(crate) fn split_heads(x: Tensor<3>, heads: usize) -> Tensor<4> {
-    let [b, n, d] = x.dims();
-    x.reshape([b, n, heads, d / heads]).swap_dims(1, 2)
-}
-
-/// Merges `[batch, heads, tokens, head_dim]` back into `[batch, tokens, heads·head_dim]`.
-pub(crate) fn merge_heads(x: Tensor<4>) -> Tensor<3> {
-    let [b, h, n, hd] = x.dims();
-    x.swap_dims(1, 2).reshape([b, n, h * hd])
-}
-
-/// Scaled dot-product attention `softmax(q kᵀ / √head_dim) v` through burn's fused kernel.
-///
-/// # Shapes
-/// - q, k, v: `[batch, heads, tokens, head_dim]`
-/// - output: `[batch, heads, tokens, head_dim]`
-pub(crate) fn sdpa(q: Tensor<4>, k: Tensor<4>, v: Tensor<4>, causal: bool) -> Tensor<4> {
-    attention(q, k, v, None, None, AttentionModuleOptions { scale: None, softcap: None, is_causal: causal })
-}
 
 /// Hugging Face `ViTSelfAttention`: query, key and value projections.
 #[derive(Module, Debug)]
@@ -103,7 +81,7 @@ impl ViTAttention {
         let q = split_heads(self.attention.query.forward(x.clone()), h);
         let k = split_heads(self.attention.key.forward(x.clone()), h);
         let v = split_heads(self.attention.value.forward(x), h);
-        self.output.dense.forward(merge_heads(sdpa(q, k, v, false)))
+        self.output.dense.forward(merge_heads(sdpa(q, k, v, None, false)))
     }
 }
 
@@ -145,28 +123,6 @@ impl PatchEmbeddings {
         let [b, d, gh, gw] = y.dims();
         y.reshape([b, d, gh * gw]).swap_dims(1, 2) // [b, gh·gw, d]
     }
-}
-
-/// MAE's fixed 2-D sin-cos position table (`facebookresearch/mae:util/pos_embed.py`), row-major,
-/// `[(1 if cls) + grid², dim]` flattened. The first half of the channels encodes the column (x)
-/// index, the second half the row (y); each half is `[sin | cos]` with ω_k = 1/10000^(k/(dim/4)).
-/// The CLS row is zero.
-pub fn sincos_2d_table(dim: usize, grid: usize, cls: bool) -> Vec<f32> {
-    let quarter = dim / 4;
-    let mut out = Vec::with_capacity((grid * grid + usize::from(cls)) * dim);
-    if cls {
-        out.extend(std::iter::repeat_n(0.0, dim));
-    }
-    let omega: Vec<f64> = (0..quarter).map(|k| 1.0 / 10000f64.powf(k as f64 / quarter as f64)).collect();
-    for row in 0..grid {
-        for col in 0..grid {
-            for pos in [col as f64, row as f64] {
-                out.extend(omega.iter().map(|w| (pos * w).sin() as f32));
-                out.extend(omega.iter().map(|w| (pos * w).cos() as f32));
-            }
-        }
-    }
-    out
 }
 
 /// Cubic-convolution weights for fraction `t` (PyTorch's `get_cubic_upsample_coefficients`, A = −0.75).

@@ -149,7 +149,7 @@ fn interrupted_extraction_resumes() {
         w.write_episode(&f).expect("write");
         // "Killed" while writing ep1: its temporary file is left behind.
         let target = dir.path().join("episodes/ep1.safetensors");
-        std::fs::write(datasets::fsio::temp_sibling(&target), b"partial").expect("write");
+        std::fs::write(util::fsio::temp_sibling(&target), b"partial").expect("write");
     }
     let w = CacheWriter::create_or_resume(dir.path(), spec.clone()).expect("resume");
     assert_eq!(w.removed_temporaries().len(), 1, "the leftover is removed on resume");

@@ -123,7 +123,7 @@ fn mae_tiny_hf() {
     println!("mae_tiny (HF): max abs err {e:.2e}");
     assert!(e <= TOL, "{e}");
     // The stored table is MAE's sin-cos; ours generates the same.
-    let ours = encoders::vit::sincos_2d_table(c.hidden_size, c.grid(), true);
+    let ours = nn::sincos_2d(c.hidden_size, c.grid(), true);
     let e = max_abs(&ours, &io["output.sincos"].data);
     assert!(e <= 1e-6, "sin-cos table differs by {e}");
 }

@@ -27,7 +27,7 @@ pub use breakdown::{
 };
 
 /// One forecast with its ground truth, with the fields of a forecast-file sample (docs/design.md §3).
-/// (The file reader/writer lives in the `train` crate; it validates every field.)
+/// (The file reader/writer is `datasets::forecast_file`; it validates every field.)
 #[derive(Debug, Clone, PartialEq)]
 pub struct ForecastSample {
     /// Episode id.

@@ -12,6 +12,7 @@
 use burn::tensor::{Device, Tensor, TensorData};
 
 use crate::error::ModelError;
+use crate::exo2egopose::Exo2EgoPose;
 use crate::{HAND_JOINTS, Inputs, JOINTS};
 
 /// The wrists (right, left).
@@ -135,6 +136,39 @@ impl LastValid {
             .map(|(row, h)| self.hand_seen[row * 2 + h])
             .collect();
         Tensor::from_data(TensorData::new(v, [b, l, JOINTS]), device)
+    }
+}
+
+impl Exo2EgoPose {
+    /// The anchor s̃_t of the anchored output (`None` for `pose_output = "absolute"`): each joint's
+    /// last valid value in the window (`anchor::LastValid`); a joint not seen yet takes its hand's
+    /// reference plus the learned `anchor_relative` offset, a joint whose hand was not seen the
+    /// learned `anchor_absolute` position (both zero at init, so the untrained model forecasts
+    /// exactly what the constant-pose baseline does).
+    ///
+    /// # Shapes
+    /// - output: `[batch, time, 42, 3]`
+    pub fn anchor(&self, x: &Inputs) -> Result<Option<Tensor<4>>, ModelError> {
+        if self.anchor_relative.is_none() {
+            return Ok(None);
+        }
+        Ok(self.anchor_of(&LastValid::of(x)?, &x.pose.device()))
+    }
+
+    /// [`Exo2EgoPose::anchor`] from last valid values already on the host (`None` for
+    /// `pose_output = "absolute"`).
+    ///
+    /// # Shapes
+    /// - output: `[batch, time, 42, 3]`
+    pub fn anchor_of(&self, lv: &LastValid, device: &Device) -> Option<Tensor<4>> {
+        let (Some(rel), Some(abs)) = (&self.anchor_relative, &self.anchor_absolute) else { return None };
+        let [b, l] = lv.dims;
+        let unseen = lv.seen_tensor(device).neg().add_scalar(1.0).reshape([b, l, JOINTS, 1]);
+        let hand = lv.hand_seen_tensor(device).reshape([b, l, JOINTS, 1]);
+        let rel = rel.val().reshape([1, 1, JOINTS, 3]);
+        let abs = abs.val().reshape([1, 1, JOINTS, 3]);
+        let fill = hand.clone() * rel + hand.neg().add_scalar(1.0) * abs; // [b, l, 42, 3]
+        Some(lv.value_tensor(device) + unseen * fill)
     }
 }
 

@@ -1,373 +1,298 @@
-//! The multimodal transformer 𝒯 (eq. 9): GR-1's GPT-2 (docs/design.md §4 Backbone).
-//!
-//! Pre-LN blocks (`h += attn(ln_1(h))`, `h += mlp(ln_2(h))`, ReLU MLP), `embed_ln` on every token
-//! (queries included) followed by embedding dropout, final `ln_f`, no token-position embedding.
-//!
-//! **GR-1 masking** (§1.3): over the timestep-major sequence `[obs(t=0), queries(t=0), obs(t=1),
-//! …]` attention is causal at token level, and padded observation tokens and *every* query are
-//! masked as keys. Consequences used here:
-//! - observation tokens never depend on any query, so their self-attention runs over the
-//!   `time × obs` sequence alone ([`Backbone::observe`]), and its keys/values per layer
-//!   ([`ObsState`]) are all a query needs;
-//! - a query at timestep t attends to the valid observation tokens of timesteps ≤ t only (not to
-//!   itself, not to other queries), computed from the cached observation K/V of the same layer
-//!   ([`Backbone::read_queries`]); queries never need keys or values of their own.
-//!
-//! [`Backbone::forward_reference`] is the plain masked form over the flattened `time × (obs +
-//! queries)` sequence; the split form is tested equal to it.
+//! The shared GR-1-style backbone (§3.2–3.3, eq. 9; docs/design.md §4) that Exo2EgoPose and
+//! every comparison method build on: multimodal tokenisation (eqs. 5–8: the language token, the
+//! pose-state token of E_P, the perceiver-resampled MAE and DINOv2 tokens, the timestep
+//! embedding), the query embeddings (q_p, q_v, q_f, q_e), the transformer 𝒯 over them
+//! ([`crate::transformer`]) and the heads on the decoded queries (DERM's projections, GLMM, the
+//! pose head, the ego decoder). The parameters are fields of [`Exo2EgoPose`] (their names are
+//! the checkpoint's); a baseline embeds an `Exo2EgoPose` built without Exo parts and changes its
+//! tokens through [`Exo2EgoPose::with_obs_token`], [`Exo2EgoPose::with_pose_query_bias`] or the
+//! `refine` step of [`Exo2EgoPose::run_tokens`].
 
-use burn::config::Config;
-use burn::module::Module;
-use burn::nn::{Dropout, DropoutConfig, Linear};
-use burn::tensor::activation::{relu, softmax};
-use burn::tensor::module::linear;
-use burn::tensor::{Bool, Device, Tensor, TensorData};
+use burn::nn::Linear;
+use burn::tensor::Tensor;
+use nn::l2_normalise;
 
-use crate::layers::{LayerNorm, linear_normal, merge_heads, sdpa, split_heads};
+use crate::error::{ModelError, check_shape};
+use crate::exo2egopose::Exo2EgoPose;
+use crate::perceiver::Perceiver;
+use crate::{AuxOutput, ForecastOutput, Inputs, JOINTS};
 
-/// Config of [`Backbone`] (GR-1 `logs/configs.json`, §4.1.3).
-#[derive(Config, Debug)]
-pub struct BackboneConfig {
-    /// Hidden size C (§4.1.3: 384).
-    #[config(default = 384)]
-    pub d_model: usize,
-    /// Layers (§4.1.3: 12).
-    #[config(default = 12)]
-    pub n_layer: usize,
-    /// Heads (GR-1: 12, head dim 32).
-    #[config(default = 12)]
-    pub n_head: usize,
-    /// MLP width (GR-1: 4·384 = 1536).
-    #[config(default = 1536)]
-    pub d_inner: usize,
-    /// Residual and embedding dropout (§4.1.3: 0.1).
-    #[config(default = 0.1)]
-    pub dropout: f64,
-    /// LayerNorm epsilon (GPT2Config: 1e-5).
-    #[config(default = 1e-5)]
-    pub layer_norm_eps: f64,
-}
-
-/// GPT-2 attention: fused `c_attn` (C → 3C) and `c_proj`.
-#[derive(Module, Debug)]
-pub struct GptAttention {
-    /// `C → 3C` (q, k, v).
-    pub c_attn: Linear,
-    /// `C → C`.
-    pub c_proj: Linear,
-}
-
-/// GPT-2 MLP (ReLU, as GR-1).
-#[derive(Module, Debug)]
-pub struct GptMlp {
-    /// `C → d_inner`.
-    pub c_fc: Linear,
-    /// `d_inner → C`.
-    pub c_proj: Linear,
-}
-
-/// One pre-LN GPT-2 block.
-#[derive(Module, Debug)]
-pub struct GptBlock {
-    /// LN before attention.
-    pub ln_1: LayerNorm,
-    /// Attention.
-    pub attn: GptAttention,
-    /// LN before the MLP.
-    pub ln_2: LayerNorm,
-    /// MLP.
-    pub mlp: GptMlp,
-    /// Residual dropout (`resid_pdrop`).
-    pub dropout: Dropout,
-    /// Heads.
-    pub n_head: usize,
-}
-
-/// The backbone.
-#[derive(Module, Debug)]
-pub struct Backbone {
-    /// LN on every input token (GR-1 `embed_ln`).
-    pub embed_ln: LayerNorm,
-    /// Embedding dropout (`embd_pdrop`).
-    pub dropout: Dropout,
-    /// Blocks (HF GPT-2 name `h`).
-    pub h: Vec<GptBlock>,
-    /// Final LN.
-    pub ln_f: LayerNorm,
-    /// Heads.
-    pub n_head: usize,
-}
-
-/// Observation-side result of [`Backbone::observe`]: the per-layer keys/values that queries (now,
-/// or later for streaming) attend to. The observation tokens' own outputs feed nothing (GR-1
-/// decodes only its queries), so they are not computed: the last layer stops at its keys and
-/// values.
+/// The decoded queries of [`Exo2EgoPose::split_queries`].
 #[derive(Debug, Clone)]
-pub struct ObsState {
-    /// Per layer, keys and values `[batch, heads, time·obs, head_dim]`.
-    pub kv: Vec<(Tensor<4>, Tensor<4>)>,
-    /// Key padding (true = masked), `[batch, time·obs]`.
-    pub key_pad: Tensor<2, Bool>,
-    /// Observation tokens per timestep.
-    pub obs_per_step: usize,
+pub struct Decoded {
+    /// Pose queries `[batch, time, T̄, C]`.
+    pub pose: Tensor<4>,
+    /// q'_v `[batch, time, 1, C]` (VER).
+    pub video_query: Option<Tensor<4>>,
+    /// q'_f `[batch, time, T̄, C]` (CFER).
+    pub frames: Option<Tensor<4>>,
+    /// Ego frame queries `[batch, time, N + 1, C]`.
+    pub ego: Option<Tensor<4>>,
 }
 
-impl BackboneConfig {
-    /// Builds the backbone (GPT-2 init: N(0, 0.02) weights, zero biases, LN 1/0).
-    pub fn init(&self, device: &Device) -> Backbone {
-        let c = self.d_model;
-        assert!(c.is_multiple_of(self.n_head), "d_model {c} not divisible by n_head {}", self.n_head);
-        let ln = || LayerNorm::new(c, self.layer_norm_eps, device);
-        let h = (0..self.n_layer)
-            .map(|_| GptBlock {
-                ln_1: ln(),
-                attn: GptAttention {
-                    c_attn: linear_normal(c, 3 * c, true, 0.02, device),
-                    c_proj: linear_normal(c, c, true, 0.02, device),
-                },
-                ln_2: ln(),
-                mlp: GptMlp {
-                    c_fc: linear_normal(c, self.d_inner, true, 0.02, device),
-                    c_proj: linear_normal(self.d_inner, c, true, 0.02, device),
-                },
-                dropout: DropoutConfig::new(self.dropout).init(),
-                n_head: self.n_head,
-            })
-            .collect();
-        Backbone {
-            embed_ln: ln(),
-            dropout: DropoutConfig::new(self.dropout).init(),
-            h,
-            ln_f: ln(),
-            n_head: self.n_head,
-        }
-    }
-}
-
-impl GptBlock {
-    /// q, k, v of `ln_1(x)`, each `[n, heads, s, d]`.
-    fn qkv(&self, x: Tensor<3>) -> (Tensor<4>, Tensor<4>, Tensor<4>) {
-        let qkv = self.attn.c_attn.forward(self.ln_1.forward(x));
-        let mut p = qkv.chunk(3, 2).into_iter();
-        match (p.next(), p.next(), p.next()) {
-            (Some(q), Some(k), Some(v)) => {
-                (split_heads(q, self.n_head), split_heads(k, self.n_head), split_heads(v, self.n_head))
-            }
-            _ => unreachable!("chunk(3) yields three parts"),
-        }
+impl Exo2EgoPose {
+    /// Checks every input shape against the config.
+    pub fn check_inputs(&self, x: &Inputs) -> Result<usize, ModelError> {
+        let cfg = self.config();
+        let b = x.text.dims()[0];
+        let (l, cv) = (cfg.seq_len, cfg.vision_dim);
+        check_shape("text", &x.text, [b, l, cfg.text_dim])?;
+        check_shape("mae", &x.mae, [b, l, 1 + cfg.mae_patches, cv])?;
+        check_shape("dino", &x.dino, [b, l, 1 + cfg.dino_patches, cv])?;
+        check_shape("pose", &x.pose, [b, l, JOINTS, 3])?;
+        check_shape("pose_valid", &x.pose_valid, [b, l, JOINTS])?;
+        check_shape("step_mask", &x.step_mask, [b, l])?;
+        Ok(b)
     }
 
-    /// Columns `[from, from + width)` of `c_attn` (the fused q | k | v projection) on `ln_1(x)`.
-    fn c_attn_columns(&self, x: Tensor<3>, from: usize, width: usize) -> Tensor<3> {
-        let w = self.attn.c_attn.weight.val().narrow(1, from, width);
-        let b = self.attn.c_attn.bias.as_ref().map(|b| b.val().narrow(0, from, width));
-        linear(self.ln_1.forward(x), w, b)
-    }
-
-    /// Key and value projections only (the last 2C columns of `c_attn`) of `ln_1(x)`, each
-    /// `[n, heads, s, d]`.
-    fn kv_only(&self, x: Tensor<3>) -> (Tensor<4>, Tensor<4>) {
-        let c = self.attn.c_attn.weight.dims()[0];
-        let kv = self.c_attn_columns(x, c, 2 * c);
-        let [k, v] = [0, 1].map(|i| split_heads(kv.clone().narrow(2, i * c, c), self.n_head));
-        (k, v)
-    }
-
-    /// Query projection only (the first C columns of `c_attn`) of `ln_1(x)`.
-    fn q_only(&self, x: Tensor<3>) -> Tensor<4> {
-        let c = self.attn.c_attn.weight.dims()[0];
-        split_heads(self.c_attn_columns(x, 0, c), self.n_head)
-    }
-
-    /// Residual attention output, then the residual MLP.
-    fn finish(&self, x: Tensor<3>, ctx: Tensor<4>) -> Tensor<3> {
-        let x = x + self.dropout.forward(self.attn.c_proj.forward(merge_heads(ctx)));
-        let h = self.mlp.c_proj.forward(relu(self.mlp.c_fc.forward(self.ln_2.forward(x.clone()))));
-        x + self.dropout.forward(h)
-    }
-}
-
-/// `true` where a key is padding: `[batch, time]` step mask (0/1) → `[batch, time·per_step]`.
-fn key_padding(step_mask: &Tensor<2>, per_step: usize) -> Tensor<2, Bool> {
-    let [b, l] = step_mask.dims();
-    step_mask.clone().lower_elem(0.5).reshape([b, l, 1]).expand([b, l, per_step]).reshape([b, l * per_step])
-}
-
-impl Backbone {
-    /// Applies `embed_ln` and embedding dropout.
-    fn embed<const D: usize>(&self, x: Tensor<D>) -> Tensor<D> {
-        self.dropout.forward(self.embed_ln.forward(x))
-    }
-
-    /// Observation stream: causal self-attention over the `time × obs` tokens with key padding,
-    /// up to the last layer's keys and values.
+    /// Tokenisation (§3.2): observation tokens (with timestep embedding) and query embeddings.
     ///
     /// # Shapes
-    /// - obs: `[batch, time, obs, C]` (token embeddings incl. timestep embedding)
-    /// - step_mask: `[batch, time]` (1 = real timestep, 0 = padding)
-    pub fn observe(&self, obs: Tensor<4>, step_mask: &Tensor<2>) -> ObsState {
-        let [b, l, no, c] = obs.dims();
-        let s = l * no;
-        let device = obs.device();
-        let key_pad = key_padding(step_mask, no);
-        let causal = Tensor::<2, Bool>::tril_mask([s, s], 0, &device).reshape([1, 1, s, s]);
-        let mask = causal
-            .expand([b, 1, s, s])
-            .bool_or(key_pad.clone().reshape([b, 1, 1, s]).expand([b, 1, s, s]))
-            .expand([b, self.n_head, s, s]);
-        let mut x = self.embed(obs.reshape([b, s, c]));
-        let mut kv = Vec::with_capacity(self.h.len());
-        for (i, block) in self.h.iter().enumerate() {
-            if i + 1 == self.h.len() {
-                kv.push(block.kv_only(x));
-                break;
-            }
-            let (q, k, v) = block.qkv(x.clone());
-            let ctx = sdpa(q, k.clone(), v.clone(), Some(mask.clone()));
-            kv.push((k, v));
-            x = block.finish(x, ctx);
+    /// - output: (`[batch, time, obs=2N+4, C]`, `[batch, time, queries, C]`)
+    pub fn tokens(&self, x: &Inputs) -> Result<(Tensor<4>, Tensor<4>), ModelError> {
+        let b = self.check_inputs(x)?;
+        let cfg = self.config();
+        let (l, c) = (cfg.seq_len, cfg.hidden);
+        let (text, visual) = self.frame_tokens(x);
+        let pose = self.pose_tokens(x.pose.clone(), x.pose_valid.clone());
+        let obs = Self::assemble(text, pose, visual) + self.timestep_embed.val().reshape([1, l, 1, c]);
+        let q = self.query_tokens();
+        let nq = q.dims()[0];
+        let q = q.reshape([1, 1, nq, c]).expand([b, l, nq, c]);
+        Ok((obs, q))
+    }
+
+    /// The observation tokens of each timestep that depend on that timestep's inputs alone
+    /// (language, and the MAE and DINOv2 latents and CLS tokens), without the timestep embedding;
+    /// any number of timesteps (streaming caches them per frame).
+    ///
+    /// # Shapes
+    /// - output: (text `[batch, time, 1, C]`, visual `[batch, time, 2N+2, C]`: MAE latents, MAE CLS,
+    ///   DINOv2 CLS, DINOv2 latents)
+    pub fn frame_tokens(&self, x: &Inputs) -> (Tensor<4>, Tensor<4>) {
+        let cfg = self.config();
+        let [b, l, _] = x.text.dims();
+        let (c, cv, n) = (cfg.hidden, cfg.vision_dim, cfg.num_latents);
+        // Language: L2-normalised as GR-1 (idempotent on CLIP's normalised output; zeros stay
+        // zeros), the instruction active at each timestep.
+        let text = self.text_proj.forward(l2_normalise(x.text.clone())).reshape([b, l, 1, c]);
+        let visual = |feats: &Tensor<4>, p: usize, pr: &Perceiver, patch: &Linear, cls: &Linear| {
+            let cls_tok = cls.forward(feats.clone().narrow(2, 0, 1)); // [b, l, 1, c]
+            let patches = feats.clone().narrow(2, 1, p).reshape([b * l, p, cv]);
+            let lat = patch.forward(pr.forward(patches)).reshape([b, l, n, c]);
+            (lat, cls_tok)
+        };
+        let (mae_lat, mae_cls) =
+            visual(&x.mae, cfg.mae_patches, &self.perceiver_mae, &self.mae_patch_proj, &self.mae_cls_proj);
+        let (dino_lat, dino_cls) = visual(
+            &x.dino,
+            cfg.dino_patches,
+            &self.perceiver_dino,
+            &self.dino_patch_proj,
+            &self.dino_cls_proj,
+        );
+        (text, Tensor::cat(vec![mae_lat, mae_cls, dino_cls, dino_lat], 2))
+    }
+
+    /// The pose-state token of each timestep: the pose encoder reads the states of a causal
+    /// window inside the model's window (left-padded with its first state), so it depends on
+    /// where the window starts.
+    ///
+    /// # Shapes
+    /// - pose: `[batch, time, 42, 3]`, valid: `[batch, time, 42]` → `[batch, time, 1, C]`
+    pub fn pose_tokens(&self, pose: Tensor<4>, valid: Tensor<3>) -> Tensor<4> {
+        let l = pose.dims()[1];
+        self.pose_tokens_at(pose, valid, &(0..l).collect::<Vec<_>>())
+    }
+
+    /// [`Exo2EgoPose::pose_tokens`] of the timesteps `steps` only (the same rows).
+    ///
+    /// # Shapes
+    /// - pose: `[batch, time, 42, 3]`, valid: `[batch, time, 42]` → `[batch, steps.len(), 1, C]`
+    pub fn pose_tokens_at(&self, pose: Tensor<4>, valid: Tensor<3>, steps: &[usize]) -> Tensor<4> {
+        let b = pose.dims()[0];
+        let tokens = self.pose_encoder.forward_steps(pose, valid, steps);
+        self.pose_proj.forward(tokens).reshape([b, steps.len(), 1, self.config.hidden])
+    }
+
+    /// The observation tokens in their order (language, pose state, visual), without the timestep
+    /// embedding.
+    ///
+    /// # Shapes
+    /// - text `[batch, time, 1, C]`, pose `[batch, time, 1, C]`, visual `[batch, time, 2N+2, C]` →
+    ///   `[batch, time, 2N+4, C]`
+    pub fn assemble(text: Tensor<4>, pose: Tensor<4>, visual: Tensor<4>) -> Tensor<4> {
+        Tensor::cat(vec![text, pose, visual], 2)
+    }
+
+    /// The query embeddings of one timestep: T̄ pose queries, then (as configured) the video
+    /// query, T̄ frame queries and N + 1 ego queries.
+    ///
+    /// # Shapes
+    /// - output: `[queries, C]`
+    pub fn query_tokens(&self) -> Tensor<2> {
+        let mut q = vec![self.pose_query.val() + self.pose_query_offsets.val()];
+        for p in [&self.video_query, &self.frame_queries, &self.ego_queries].into_iter().flatten() {
+            q.push(p.val());
         }
-        ObsState { kv, key_pad, obs_per_step: no }
+        Tensor::cat(q, 0)
     }
 
-    /// Query read-out: every query at timestep t attends to the valid observation tokens of
-    /// timesteps ≤ t (from the cached K/V of each layer), never to any query or itself.
-    /// Any subset of queries gives the same outputs for the queries it keeps.
+    /// Heads on the decoded queries: DERM projections, GLMM, pose head and (if `aux`) the ego
+    /// decoder.
     ///
     /// # Shapes
-    /// - queries: `[batch, time, queries, C]` (query embeddings, no timestep embedding)
-    /// - output: `[batch, time, queries, C]` (after `ln_f`)
-    pub fn read_queries(&self, queries: Tensor<4>, obs: &ObsState) -> Tensor<4> {
-        let [b, l, nq, c] = queries.dims();
-        let no = obs.obs_per_step;
-        let (sq, sk) = (l * nq, l * no);
-        let device = queries.device();
-        // Key timestep later than the query's timestep → masked.
-        let later: Vec<bool> = (0..sq).flat_map(|i| (0..sk).map(move |j| j / no > i / nq)).collect();
-        let later = Tensor::<2, Bool>::from_data(TensorData::new(later, [sq, sk]), &device);
-        let mask = later
-            .reshape([1, 1, sq, sk])
-            .expand([b, 1, sq, sk])
-            .bool_or(obs.key_pad.clone().reshape([b, 1, 1, sk]).expand([b, 1, sq, sk]))
-            .expand([b, self.n_head, sq, sk]);
-        let mut x = self.embed(queries.reshape([b, sq, c]));
-        for (block, (k, v)) in self.h.iter().zip(&obs.kv) {
-            let q = block.q_only(x.clone());
-            let ctx = sdpa(q, k.clone(), v.clone(), Some(mask.clone()));
-            x = block.finish(x, ctx);
-        }
-        self.ln_f.forward(x).reshape([b, l, nq, c])
+    /// - q: `[batch, time, queries, C]` (backbone output)
+    pub fn heads(&self, q: Tensor<4>, aux: bool, anchor: Option<Tensor<4>>) -> ForecastOutput {
+        self.heads_with(q, aux, anchor, |f| f)
     }
 
-    /// One more timestep of observation tokens on top of the per-layer keys/values `kv` of the
-    /// timesteps before it (streaming): each new token attends to every cached token and to the
-    /// tokens of its own timestep up to itself — the rows [`Backbone::observe`] computes for the
-    /// last timestep of a window with no padding. Appends the new keys/values to `kv` (an empty
-    /// `kv` starts a window).
+    /// [`Exo2EgoPose::heads`] with `refine` applied to the pose-query features between GLMM and
+    /// the pose head (AR-VRM's analogical-reasoning fusion; the identity for this model).
     ///
     /// # Shapes
-    /// - obs: `[batch, obs, C]` (token embeddings incl. timestep embedding); `kv`: per layer
-    ///   `[batch, heads, cached, head_dim]`
-    pub fn observe_step(&self, obs: Tensor<3>, kv: &mut Vec<(Tensor<4>, Tensor<4>)>) {
-        let [b, no, _] = obs.dims();
-        let cached = kv.first().map_or(0, |(k, _)| k.dims()[2]);
-        let device = obs.device();
-        // Key j (of cached + no) is later than new token i when j > cached + i.
-        let mask = Tensor::<2, Bool>::tril_mask([no, cached + no], cached as i64, &device)
-            .reshape([1, 1, no, cached + no])
-            .expand([b, self.n_head, no, cached + no]);
-        let mut x = self.embed(obs);
-        let fresh = kv.is_empty();
-        for (i, block) in self.h.iter().enumerate() {
-            let last = i + 1 == self.h.len();
-            // The last layer's outputs feed nothing: its keys and values are all that is kept.
-            let (q, k, v) = if last {
-                let (k, v) = block.kv_only(x.clone());
-                (None, k, v)
-            } else {
-                let (q, k, v) = block.qkv(x.clone());
-                (Some(q), k, v)
-            };
-            let (k, v) = if fresh {
-                (k, v)
-            } else {
-                let (ck, cv) = &kv[i];
-                (Tensor::cat(vec![ck.clone(), k], 2), Tensor::cat(vec![cv.clone(), v], 2))
-            };
-            if fresh {
-                kv.push((k.clone(), v.clone()));
-            } else {
-                kv[i] = (k.clone(), v.clone());
-            }
-            if let Some(q) = q {
-                let ctx = sdpa(q, k, v, Some(mask.clone()));
-                x = block.finish(x, ctx);
-            }
-        }
-    }
-
-    /// The queries of the newest timestep: they attend to every key of `kv` (all observation
-    /// tokens of the window so far, none padding), as [`Backbone::read_queries`] does for the
-    /// last timestep of a window.
-    ///
-    /// # Shapes
-    /// - queries: `[batch, queries, C]`; `kv`: per layer `[batch, heads, keys, head_dim]`
-    /// - output: `[batch, queries, C]` (after `ln_f`)
-    pub fn read_latest(&self, queries: Tensor<3>, kv: &[(Tensor<4>, Tensor<4>)]) -> Tensor<3> {
-        let mut x = self.embed(queries);
-        for (block, (k, v)) in self.h.iter().zip(kv) {
-            let q = block.q_only(x.clone());
-            let ctx = sdpa(q, k.clone(), v.clone(), None);
-            x = block.finish(x, ctx);
-        }
-        self.ln_f.forward(x)
-    }
-
-    /// Split form: [`Backbone::observe`] then [`Backbone::read_queries`]; the decoded queries.
-    ///
-    /// # Shapes
-    /// - obs: `[batch, time, obs, C]`, queries: `[batch, time, queries, C]`, step_mask: `[batch, time]`
-    /// - output: `[batch, time, queries, C]`
-    pub fn forward(&self, obs: Tensor<4>, queries: Tensor<4>, step_mask: &Tensor<2>) -> Tensor<4> {
-        let state = self.observe(obs, step_mask);
-        self.read_queries(queries, &state)
-    }
-
-    /// Reference form: GR-1's plain masked attention over the flattened timestep-major sequence
-    /// of `time × (obs + queries)` tokens (manual softmax, −1e9 fill as GR-1's −1e4).
-    ///
-    /// # Shapes
-    /// - obs: `[batch, time, obs, C]`, queries: `[batch, time, queries, C]`, step_mask: `[batch, time]`
-    /// - output: (observation outputs `[batch, time, obs, C]`, decoded queries `[batch, time,
-    ///   queries, C]`)
-    pub fn forward_reference(
+    /// - q: `[batch, time, queries, C]`; refine: `[batch, time, T̄, C]` → same
+    pub fn heads_with(
         &self,
-        obs: Tensor<4>,
-        queries: Tensor<4>,
-        step_mask: &Tensor<2>,
-    ) -> (Tensor<4>, Tensor<4>) {
-        let [b, l, no, c] = obs.dims();
-        let nq = queries.dims()[2];
-        let per = no + nq;
-        let s = l * per;
-        let device = obs.device();
-        let x = Tensor::cat(vec![obs, queries], 2).reshape([b, s, c]); // timestep-major
-        // Key mask: obs keys valid where the timestep is; every query key masked.
-        let step = step_mask.clone().reshape([b, l, 1]);
-        let obs_valid = step.expand([b, l, no]);
-        let q_valid = Tensor::<3>::zeros([b, l, nq], &device);
-        let key_masked = Tensor::cat(vec![obs_valid, q_valid], 2).reshape([b, 1, 1, s]).lower_elem(0.5);
-        let causal = Tensor::<2, Bool>::tril_mask([s, s], 0, &device).reshape([1, 1, s, s]);
-        let mask = causal.expand([b, self.n_head, s, s]).bool_or(key_masked.expand([b, self.n_head, s, s]));
-        let mut x = self.embed(x);
-        for block in &self.h {
-            let (q, k, v) = block.qkv(x.clone());
-            let d = q.dims()[3];
-            let scores = q.matmul(k.transpose()).mul_scalar(1.0 / (d as f64).sqrt());
-            let probs = softmax(scores.mask_fill(mask.clone(), -1e9), 3);
-            x = block.finish(x, probs.matmul(v));
+        q: Tensor<4>,
+        aux: bool,
+        anchor: Option<Tensor<4>>,
+        refine: impl FnOnce(Tensor<4>) -> Tensor<4>,
+    ) -> ForecastOutput {
+        let cfg = self.config();
+        let [b, l, _, c] = q.dims();
+        let h = cfg.horizon;
+        let Decoded { pose: qp, video_query: qv, frames: qf, ego: qe } = self.split_queries(q);
+        let (exo_video, exo_frames, guide) = self.guidance(qv, qf, b * l);
+        let feats = refine(self.glmm.forward(qp.reshape([b * l, h, c]), &guide).reshape([b, l, h, c]));
+        let (pose, validity_logits) = self.pose_head.forward(feats.clone());
+        let pose = match anchor {
+            Some(a) => pose + a.unsqueeze_dim::<5>(2), // [b, l, h, 42, 3] + [b, l, 1, 42, 3]
+            None => pose,
+        };
+        let ego_frames = match (&self.ego_decoder, qe, aux) {
+            (Some(dec), Some(e), true) if l > cfg.ego_target_shift => {
+                let lt = l - cfg.ego_target_shift;
+                let ne = e.dims()[2];
+                let out = dec.forward(e.narrow(1, 0, lt).reshape([b * lt, ne, c]));
+                let [_, p, v] = out.dims();
+                Some(out.reshape([b, lt, p, v]))
+            }
+            _ => None,
+        };
+        ForecastOutput {
+            pose,
+            validity_logits,
+            aux: AuxOutput {
+                exo_video: exo_video.map(|v| v.reshape([b, l, cfg.vision_dim])),
+                exo_frames,
+                ego_frames,
+                pose_features: aux.then_some(feats),
+                plan_kl: None,
+            },
         }
-        let out = self.ln_f.forward(x).reshape([b, l, per, c]);
-        (out.clone().narrow(2, 0, no), out.narrow(2, no, nq))
+    }
+
+    /// The decoded queries by kind.
+    ///
+    /// # Shapes
+    /// - q: `[batch, time, queries, C]` (backbone output)
+    pub fn split_queries(&self, q: Tensor<4>) -> Decoded {
+        let cfg = self.config();
+        let h = cfg.horizon;
+        let nq = q.dims()[2];
+        let mut at = 0;
+        let mut take = |k: usize| {
+            let t = q.clone().narrow(2, at, k);
+            at += k;
+            t
+        };
+        let pose = take(h);
+        let video_query = self.video_query.as_ref().map(|_| take(1));
+        let frames = self.frame_queries.as_ref().map(|_| take(h));
+        // Absent after `without_ego_queries`.
+        let ego = self
+            .ego_queries
+            .as_ref()
+            .filter(|_| nq > self.non_ego_queries())
+            .map(|_| take(cfg.ego_queries()));
+        Decoded { pose, video_query, frames, ego }
+    }
+
+    /// Queries per timestep before the ego queries (pose, video, frame queries).
+    fn non_ego_queries(&self) -> usize {
+        let cfg = self.config();
+        cfg.query_tokens() - cfg.ego_queries()
+    }
+
+    /// The query embeddings (`[.., queries, C]` along dim D − 2) without the ego queries, which
+    /// only the ego decoder reads (the auxiliary output): inference decodes the rest alone.
+    pub fn without_ego_queries<const D: usize>(&self, q: Tensor<D>) -> Tensor<D> {
+        q.narrow(D - 2, 0, self.non_ego_queries())
+    }
+
+    /// Backbone and heads on given tokens (a method built on this model changes the tokens of
+    /// [`Exo2EgoPose::tokens`] first; see [`Exo2EgoPose::with_obs_token`] and
+    /// [`Exo2EgoPose::with_pose_query_bias`]).
+    ///
+    /// # Shapes
+    /// - obs: `[batch, time, obs, C]`, q: `[batch, time, queries, C]`
+    pub fn run_tokens(
+        &self,
+        x: &Inputs,
+        obs: Tensor<4>,
+        q: Tensor<4>,
+        aux: bool,
+        refine: impl FnOnce(Tensor<4>) -> Tensor<4>,
+    ) -> Result<ForecastOutput, ModelError> {
+        // Without the auxiliary heads the ego queries feed nothing; queries do not attend to
+        // one another, so leaving them out changes no other output.
+        let q = if aux { q } else { self.without_ego_queries(q) };
+        let q = self.backbone.forward(obs, q, &x.step_mask);
+        Ok(self.heads_with(q, aux, self.anchor(x)?, refine))
+    }
+
+    /// Inserts one extra observation token per timestep right after the language token (with the
+    /// timestep embedding, as every observation token).
+    ///
+    /// # Shapes
+    /// - obs: `[batch, time, obs, C]`, token: `[batch, time, C]` → `[batch, time, obs + 1, C]`
+    pub fn with_obs_token(&self, obs: Tensor<4>, token: Tensor<3>) -> Tensor<4> {
+        let [b, l, no, c] = obs.dims();
+        let token = token.reshape([b, l, 1, c]) + self.timestep_embed.val().reshape([1, l, 1, c]);
+        Tensor::cat(vec![obs.clone().narrow(2, 0, 1), token, obs.narrow(2, 1, no - 1)], 2)
+    }
+
+    /// Adds `bias` of each timestep to that timestep's T̄ pose queries (a per-step conditioning
+    /// only the queries read: no observation token, so no later timestep, sees it).
+    ///
+    /// # Shapes
+    /// - q: `[batch, time, queries, C]`, bias: `[batch, time, C]` → same as q
+    pub fn with_pose_query_bias(&self, q: Tensor<4>, bias: Tensor<3>) -> Tensor<4> {
+        let [b, l, nq, c] = q.dims();
+        let h = self.config.horizon;
+        let pose = q.clone().narrow(2, 0, h) + bias.reshape([b, l, 1, c]);
+        if nq == h { pose } else { Tensor::cat(vec![pose, q.narrow(2, h, nq - h)], 2) }
+    }
+
+    /// A per-timestep summary of the current observation: the mean of its pose-state, MAE CLS
+    /// and DINOv2 CLS tokens (the "perceptual embedding" of MCIL / HULC).
+    ///
+    /// # Shapes
+    /// - obs: `[batch, time, obs, C]` of [`Exo2EgoPose::tokens`] → `[batch, time, C]`
+    pub fn observation_summary(&self, obs: &Tensor<4>) -> Tensor<3> {
+        let [b, l, _, c] = obs.dims();
+        let n = self.config.num_latents;
+        let pick = |i: usize| obs.clone().narrow(2, i, 1);
+        let sum = pick(1) + pick(2 + n) + pick(3 + n);
+        sum.div_scalar(3.0).reshape([b, l, c])
+    }
+
+    /// Forward with the plain masked backbone (tests and debugging; same result as
+    /// [`Forecaster::forward`](crate::Forecaster::forward)).
+    pub fn forward_reference(&self, x: &Inputs, aux: bool) -> Result<ForecastOutput, ModelError> {
+        let (obs, q) = self.tokens(x)?;
+        let (_, q) = self.backbone.forward_reference(obs, q, &x.step_mask);
+        Ok(self.heads(q, aux, self.anchor(x)?))
     }
 }

@@ -41,11 +41,11 @@ pub fn save<M: Method>(model: &M, path: &Path) -> Result<(), ModelError> {
 }
 
 /// Rewrites the safetensors file at `path` with its header canonical
-/// ([`datasets::fsio::canonical_safetensors`]: keys sorted, so the same weights and config give
+/// ([`util::fsio::canonical_safetensors`]: keys sorted, so the same weights and config give
 /// the same bytes).
 pub fn canonicalise_header(path: &Path) -> Result<(), ModelError> {
     let bytes = std::fs::read(path).map_err(|e| ck_err(path, e))?;
-    let out = datasets::fsio::canonical_safetensors(&bytes)
+    let out = util::fsio::canonical_safetensors(&bytes)
         .map_err(|m| ck_err(path, format!("not a safetensors file: {m}")))?;
     if out == bytes {
         return Ok(());

@@ -1,8 +1,10 @@
 //! Dual-level Exocentric Reconstruction Module (§3.3, eqs. 9–15).
 //!
 //! - VER: `q''_v = Linear(C → C_v)(q'_v)` (eq. 12 "MLP"; docs/design.md §4 pins it to one Linear,
-//!   295,680 parameters = Table 4), loss L_V (eq. 13);
-//! - CFER: `q''_f = Linear(C → C_v)(q'_f)`, loss L_F (eq. 14);
+//!   295,680 parameters = Table 4), loss L_V (eq. 13, [`crate::losses::video_loss`]);
+//! - CFER: `q''_f = Linear(C → C_v)(q'_f)`, loss L_F (eq. 14, [`crate::losses::frame_loss`]);
+//!   both projections and the GLMM guidance they make are [`Exo2EgoPose::guidance`] below (the
+//!   projection layers are the model's fields `ver_proj` and `cfer_proj`);
 //! - Ego frame reconstruction: GR-1's MAE-style decoder (docs/design.md §4 DERM) on the
 //!   decoded ego queries q'_e, predicting the frame 3 steps ahead (loss L_E in [`crate::losses`]).
 
@@ -12,7 +14,10 @@ use burn::nn::{Initializer, Linear};
 use burn::tensor::activation::gelu;
 use burn::tensor::{Device, Tensor, TensorData};
 
-use crate::layers::{LayerNorm, linear_default, merge_heads, sdpa, sincos_2d, split_heads};
+use crate::exo2egopose::Exo2EgoPose;
+use crate::glmm::Guidance;
+use crate::layers::{LayerNorm, linear_default, sdpa};
+use nn::{merge_heads, sincos_2d, split_heads};
 
 /// Config of [`EgoDecoder`] (GR-1 forward-prediction head).
 #[derive(Config, Debug)]
@@ -125,7 +130,7 @@ impl EgoDecoderConfig {
             decoder_blocks: blocks,
             decoder_norm: ln(),
             decoder_pred: linear_default(d, self.patch_size * self.patch_size * self.channels, true, device),
-            pos: sincos_2d(d, self.grid),
+            pos: sincos_2d(d, self.grid, false),
             num_patches: self.grid * self.grid,
         }
     }
@@ -151,5 +156,36 @@ impl EgoDecoder {
         }
         let x = self.decoder_norm.forward(x).narrow(1, ne, p);
         self.decoder_pred.forward(x)
+    }
+}
+
+impl Exo2EgoPose {
+    /// DERM projections (eq. 12) of the decoded Exo queries and the GLMM guidance made of them
+    /// (`n` = batch·time query groups).
+    ///
+    /// # Shapes
+    /// - output: (q''_v `[batch, time, 1, C_v]`, q''_f `[batch, time, T̄, C_v]`, guidance)
+    pub fn guidance(
+        &self,
+        qv: Option<Tensor<4>>,
+        qf: Option<Tensor<4>>,
+        n: usize,
+    ) -> (Option<Tensor<4>>, Option<Tensor<4>>, Guidance) {
+        let cfg = self.config();
+        let (h, c, cv) = (cfg.horizon, cfg.hidden, cfg.vision_dim);
+        let exo_video = match (&self.ver_proj, &qv) {
+            (Some(p), Some(v)) => Some(p.forward(v.clone())),
+            _ => None,
+        };
+        let exo_frames = match (&self.cfer_proj, &qf) {
+            (Some(p), Some(f)) => Some(p.forward(f.clone())),
+            _ => None,
+        };
+        let guide = Guidance {
+            video_query: qv.map(|v| v.reshape([n, 1, c])),
+            video: exo_video.clone().map(|v| v.reshape([n, 1, cv])),
+            frames: exo_frames.clone().map(|f| f.reshape([n, h, cv])),
+        };
+        (exo_video, exo_frames, guide)
     }
 }

@@ -1,4 +1,6 @@
-//! Errors of the models crate.
+//! Errors of the models crate, and the shape check every method runs on its inputs.
+
+use burn::tensor::Tensor;
 
 /// Everything that can go wrong when building, feeding or (de)serialising a model.
 #[derive(Debug, thiserror::Error)]
@@ -30,4 +32,17 @@ pub enum ModelError {
     /// The output lacks a field the loss needs (e.g. `aux` was off in `forward`).
     #[error("output is missing `{0}` (run forward with aux = true for training)")]
     MissingOutput(&'static str),
+}
+
+/// `Ok` when `t` has shape `expected`, else [`ModelError::Shape`] naming the batch field `name`.
+pub fn check_shape<const D: usize>(
+    name: &'static str,
+    t: &Tensor<D>,
+    expected: [usize; D],
+) -> Result<(), ModelError> {
+    let got = t.dims();
+    if got != expected {
+        return Err(ModelError::Shape { name, got: got.to_vec(), expected: expected.to_vec() });
+    }
+    Ok(())
 }

@@ -414,7 +414,7 @@ mod tests {
         let dev = Device::flex().autodiff();
         let c = heads * d;
         let x = Tensor::<3>::from_data(data([b, s, 3 * c], 7), &dev).require_grad();
-        let mut parts = x.clone().chunk(3, 2).into_iter().map(|p| crate::layers::split_heads(p, heads));
+        let mut parts = x.clone().chunk(3, 2).into_iter().map(|p| nn::split_heads(p, heads));
         let (q, k, v) = (parts.next().expect("q"), parts.next().expect("k"), parts.next().expect("v"));
         let mask = Tensor::<4, Bool>::from_data(padded_causal(b, 1, s, s), &dev).expand([b, heads, s, s]);
         let ctx = if fused {
@@ -423,7 +423,7 @@ mod tests {
         } else {
             burn_attention(q, k, v, Some(mask), None, AttentionModuleOptions::default())
         };
-        let out = crate::layers::merge_heads(ctx);
+        let out = nn::merge_heads(ctx);
         let w = Tensor::<3>::from_data(data(out.dims(), 8), &dev);
         let grads = (out.clone() * w).sum().backward();
         [out.inner(), x.grad(&grads).expect("projection gradient")]

@@ -24,7 +24,10 @@ use burn::nn::{Dropout, DropoutConfig, Linear};
 use burn::tensor::activation::{gelu, relu, sigmoid};
 use burn::tensor::{Device, Tensor};
 
+use crate::Inputs;
 use crate::amu::Amu;
+use crate::error::ModelError;
+use crate::exo2egopose::Exo2EgoPose;
 use crate::layers::{LN_EPS, LayerNorm, MultiHeadAttention, adaln, linear_default};
 
 /// Which GLMM variant is built (Table 2).
@@ -284,5 +287,36 @@ impl Glmm {
             x = layer.forward(x, f.clone());
         }
         [input, global, x]
+    }
+}
+
+/// What [`Exo2EgoPose::modulation_stages`] returns.
+#[derive(Debug, Clone)]
+pub struct ModulationStages {
+    /// Pose queries before GLMM, after the global module, after both: `[batch, time, T̄, C]`.
+    pub stages: [Tensor<4>; 3],
+    /// q'_v `[batch, time, 1, C]` (VER).
+    pub video_query: Option<Tensor<4>>,
+    /// q'_f `[batch, time, T̄, C]` (CFER).
+    pub frame_queries: Option<Tensor<4>>,
+}
+
+impl Exo2EgoPose {
+    /// The pose queries before GLMM, after its global and after its local module, with the
+    /// decoded video- and frame-level Exo queries q'_v, q'_f (inference, no anchor): what the
+    /// paper's Fig. 5 projects (`exo2egopose tsne`).
+    ///
+    /// # Shapes
+    /// - output: stages `[batch, time, T̄, C]` ×3, q'_v `[batch, time, 1, C]`, q'_f `[batch, time, T̄, C]`
+    pub fn modulation_stages(&self, x: &Inputs) -> Result<ModulationStages, ModelError> {
+        let (obs, q) = self.tokens(x)?;
+        let q = self.backbone.forward(obs, q, &x.step_mask);
+        let [b, l, _, c] = q.dims();
+        let h = self.config.horizon;
+        let d = self.split_queries(q);
+        let (_, _, guide) = self.guidance(d.video_query.clone(), d.frames.clone(), b * l);
+        let stages =
+            self.glmm.forward_stages(d.pose.reshape([b * l, h, c]), &guide).map(|t| t.reshape([b, l, h, c]));
+        Ok(ModulationStages { stages, video_query: d.video_query, frame_queries: d.frames })
     }
 }

@@ -1,12 +1,12 @@
 //! Small building blocks shared by several paper blocks: initialisers, multi-head
-//! (cross-)attention with PyTorch `nn.MultiheadAttention` shapes, head split/merge, LayerNorm,
-//! AdaLN.
+//! (cross-)attention with PyTorch `nn.MultiheadAttention` shapes, LayerNorm, AdaLN. The tensor
+//! helpers the encoders share too (head split/merge, sin-cos table, L2 normalisation) are in the
+//! `nn` crate.
 
 use burn::module::{Module, Param};
 use burn::nn::{Initializer, Linear, LinearConfig};
-use burn::tensor::module::attention;
-use burn::tensor::ops::AttentionModuleOptions;
 use burn::tensor::{Bool, Device, Tensor};
+use nn::{merge_heads, split_heads};
 
 /// Linear layer with weights ~ N(0, std) and zero bias (GPT-2 `_init_weights`,
 /// docs/design.md §4 Backbone).
@@ -28,19 +28,8 @@ pub fn linear_zero(d_in: usize, d_out: usize, device: &Device) -> Linear {
     LinearConfig::new(d_in, d_out).with_initializer(Initializer::Zeros).init(device)
 }
 
-/// `[n, s, heads·d]` → `[n, heads, s, d]`.
-pub fn split_heads(x: Tensor<3>, heads: usize) -> Tensor<4> {
-    let [n, s, c] = x.dims();
-    x.reshape([n, s, heads, c / heads]).swap_dims(1, 2)
-}
-
-/// `[n, heads, s, d]` → `[n, s, heads·d]`.
-pub fn merge_heads(x: Tensor<4>) -> Tensor<3> {
-    let [n, h, s, d] = x.dims();
-    x.swap_dims(1, 2).reshape([n, s, h * d])
-}
-
-/// Scaled dot-product attention through burn's fused op (1/√d scale).
+/// Scaled dot-product attention (1/√d scale): the carried fused kernel where it applies
+/// ([`crate::fused`], training on the CPU backend), else burn's op ([`nn::sdpa`]).
 ///
 /// # Shapes
 /// - q: `[n, heads, sq, d]`, k/v: `[n, heads, sk, d]`, mask: `[n, heads, sq, sk]` (true = masked)
@@ -49,7 +38,7 @@ pub fn sdpa(q: Tensor<4>, k: Tensor<4>, v: Tensor<4>, mask: Option<Tensor<4, Boo
     if crate::fused::applies(&q) {
         return crate::fused::attention(q, k, v, mask);
     }
-    attention(q, k, v, mask, None, AttentionModuleOptions::default())
+    nn::sdpa(q, k, v, mask, false)
 }
 
 /// The LayerNorm epsilon of the blocks that do not configure one (PyTorch's and burn's
@@ -166,36 +155,4 @@ impl MultiHeadAttention {
         let v = split_heads(self.v_proj.forward(kv), self.heads);
         self.out_proj.forward(merge_heads(sdpa(q, k, v, None)))
     }
-}
-
-/// 2-D sin-cos position table of MAE / GR-1 (`get_2d_sincos_pos_embed(dim, grid)`), row-major
-/// patches (index = row·grid + col); the first `dim/2` values encode the column, the rest the row.
-/// Returns `grid·grid·dim` values.
-pub fn sincos_2d(dim: usize, grid: usize) -> Vec<f32> {
-    assert!(dim.is_multiple_of(4), "sin-cos position width {dim} must be a multiple of 4");
-    let half = dim / 2;
-    let quarter = half / 2;
-    let mut out = Vec::with_capacity(grid * grid * dim);
-    let enc = |pos: f64, buf: &mut Vec<f32>| {
-        let omega = |k: usize| 1.0 / 10000f64.powf(k as f64 / quarter as f64);
-        for k in 0..quarter {
-            buf.push((pos * omega(k)).sin() as f32);
-        }
-        for k in 0..quarter {
-            buf.push((pos * omega(k)).cos() as f32);
-        }
-    };
-    for row in 0..grid {
-        for col in 0..grid {
-            enc(col as f64, &mut out);
-            enc(row as f64, &mut out);
-        }
-    }
-    out
-}
-
-/// `x / (‖x‖₂ + 1e-6)` along the last axis (zero rows stay zero).
-pub fn l2_normalise<const D: usize>(x: Tensor<D>) -> Tensor<D> {
-    let norm = x.clone().powi_scalar(2).sum_dim(D - 1).sqrt().add_scalar(1e-6);
-    x.div(norm)
 }

@@ -2,11 +2,14 @@
 //!
 //! - [`forecaster`]: the typed batch ([`Inputs`], [`Targets`], [`Batch`]), the typed output
 //!   ([`ForecastOutput`]) and the [`Forecaster`] trait every method implements.
-//! - [`exo2egopose`]: the full model and its config ([`Exo2EgoPoseConfig`], presets `paper()`,
-//!   `tiny()` and one function per Table 2 row).
-//! - Blocks, one file per paper block: [`perceiver`] (§3.2), [`pose_encoder`] (§3.2),
-//!   [`backbone`] (GR-1's GPT-2), [`derm`] (§3.3), [`amu`] and [`glmm`] (§3.4),
-//!   [`pose_head`] and [`losses`] (§3.4, eq. 23).
+//! - [`exo2egopose`]: the full model and its config ([`Exo2EgoPoseConfig`]); [`presets`]:
+//!   `paper()`, `tiny()` and one function per Table 2 row.
+//! - Blocks, one file per paper block: [`backbone`] (the GR-1-style backbone every method shares:
+//!   tokens, queries, heads), [`pose_encoder`] (E_P, HandFormer, eq. 5), [`perceiver`] (PR,
+//!   eqs. 7–8), [`transformer`] (𝒯, GR-1's GPT-2, eq. 9), [`derm`] (VER, CFER and the ego
+//!   decoder, §3.3), [`amu`] and [`glmm`] (GMM + LMM, §3.4), [`pose_head`], [`anchor`] (the
+//!   anchored output), [`losses`] (eqs. 13–15, 23).
+//! - [`methods`]: every comparison method of Table 1, one file each, and the method registry.
 //! - [`checkpoint`]: safetensors save/load with PyTorch-style names.
 //!
 //! `docs/model.md` documents every choice made where the paper is silent.
@@ -28,7 +31,10 @@ pub mod methods;
 pub mod perceiver;
 pub mod pose_encoder;
 pub mod pose_head;
+pub mod presets;
+pub mod sharded;
 pub mod streaming;
+pub mod transformer;
 
 pub use error::ModelError;
 pub use exo2egopose::{Exo2EgoPose, Exo2EgoPoseConfig, GlmmKind, ParamCounts, PoseOutput};

@@ -10,7 +10,8 @@ use burn::nn::Linear;
 use burn::tensor::activation::gelu;
 use burn::tensor::{Device, Distribution, Tensor};
 
-use crate::layers::{LN_EPS, LayerNorm, linear_default, merge_heads, sdpa, split_heads};
+use crate::layers::{LN_EPS, LayerNorm, linear_default, sdpa};
+use nn::{merge_heads, split_heads};
 
 /// Config of [`Perceiver`].
 #[derive(Config, Debug)]

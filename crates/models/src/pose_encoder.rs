@@ -1,6 +1,6 @@
 //! Trainable pose encoder E_P (§3.2, eq. 5), HandFormer-style (docs/design.md §4 Encoders).
 //!
-//! docs/design.md §4: a short causal window of the last `window` pose states (default 5, left-padded by
+//! docs/design.md §4: a short causal window of the last `pose_window` pose states (default 5, left-padded by
 //! repeating the window's first state), validity as an extra input channel, output C_p = 384.
 //!
 //! Input as HandFormer's ([`hand_features`]): each hand's joints relative to its wrist, scaled by
@@ -73,7 +73,7 @@ pub fn hand_features(pose: Tensor<4>, valid: Tensor<3>) -> (Tensor<5>, Tensor<4>
 pub struct PoseEncoderConfig {
     /// Pose states per window (docs/design.md §4: the last 5).
     #[config(default = 5)]
-    pub window: usize,
+    pub pose_window: usize,
     /// Width of the joint-trajectory tokens.
     #[config(default = 384)]
     pub joint_dim: usize,
@@ -111,9 +111,9 @@ pub struct JointLayer {
 /// The pose encoder.
 #[derive(Module, Debug)]
 pub struct PoseEncoder {
-    /// Joint trajectory embedding `window·4 → joint_dim` (relative xyz + validity per state).
+    /// Joint trajectory embedding `pose_window·4 → joint_dim` (relative xyz + validity per state).
     pub joint_embed: Linear,
-    /// Wrist-token trajectory embedding `window·7 → joint_dim` (position, direction, validity).
+    /// Wrist-token trajectory embedding `pose_window·7 → joint_dim` (position, direction, validity).
     pub wrist_embed: Linear,
     /// Learned token positional encoding `[22, joint_dim]` (21 joints, then the wrist token).
     pub joint_pos: Param<Tensor<2>>,
@@ -126,7 +126,7 @@ pub struct PoseEncoder {
     /// `2·joint_dim → out_dim` (concatenated right and left hand).
     pub out: Linear,
     /// Window length.
-    pub window: usize,
+    pub pose_window: usize,
 }
 
 impl PoseEncoderConfig {
@@ -145,20 +145,20 @@ impl PoseEncoderConfig {
             .collect();
         let normal = Distribution::Normal(0.0, 0.02);
         PoseEncoder {
-            joint_embed: linear_default(self.window * JOINT_CHANNELS, d, true, device),
-            wrist_embed: linear_default(self.window * WRIST_CHANNELS, d, true, device),
+            joint_embed: linear_default(self.pose_window * JOINT_CHANNELS, d, true, device),
+            wrist_embed: linear_default(self.pose_window * WRIST_CHANNELS, d, true, device),
             joint_pos: Param::from_tensor(Tensor::random([HAND_JOINTS + 1, d], normal, device)),
             hand_embed: Param::from_tensor(Tensor::random([2, d], normal, device)),
             layers,
             norm: LayerNorm::new(d, LN_EPS, device),
             out: linear_default(2 * d, self.out_dim, true, device),
-            window: self.window,
+            pose_window: self.pose_window,
         }
     }
 }
 
 impl PoseEncoder {
-    /// Encodes, at every timestep t, the states t−window+1..t of the window (causal).
+    /// Encodes, at every timestep t, the states t−pose_window+1..t of the window (causal).
     ///
     /// # Shapes
     /// - pose: `[batch, time, joints=42, xyz=3]` (metres; invalid joints are zeroed here)
@@ -179,7 +179,7 @@ impl PoseEncoder {
     /// - output: `[batch, steps.len(), out_dim]`
     pub fn forward_steps(&self, pose: Tensor<4>, valid: Tensor<3>, steps: &[usize]) -> Tensor<3> {
         let [b, _, j, _] = pose.dims();
-        let (l, w) = (steps.len(), self.window);
+        let (l, w) = (steps.len(), self.pose_window); // w: the pose_window states of each timestep
         let device = pose.device();
         let (joints, wrists) = hand_features(pose, valid); // [b, time, 2, 21, 4], [b, time, 2, 7]
         // Causal window indices, left-padded by repeating state 0.

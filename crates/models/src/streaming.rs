@@ -15,7 +15,7 @@
 //!   positions, whose padding is a new first state, run again;
 //! - **observation keys/values**: while the window grows (t < L), earlier frames keep their
 //!   positions, so their per-layer keys/values are kept and only the new timestep's tokens run
-//!   through the transformer ([`Backbone::observe_step`](crate::backbone::Backbone::observe_step)).
+//!   through the transformer ([`Transformer::observe_step`](crate::transformer::Transformer::observe_step)).
 //!   Once the window is full it slides: every kept frame moves one position and takes another
 //!   learned timestep embedding (GR-1's e_t is per window position), which changes every key and
 //!   value of every layer, so the window's observation tokens are run again (from the kept
@@ -128,7 +128,7 @@ impl<'m> Stream<'m> {
             Tensor::<3>::from_data(TensorData::new(flat_valid.clone(), [1, h, JOINTS]), &self.device);
         // The new frame's pose token and, once the window slid, those of the positions whose
         // causal window reads the (new) first state as padding.
-        let padded = if self.growing { 0 } else { (m.pose_encoder.window - 1).min(h - 1) };
+        let padded = if self.growing { 0 } else { (m.pose_encoder.pose_window - 1).min(h - 1) };
         let steps: Vec<usize> = (0..padded).chain([h - 1]).collect();
         let fresh = m.pose_tokens_at(pose_t, valid_t, &steps); // [1, steps, 1, C]
         for (i, &p) in steps.iter().enumerate() {

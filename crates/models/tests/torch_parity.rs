@@ -323,7 +323,7 @@ fn safetensors_bytes(arrays: &[(&str, Vec<usize>, Vec<f32>)], about: &str) -> Ve
         .collect();
     let meta = HashMap::from([("about".to_string(), about.to_string())]);
     let raw = safetensors::serialize(views, Some(meta)).expect("serialise");
-    datasets::fsio::canonical_safetensors(&raw).expect("canonical")
+    util::fsio::canonical_safetensors(&raw).expect("canonical")
 }
 
 fn read_safetensors(path: &Path) -> HashMap<String, (Vec<usize>, Vec<f32>)> {

@@ -11,7 +11,7 @@
 //! ```
 //!
 //! A checkpoint is built in a temporary sibling directory and swapped in with two renames
-//! ([`datasets::fsio::replace_dir`]); a kill at any point leaves a complete old or new checkpoint.
+//! ([`util::fsio::replace_dir`]); a kill at any point leaves a complete old or new checkpoint.
 //!
 //! **Parameter ids.** burn keys optimiser state by `ParamId`, and safetensors does not store ids:
 //! a model loaded from safetensors has fresh ids, and the optimiser state would silently not
@@ -29,7 +29,7 @@ use burn::module::{Module, ModuleMapper, ModuleVisitor, Param, ParamId};
 use burn::optim::ModuleOptimizer;
 use burn::store::{ModuleSnapshot, SafetensorsStore};
 use burn::tensor::{Bytes, Tensor};
-use datasets::fsio::{recover_dir, replace_dir, sha256_file, sha256_hex, temp_sibling, write_atomic};
+use util::fsio::{recover_dir, replace_dir, sha256_file, sha256_hex, temp_sibling, write_atomic};
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};

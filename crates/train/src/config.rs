@@ -29,7 +29,7 @@ use toml::Value;
 pub const PRESETS: [&str; 2] = ["paper", "tiny"];
 
 fn default_method() -> String {
-    "exo2egopose".into()
+    <models::Exo2EgoPoseConfig as models::MethodConfig>::NAME.into()
 }
 
 /// A whole experiment: what to train on, how, and the model.

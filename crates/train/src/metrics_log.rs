@@ -5,7 +5,7 @@
 //! file is rewritten (atomically) from the lines stored in the checkpoint, so lines logged after
 //! the checkpoint by the killed run do not appear twice.
 
-use datasets::fsio::write_atomic_with;
+use util::fsio::write_atomic_with;
 use serde_json::{Map, Value};
 use std::fs::{File, OpenOptions};
 use std::io::{self, BufRead, BufReader, Write};

@@ -11,7 +11,7 @@
 //!   plots/             PNG figures
 //! ```
 
-use datasets::fsio::{sha256_file, write_atomic};
+use util::fsio::{sha256_file, write_atomic};
 use serde::{Deserialize, Serialize};
 use std::io;
 use std::path::{Path, PathBuf};

@@ -10,9 +10,9 @@
 //! - initialisation: `SeedPlan::init()`.
 //!
 //! Everything is a pure function of (seed, name, index), built on the workspace's SplitMix64
-//! ([`datasets::rng`]).
+//! ([`util::rng`]).
 
-use datasets::rng::{SplitMix64, fnv1a, mix64};
+use util::rng::{SplitMix64, fnv1a, mix64};
 
 /// The sub-seed `name`/`index` of `master`.
 pub fn sub_seed(master: u64, name: &str, index: u64) -> u64 {

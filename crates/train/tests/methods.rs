@@ -8,11 +8,12 @@ use std::sync::OnceLock;
 
 use burn::module::Module;
 use burn::tensor::Device;
+use hands::metrics::MetricsAccumulator;
 use models::methods::{ConstantPoseConfig, ConstantVelocityConfig, RandomUniformConfig};
 use models::{Exo2EgoPoseConfig, MethodConfig};
 use train::config::Layer;
 use train::data::{Dims, FeatureSource, SplitData, open_benchmark};
-use train::evaluate::{forecast_split, score_samples};
+use train::forecast::forecast_split;
 use train::metrics_log::read_metrics;
 use train::progress::ProgressMode;
 use train::trainer::{TrainOptions, Which, load_run_model, resolve_experiment, train};
@@ -77,7 +78,11 @@ fn evaluate_loaded<C: MethodConfig>(run: &Path) -> f64 {
     let source = FeatureSource::OnTheFly { seed: 0 };
     let val = SplitData::load(&bench, "val", &source, Dims::of(rm.config.model.data_needs())).expect("val");
     let samples = forecast_split(&rm.model, &val, &device, 64, 1).expect("forecast");
-    score_samples(rm.config.data.horizon, &samples).expect("score").mpjpe_mm.expect("mpjpe")
+    let mut acc = MetricsAccumulator::new(rm.config.data.horizon);
+    for s in &samples {
+        acc.add_sample(s).expect("horizon");
+    }
+    acc.finish().mpjpe_mm.expect("mpjpe")
 }
 
 fn val_mpjpe(run: &Path) -> f64 {

@@ -18,12 +18,13 @@ use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use anyhow::Context;
+use eval::protocol::{Evaluation, write_eval_files};
+use eval::table::format_comparison;
 use hands::metrics::Scores;
 use models::methods::{ConstantPose, ConstantVelocity, Lengths, RandomUniformConfig};
 use models::{Exo2EgoPoseConfig, Forecaster, Method, MethodConfig};
 use train::config::Layer;
 use train::data::{Dims, FeatureSource, SplitData, open_benchmark};
-use train::evaluate::{forecast_split, format_comparison, report_samples, write_eval_files};
 use train::forecast::{forecast_at, overlay_figure};
 use train::progress::ProgressMode;
 use train::trainer::{TrainError, TrainOptions, Which, load_run_model, resolve_experiment, train};
@@ -188,11 +189,10 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     ];
     let workers = cfg.data.workers;
     let evaluate = |name: &str, m: &dyn Forecaster, out_dir: &Path| -> anyhow::Result<Scores> {
-        let samples = forecast_split(m, &test, &device, 64, workers)?;
-        let report = report_samples(&test, &samples)?;
+        let Evaluation { samples, report } = eval::protocol::evaluate(m, &test, &device, 64, workers)?;
         let meta = serde_json::json!({"demo": dir.display().to_string()});
         write_eval_files(out_dir, "test", name, h, &samples, &report, meta)?;
-        Ok(report.file.scores)
+        Ok(report.scores)
     };
     let mut rows = Vec::new();
     for (name, m, out_dir) in &methods {
@@ -238,9 +238,9 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         .filter(|r| r.0 != "Random")
         .map(|r| (r.0.as_str(), r.1.per_horizon_mm.as_slice()))
         .collect();
-    let mut plot = train::plot::per_horizon_plot(&curves);
+    let mut plot = eval::plot::per_horizon_plot(&curves);
     plot.title = "MPJPE per forecast step, test split (Random left out)".into();
-    train::plot::save_png(&plot.render(900, 560)?, &dir.join("per_horizon.png"))?;
+    datasets::chart::save_png(&plot.render(900, 560)?, &dir.join("per_horizon.png"))?;
 
     // 6. Overlays: test samples spread over the episodes, with both hands valid at t.
     let t = Instant::now();

@@ -6,12 +6,10 @@
 use std::path::PathBuf;
 
 use anyhow::Context;
+use eval::protocol::{Evaluation, evaluate, write_eval_files};
+use eval::table::{format_breakdown, format_comparison};
 use models::MethodConfig;
 use train::data::{Dims, FeatureSource, SplitData, open_benchmark};
-use train::evaluate::{
-    forecast_split, format_comparison, format_report_breakdown, report_json_line, report_samples,
-    write_eval_files,
-};
 use train::trainer::{Which, load_run_model, run_method};
 
 use super::with_method;
@@ -77,27 +75,25 @@ fn run_with<C: MethodConfig>(args: Args) -> anyhow::Result<()> {
     let bench = open_benchmark(&bench_dir)?;
     let source = FeatureSource::from_config(&cfg.data.features, &bench_dir);
     let data = SplitData::load(&bench, &args.split, &source, Dims::of(cfg.model.data_needs()))?;
-    let samples = forecast_split(&rm.model, &data, &device, args.batch, cfg.data.workers)?;
-    let report = report_samples(&data, &samples)?;
+    let Evaluation { samples, report } = evaluate(&rm.model, &data, &device, args.batch, cfg.data.workers)?;
     let label = models::methods::label(C::NAME);
     let meta = serde_json::json!({"run": args.run.display().to_string(), "checkpoint": rm.checkpoint.display().to_string(), "step": rm.step});
     let (sp, fp) =
         write_eval_files(&rm.run.eval_dir(), &args.split, label, cfg.data.horizon, &samples, &report, meta)?;
     // The per-horizon curve, against each joint's last valid value (constant pose) on the same split.
-    let mut curves = vec![(label.to_string(), report.file.scores.per_horizon_mm.clone())];
+    let mut curves = vec![(label.to_string(), report.scores.per_horizon_mm.clone())];
     if C::NAME != models::methods::ConstantPoseConfig::NAME {
-        let constant = models::methods::ConstantPose::new(cfg.data.horizon);
         let reference =
-            report_samples(&data, &forecast_split(&constant, &data, &device, args.batch, cfg.data.workers)?)?;
-        curves.push(("constant pose (last valid)".to_string(), reference.file.scores.per_horizon_mm));
+            eval::baseline::constant_pose(&data, cfg.data.horizon, &device, args.batch, cfg.data.workers)?;
+        curves.push((eval::baseline::CONSTANT_POSE_LABEL.to_string(), reference.scores.per_horizon_mm));
     }
     let pairs: Vec<(&str, &[Option<f64>])> = curves.iter().map(|(n, v)| (n.as_str(), v.as_slice())).collect();
     let hp = rm.run.plots_dir().join(format!("per_horizon_{}.png", args.split));
     std::fs::create_dir_all(rm.run.plots_dir())
         .with_context(|| format!("creating {}", rm.run.plots_dir().display()))?;
-    let mut plot = train::plot::per_horizon_plot(&pairs);
+    let mut plot = eval::plot::per_horizon_plot(&pairs);
     plot.title = format!("MPJPE per forecast step, split {}", args.split);
-    train::plot::save_png(&plot.render(800, 500)?, &hp)?;
+    datasets::chart::save_png(&plot.render(800, 500)?, &hp)?;
     if let Some(dir) = &args.rrd {
         for (e, t) in super::showcase_samples(&data, args.rrd_samples, cfg.data.horizon) {
             let ep = &data.episodes[e].episode;
@@ -108,10 +104,10 @@ fn run_with<C: MethodConfig>(args: Args) -> anyhow::Result<()> {
         }
     }
     if args.json {
-        println!("{}", report_json_line(&report));
+        println!("{}", report.json_line());
         return Ok(());
     }
-    let scores = &report.file.scores;
+    let scores = &report.scores;
     println!(
         "{} on split `{}` ({} samples, checkpoint {} at step {}):",
         args.run.display(),
@@ -123,7 +119,7 @@ fn run_with<C: MethodConfig>(args: Args) -> anyhow::Result<()> {
     println!();
     print!("{}", format_comparison(&[(label.to_string(), scores.clone())]));
     println!();
-    print!("{}", format_report_breakdown(&report));
+    print!("{}", format_breakdown(&report));
     println!();
     println!("wrote {}, {} and {}", sp.display(), fp.display(), hp.display());
     Ok(())

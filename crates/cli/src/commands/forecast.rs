@@ -152,7 +152,7 @@ fn run_with<C: MethodConfig>(args: Args) -> anyhow::Result<()> {
             last_obs_valid: f.last_obs.1,
         };
         let meta = serde_json::json!({"method": models::methods::label(C::NAME), "run": args.run.display().to_string()});
-        train::forecast_file::write_forecast_file(out, f.pred.len(), Some(&meta), &[sample])?;
+        datasets::forecast_file::write_forecast_file(out, f.pred.len(), Some(&meta), &[sample])?;
         eprintln!("wrote {}", out.display());
     }
     if let Some(png) = &args.png {

@@ -1,4 +1,5 @@
-//! One module per subcommand, and the one place that maps a method name to its config type.
+//! One module per subcommand, and the dispatch from a method name to its config type (over the
+//! method registry, `models::for_each_method!`).
 
 pub mod bench;
 pub mod demo;
@@ -17,23 +18,24 @@ pub mod train;
 pub mod tsne;
 pub mod viz;
 
-/// Calls `$f::<C>(args…)` with the method config type `C` of the method named `$name` (one of
-/// `models::methods::METHODS`); an unknown name is an error listing the known ones.
+/// The dispatch arm of [`with_method!`]: one comparison per entry of the method registry
+/// (`models::for_each_method!`).
+macro_rules! dispatch_method {
+    (($name:expr, $f:ident, $args:tt) $($config:path => $label:literal, $table1:literal, [$($paper:tt)*];)*) => {{
+        let name: &str = $name;
+        $(if name == <$config as models::MethodConfig>::NAME { $f::<$config> $args } else)* {
+            anyhow::bail!("unknown method `{name}` (known: {:?})", models::methods::METHODS)
+        }
+    }};
+}
+pub(crate) use dispatch_method;
+
+/// Calls `$f::<C>(args…)` with the config type `C` of the method named `$name` (one of
+/// `models::methods::METHODS`, from the registry `models::for_each_method!`); an unknown name is
+/// an error listing the known ones.
 macro_rules! with_method {
     ($name:expr, $f:ident($($a:expr),* $(,)?)) => {
-        match $name {
-            "exo2egopose" => $f::<models::Exo2EgoPoseConfig>($($a),*),
-            "constant-pose" => $f::<models::methods::ConstantPoseConfig>($($a),*),
-            "constant-velocity" => $f::<models::methods::ConstantVelocityConfig>($($a),*),
-            "random" => $f::<models::methods::RandomUniformConfig>($($a),*),
-            "usst" => $f::<models::methods::UsstConfig>($($a),*),
-            "gcbc" => $f::<models::methods::GcbcConfig>($($a),*),
-            "mcil" => $f::<models::methods::McilConfig>($($a),*),
-            "hulc" => $f::<models::methods::HulcConfig>($($a),*),
-            "gr1" => $f::<models::methods::Gr1Config>($($a),*),
-            "ar-vrm" => $f::<models::methods::ArVrmConfig>($($a),*),
-            other => anyhow::bail!("unknown method `{other}` (known: {:?})", models::methods::METHODS),
-        }
+        models::for_each_method!(crate::commands::dispatch_method!($name, $f, ($($a),*)))
     };
 }
 pub(crate) use with_method;

@@ -27,8 +27,8 @@ pub struct Args {
     /// Print one JSON object with the per-component counts (integers) only.
     #[arg(long)]
     pub json: bool,
-    /// The method (`models::methods::METHODS`; default `exo2egopose`).
-    #[arg(long)]
+    /// The method, one of the registry's (docs/methods.md; default `exo2egopose`).
+    #[arg(long, value_parser = clap::builder::PossibleValuesParser::new(models::methods::METHODS))]
     pub method: Option<String>,
 }
 

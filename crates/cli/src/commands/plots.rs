@@ -21,7 +21,7 @@ pub struct Args {
 pub fn run(args: Args) -> anyhow::Result<()> {
     let run = RunDir::open_existing(&args.run)?;
     let records = read_metrics(&run.metrics_path())?;
-    let written = train::plot::write_training_plots(&run.plots_dir(), &records, &train::trainer::TERMS)
+    let written = train::curves::write_training_plots(&run.plots_dir(), &records, &train::trainer::TERMS)
         .with_context(|| format!("drawing the training plots of {}", args.run.display()))?;
     if written.is_empty() {
         anyhow::bail!("{}: no training records to plot", run.metrics_path().display());

@@ -78,11 +78,8 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                    "momentum": dino.momentum, "loss": dino_report.losses},
     });
     let json_path = args.out.join("pretrain.json");
-    datasets::fsio::write_atomic(
-        &json_path,
-        format!("{}\n", serde_json::to_string_pretty(&report)?).as_bytes(),
-    )
-    .with_context(|| format!("writing {}", json_path.display()))?;
+    util::fsio::write_atomic(&json_path, format!("{}\n", serde_json::to_string_pretty(&report)?).as_bytes())
+        .with_context(|| format!("writing {}", json_path.display()))?;
     println!(
         "pretrained on {} frames in {t_all:.1} s (MAE {t_mae:.1} s): {}, {}",
         paths.len(),

@@ -6,8 +6,10 @@
 //! "out_of_view", "validity_precision", "validity_recall", "validity_f1"}` in that order
 //! (docs/forecast-format.md). A malformed file, or one without samples, is an error naming it.
 
+use datasets::forecast_file::read_forecast_file;
+use eval::report::score_file;
+use eval::table::format_scores_table;
 use std::path::PathBuf;
-use train::forecast_file::{format_scores_table, read_forecast_file, score_file, scores_json_line};
 
 /// Arguments of `score`.
 #[derive(clap::Args, Debug)]
@@ -26,9 +28,9 @@ pub struct Args {
 pub fn run(args: Args) -> anyhow::Result<()> {
     let file = read_forecast_file(&args.file)?;
     let source = args.file.display().to_string();
-    let scores = score_file(&file, &source)?;
+    let report = score_file(&file, &source)?;
     if args.json {
-        println!("{}", scores_json_line(&scores));
+        println!("{}", report.json_line());
         return Ok(());
     }
     let name = args
@@ -39,8 +41,8 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         .unwrap_or_else(|| {
             args.file.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default()
         });
-    println!("{source} — {} samples, horizon {}", scores.scores.samples, file.horizon);
+    println!("{source} — {} samples, horizon {}", report.scores.samples, file.horizon);
     println!();
-    print!("{}", format_scores_table(&name, &scores));
+    print!("{}", format_scores_table(&name, &report));
     Ok(())
 }

@@ -39,7 +39,7 @@ fn median(v: &mut [f64]) -> Option<f64> {
 pub fn run(args: Args) -> anyhow::Result<()> {
     let method = run_method(&args.run)?;
     anyhow::ensure!(
-        method == "exo2egopose",
+        method == <Exo2EgoPoseConfig as models::MethodConfig>::NAME,
         "{}: streaming is implemented for Exo2EgoPose runs; this run trains `{method}`",
         args.run.display()
     );

@@ -24,6 +24,8 @@ use std::sync::Mutex;
 use std::time::Instant;
 
 use anyhow::Context;
+use models::MethodConfig;
+use models::methods::{ConstantPoseConfig, ConstantVelocityConfig, RandomUniformConfig};
 use serde_json::Value;
 
 /// Which table.
@@ -91,6 +93,9 @@ pub fn sweep(args: SweepArgs) -> anyhow::Result<()> {
     run(Table::Sweep { video: args.lambda_v, frame: args.lambda_f }, args.common)
 }
 
+/// The name of the method whose rows Table 2 and the sweep vary.
+const EXO2EGOPOSE: &str = models::Exo2EgoPoseConfig::NAME;
+
 /// One row of a table.
 struct Row {
     /// Directory name and `--only` key.
@@ -99,8 +104,9 @@ struct Row {
     method: &'static str,
     /// Preset suffix (`no-gmm`) after the size.
     suffix: &'static str,
-    /// Extra `--set` overrides of the row.
-    sets: Vec<String>,
+    /// The row's own settings (nested tables, e.g. `model.loss.video`), merged as one more
+    /// config file after the preset (`OUT/runs/<key>/seed<k>.toml`).
+    settings: toml::Table,
     /// Printed label.
     label: String,
     /// The paper's (MPJPE, MPJVE) per benchmark: Table 1 AssemblyHands, Ego-Exo4D, EgoMe-pose;
@@ -109,37 +115,49 @@ struct Row {
 }
 
 fn row(key: &str, method: &'static str, label: &str, paper: &'static [(f64, f64)]) -> Row {
-    Row { key: key.into(), method, suffix: "", sets: vec![], label: label.into(), paper }
+    Row { key: key.into(), method, suffix: "", settings: toml::Table::new(), label: label.into(), paper }
 }
 
 fn ablation(key: &'static str, label: &str, paper: &'static [(f64, f64)]) -> Row {
-    Row { key: key.into(), method: "exo2egopose", suffix: key, sets: vec![], label: label.into(), paper }
+    Row {
+        key: key.into(),
+        method: EXO2EGOPOSE,
+        suffix: key,
+        settings: toml::Table::new(),
+        label: label.into(),
+        paper,
+    }
 }
 
-/// Table 1 (the paper's rows, then the two sanity baselines it lacks).
+/// The nested table that sets the key at `path` (`["model", "loss", "video"]`) to `value`.
+fn setting(path: &[&str], value: toml::Value) -> toml::Table {
+    let (last, outer) = path.split_last().expect("a setting has a key");
+    let mut table = toml::Table::from_iter([(last.to_string(), value)]);
+    for key in outer.iter().rev() {
+        table = toml::Table::from_iter([(key.to_string(), toml::Value::Table(table))]);
+    }
+    table
+}
+
+/// `b` merged into `a`, table by table (a key of `b` replaces the same key of `a`).
+fn merged(mut a: toml::Table, b: toml::Table) -> toml::Table {
+    for (key, value) in b {
+        match (a.get_mut(&key), value) {
+            (Some(toml::Value::Table(into)), toml::Value::Table(from)) => {
+                *into = merged(std::mem::take(into), from);
+            }
+            (_, value) => {
+                a.insert(key, value);
+            }
+        }
+    }
+    a
+}
+
+/// Table 1: every method of the registry (`models::methods::REGISTRY`), the paper's rows, then
+/// the two sanity baselines it lacks.
 fn table1() -> Vec<Row> {
-    vec![
-        row(
-            "random",
-            "random",
-            "Random Forecasting",
-            &[(745.35, 383.80), (736.80, 393.63), (794.00, 397.77)],
-        ),
-        row("usst", "usst", "USST", &[(52.58, 19.75), (63.07, 22.99), (71.93, 73.67)]),
-        row("gcbc", "gcbc", "GCBC", &[(45.38, 12.13), (49.97, 21.86), (63.43, 71.45)]),
-        row("mcil", "mcil", "MCIL", &[(42.58, 11.05), (47.17, 17.53), (62.81, 70.48)]),
-        row("hulc", "hulc", "HULC", &[(41.88, 9.75), (46.73, 17.34), (60.81, 69.83)]),
-        row("gr1", "gr1", "GR-1", &[(40.03, 8.69), (44.29, 16.44), (59.10, 69.03)]),
-        row("ar-vrm", "ar-vrm", "AR-VRM", &[(33.39, 7.86), (44.46, 16.33), (56.06, 67.66)]),
-        row(
-            "exo2egopose",
-            "exo2egopose",
-            "Our Exo2EgoPose",
-            &[(25.83, 6.35), (36.44, 16.06), (49.44, 61.03)],
-        ),
-        row("constant-pose", "constant-pose", "Constant pose (last valid)", &[]),
-        row("constant-velocity", "constant-velocity", "Constant velocity (last two valid)", &[]),
-    ]
+    models::methods::REGISTRY.iter().map(|m| row(m.name, m.name, m.table1_label, m.paper)).collect()
 }
 
 /// Table 2 (GMM, LMM, VER, CFER marks as the paper's), plus eqs. 19/22 taken literally.
@@ -155,9 +173,9 @@ fn table2() -> Vec<Row> {
         ablation("no-exo", "· · · · (no Exo)", &[(39.70, 8.87)]),
         Row {
             key: "eq21-literal".into(),
-            method: "exo2egopose",
+            method: EXO2EGOPOSE,
             suffix: "",
-            sets: vec!["model.glmm_mlp_residual=false".into()],
+            settings: setting(&["model", "glmm_mlp_residual"], false.into()),
             label: "✓ ✓ ✓ ✓, eqs. 19/22 literal (no MLP residual)".into(),
             paper: &[],
         },
@@ -170,9 +188,12 @@ fn sweep_rows(lv: &[f64], lf: &[f64]) -> Vec<Row> {
         .flat_map(|v| lf.iter().map(move |f| (*v, *f)))
         .map(|(v, f)| Row {
             key: format!("lv{v}-lf{f}"),
-            method: "exo2egopose",
+            method: EXO2EGOPOSE,
             suffix: "",
-            sets: vec![format!("model.loss.video={v:?}"), format!("model.loss.frame={f:?}")],
+            settings: merged(
+                setting(&["model", "loss", "video"], v.into()),
+                setting(&["model", "loss", "frame"], f.into()),
+            ),
             label: format!("λ_V = {v}, λ_F = {f}"),
             paper: &[],
         })
@@ -212,7 +233,7 @@ struct Job<'a> {
 }
 
 fn parameterless(method: &str) -> bool {
-    matches!(method, "random" | "constant-pose" | "constant-velocity")
+    [RandomUniformConfig::NAME, ConstantPoseConfig::NAME, ConstantVelocityConfig::NAME].contains(&method)
 }
 
 /// Runs `table1` or `table2`.
@@ -308,10 +329,10 @@ pub fn run(table: Table, args: Args) -> anyhow::Result<()> {
     println!();
     print!("{text}");
     let json = table_json(&table, &args, split, checkpoint, &results);
-    datasets::fsio::write_atomic(&out.join(format!("{name}.md")), text.as_bytes())
+    util::fsio::write_atomic(&out.join(format!("{name}.md")), text.as_bytes())
         .with_context(|| format!("writing {}", out.join(format!("{name}.md")).display()))?;
     let json = serde_json::to_string_pretty(&json)? + "\n";
-    datasets::fsio::write_atomic(&out.join(format!("{name}.json")), json.as_bytes())
+    util::fsio::write_atomic(&out.join(format!("{name}.json")), json.as_bytes())
         .with_context(|| format!("writing {}", out.join(format!("{name}.json")).display()))?;
     if let Table::Sweep { video, frame } = &table {
         for (metric, pick) in [("mpjpe", 0usize), ("mpjve", 1)] {
@@ -332,7 +353,7 @@ pub fn run(table: Table, args: Args) -> anyhow::Result<()> {
                         .collect()
                 })
                 .collect();
-            let map = train::plot::HeatMap {
+            let map = datasets::chart::HeatMap {
                 title: format!("{} (mm) on {split}, mean over seeds", metric.to_uppercase()),
                 x_title: "λ_F".into(),
                 y_title: "λ_V".into(),
@@ -342,7 +363,7 @@ pub fn run(table: Table, args: Args) -> anyhow::Result<()> {
                 decimals: 2,
             };
             let path = out.join(format!("sweep_{metric}.png"));
-            train::plot::save_png(&map.render(640, 480)?, &path)?;
+            datasets::chart::save_png(&map.render(640, 480)?, &path)?;
             println!("[{name}] heat map: {}", path.display());
         }
     }
@@ -393,17 +414,26 @@ fn run_job(
     if job.dir.join("config.toml").is_file() {
         train.push("--resume".into());
     }
-    let mut sets = job.row.sets.clone();
+    let mut settings = job.row.settings.clone();
     if parameterless(job.row.method) {
-        sets.push("train.max_steps=1".into());
+        settings = merged(settings, setting(&["train", "max_steps"], 1.into()));
     }
-    if job.row.method == "random" {
-        sets.push(format!("model.seed={}", job.seed));
+    if job.row.method == RandomUniformConfig::NAME {
+        let seed = i64::try_from(job.seed).context("seed beyond TOML's integers")?;
+        settings = merged(settings, setting(&["model", "seed"], seed.into()));
     }
-    sets.extend(args.set.iter().cloned());
-    for s in sets {
-        train.push("--set".into());
-        train.push(s);
+    if !settings.is_empty() {
+        let file = job.dir.with_extension("toml");
+        if let Some(parent) = file.parent() {
+            std::fs::create_dir_all(parent).with_context(|| format!("creating {}", parent.display()))?;
+        }
+        let text = toml::to_string(&settings).context("row settings as TOML")?;
+        util::fsio::write_atomic(&file, text.as_bytes())
+            .with_context(|| format!("writing {}", file.display()))?;
+        train.extend(["--config".into(), file.display().to_string()]);
+    }
+    for s in &args.set {
+        train.extend(["--set".into(), s.clone()]);
     }
     child(exe, &train, &job.log)?;
     let eval =

@@ -34,9 +34,9 @@ pub struct Args {
     /// `preset` key, else `paper`).
     #[arg(long)]
     pub preset: Option<String>,
-    /// Method (`exo2egopose`, `constant-pose`, `constant-velocity`, `random`; default: the first
-    /// config file's `method` key, else `exo2egopose`).
-    #[arg(long)]
+    /// Method, one of the registry's (docs/methods.md; default: the first config file's `method`
+    /// key, else `exo2egopose`).
+    #[arg(long, value_parser = clap::builder::PossibleValuesParser::new(models::methods::METHODS))]
     pub method: Option<String>,
     /// Device (overrides `train.device`); a comma-separated list (`--devices cuda:0,cuda:1`, or
     /// `cpu,cpu` for two CPU workers) trains data-parallel, the batch split across the devices.
@@ -108,7 +108,7 @@ impl Args {
         if self.method.is_none() && self.resume && self.out.join("config.toml").is_file() {
             return Ok(run_method(&self.out)?);
         }
-        self.flag_or_file_key(self.method.as_deref(), "method", "exo2egopose")
+        self.flag_or_file_key(self.method.as_deref(), "method", models::Exo2EgoPoseConfig::NAME)
     }
 
     fn flag_or_file_key(&self, flag: Option<&str>, key: &str, default: &str) -> anyhow::Result<String> {

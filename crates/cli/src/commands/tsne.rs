@@ -14,12 +14,12 @@
 use std::path::PathBuf;
 
 use anyhow::Context;
+use datasets::chart::{ScatterPanel, ScatterPlot, save_png};
+use eval::tsne::{TsneConfig, tsne_flat};
 use models::{Exo2EgoPoseConfig, MethodConfig};
 use train::data::{Dims, FeatureSource, SplitData, open_benchmark};
-use train::evaluate::split_samples;
-use train::plot::{ScatterPanel, ScatterPlot, save_png};
+use train::forecast::split_samples;
 use train::trainer::{Which, load_run_model, run_method};
-use train::tsne::{TsneConfig, tsne_flat};
 
 /// Arguments of `tsne`.
 #[derive(clap::Args, Debug)]

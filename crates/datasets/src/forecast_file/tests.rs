@@ -1,4 +1,5 @@
-//! Tests of the forecast file: hand-computed scores and one test per malformed case.
+//! Tests of the forecast file: the writer and reader round trip, and one test per malformed case.
+//! (The hand-computed scores of these samples are tested with the scoring, in `eval`.)
 
 use super::*;
 use serde_json::json;
@@ -49,218 +50,6 @@ fn file(samples: Vec<Value>) -> Value {
 
 fn parse(v: &Value) -> Result<ForecastFile, ForecastFileError> {
     parse_forecast_str(&v.to_string(), "test.json")
-}
-
-fn close(a: Option<f64>, b: f64) {
-    let a = a.expect("a figure");
-    assert!((a - b).abs() < 1e-9, "{a} != {b}");
-}
-
-fn score(f: &ForecastFile) -> FileScores {
-    score_file(f, "test.json").expect("score")
-}
-
-#[test]
-fn sample_a_scores_by_hand() {
-    let f = parse(&file(vec![sample_a()])).expect("valid");
-    let FileScores { scores: s, breakdown: b } = score(&f);
-    assert_eq!(s.samples, 1);
-    // Root-aligned: step 1 joint 5 at 5 mm over 42 entries; step 2 a rigid shift, 0 over 42.
-    close(s.per_horizon_mm[0], 5.0 / 42.0);
-    close(s.per_horizon_mm[1], 0.0);
-    close(s.final_mm, 0.0);
-    close(s.mpjpe_mm, 5.0 / 84.0);
-    // Absolute: 5 at step 1, 42 × 12 at step 2.
-    close(s.mpjpe_abs_mm, (5.0 + 42.0 * 12.0) / 84.0);
-    // Velocity: step 1 joint 5 moved (3,4,0) → 5; step 2 joint 5 moved (-3,-4,12) → 13, the
-    // other 41 moved 12.
-    close(s.mpjve_mm, (5.0 + 13.0 + 41.0 * 12.0) / 84.0);
-    // Wrists, not aligned: exact at step 1, 12 mm off at step 2 (both hands).
-    close(b.wrist_ade_mm, (0.0 + 0.0 + 12.0 + 12.0) / 4.0);
-    close(b.wrist_fde_mm, 12.0);
-    // Both wrists valid in the last observation: both hands in view, nothing out of view.
-    assert_eq!((b.in_view.hands, b.out_of_view.hands), (1 + 1, 0));
-    close(b.in_view.mpjpe_mm, 5.0 / 84.0);
-    close(b.in_view.mpjve_mm, (5.0 + 13.0 + 41.0 * 12.0) / 84.0);
-    assert_eq!((b.out_of_view.mpjpe_mm, b.out_of_view.mpjve_mm), (None, None));
-    // No pred_valid in the file.
-    assert_eq!((b.validity_precision, b.validity_recall, b.validity_f1), (None, None, None));
-}
-
-#[test]
-fn sample_b_invalid_joints_wrist_and_last_observation_by_hand() {
-    let f = parse(&file(vec![sample_b()])).expect("valid");
-    assert!(!f.samples[0].gt_valid[0][41] && !f.samples[0].gt_valid[0][0] && f.samples[0].gt_valid[0][40]);
-    let FileScores { scores: s, breakdown: b } = score(&f);
-    // k=1: left hand skipped (wrist invalid), right joints 1..=20 count (0 invalid): 10 over 20.
-    // k=2: all 42 count, joint 30 at 2 mm.
-    close(s.per_horizon_mm[0], 10.0 / 20.0);
-    close(s.per_horizon_mm[1], 2.0 / 42.0);
-    close(s.final_mm, 2.0 / 42.0);
-    close(s.mpjpe_mm, 12.0 / 62.0);
-    // Absolute k=1: 40 valid joints (not 0, 41): joint 1 at 10, joints 21..=40 at 1000.
-    close(s.mpjpe_abs_mm, (10.0 + 20.0 * 1000.0 + 2.0) / (40.0 + 42.0));
-    // Velocity k=1: joints valid at k=1 and in the last observation: 42 − {0, 41, 1, 2} = 38;
-    // joints 21..=40 moved 1000. k=2: joints valid at k=1 and k=2: 40; joint 30 moved
-    // (-1000, 0, 2), the other 19 left joints 1000, joint 1 moved back 10.
-    let k2 = 19.0 * 1000.0 + (1000.0f64 * 1000.0 + 4.0).sqrt() + 10.0;
-    close(s.mpjve_mm, (20.0 * 1000.0 + k2) / (38.0 + 40.0));
-    // Wrists: the right exact at both steps, the left skipped at k=1 (GT invalid), exact at k=2.
-    close(b.wrist_ade_mm, 0.0);
-    close(b.wrist_fde_mm, 0.0);
-    // Both wrists valid in the last observation (only joints 1 and 2 are not): all in view.
-    assert_eq!((b.in_view.hands, b.out_of_view.hands), (2, 0));
-    close(b.in_view.mpjpe_mm, 12.0 / 62.0);
-    close(b.in_view.mpjve_mm, (20.0 * 1000.0 + k2) / (38.0 + 40.0));
-}
-
-/// Sample C: the left hand out of view in the last observation (wrist 41 invalid there), joint 30
-/// off by (0, 0, 2) at both steps; `pred_valid` 0.9 everywhere but joint 3 at step 1 (0.2) and
-/// the GT-invalid joint 7 at step 2 (0.6).
-fn sample_c() -> Value {
-    let mut p = zeros();
-    p[30] = vec![0.0, 0.0, 2.0];
-    let mut last_valid = ones();
-    last_valid[41] = 0;
-    let mut v2 = ones();
-    v2[7] = 0;
-    let mut pv1 = vec![0.9f32; NUM_JOINTS];
-    pv1[3] = 0.2;
-    let mut pv2 = vec![0.9f32; NUM_JOINTS];
-    pv2[7] = 0.6;
-    json!({"episode": "ep_c", "t": 5, "pred": [p.clone(), p], "pred_valid": [pv1, pv2],
-           "gt": [zeros(), zeros()], "gt_valid": [ones(), v2], "last_obs": zeros(),
-           "last_obs_valid": last_valid})
-}
-
-#[test]
-fn in_view_split_and_validity_from_a_file_by_hand() {
-    // Sample A (no pred_valid, both hands in view) and sample C.
-    let f = parse(&file(vec![sample_a(), sample_c()])).expect("valid");
-    let b = score(&f).breakdown;
-    // In view: A's two hands (5 mm over 84 entries, see sample A) and C's right hand (exact, 21
-    // entries at step 1, 20 at step 2 without joint 7).
-    assert_eq!((b.in_view.hands, b.out_of_view.hands), (3, 1));
-    close(b.in_view.mpjpe_mm, 5.0 / (84.0 + 41.0));
-    // Out of view: C's left hand, joint 30 at 2 mm in each step's 21 entries.
-    close(b.out_of_view.mpjpe_mm, 4.0 / 42.0);
-    // Its velocity: k=1 from the last observation without the wrist (20 entries, joint 30 moved
-    // 2 mm), k=2 all 21 entries still (joint 30 stays put).
-    close(b.out_of_view.mpjve_mm, 2.0 / 41.0);
-    // Validity, only over sample C's 84 entries: 83 GT valid, joint 3 at step 1 missed (FN 1),
-    // joint 7 at step 2 predicted valid (FP 1): TP 82.
-    close(b.validity_precision, 82.0 / 83.0);
-    close(b.validity_recall, 82.0 / 83.0);
-    close(b.validity_f1, 164.0 / 166.0);
-}
-
-#[test]
-fn a_file_without_samples_is_an_error_naming_it() {
-    let dir = tempfile::tempdir().expect("tempdir");
-    let path = dir.path().join("empty.forecast.json");
-    write_forecast_file(&path, H, None, &[]).expect("write");
-    let f = read_forecast_file(&path).expect("an empty file is well-formed");
-    let name = path.display().to_string();
-    let e = score_file(&f, &name).expect_err("nothing to score");
-    assert!(matches!(e, ForecastFileError::NoSamples { .. }), "{e}");
-    assert_eq!(e.to_string(), format!("{name}: no samples to score (`samples` is empty)"));
-}
-
-#[test]
-fn scoring_a_sample_of_another_horizon_names_the_file_and_field() {
-    let mut f = parse(&file(vec![sample_a(), sample_b()])).expect("valid");
-    f.samples[1].gt.pop();
-    let e = score_file(&f, "edited.json").expect_err("horizon");
-    assert_eq!(
-        e.to_string(),
-        "edited.json: sample 1 (episode \"ep_b\"), field gt: has 1 steps, expected the horizon 2"
-    );
-}
-
-/// The top-level keys of a JSON object in the order of the text.
-fn keys_in_order(line: &str) -> Vec<String> {
-    struct Keys(Vec<String>);
-    impl<'de> serde::Deserialize<'de> for Keys {
-        fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
-            struct V;
-            impl<'de> serde::de::Visitor<'de> for V {
-                type Value = Keys;
-                fn expecting(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
-                    f.write_str("an object")
-                }
-                fn visit_map<A: serde::de::MapAccess<'de>>(self, mut m: A) -> Result<Keys, A::Error> {
-                    let mut keys = Vec::new();
-                    while let Some((k, _)) = m.next_entry::<String, serde::de::IgnoredAny>()? {
-                        keys.push(k);
-                    }
-                    Ok(Keys(keys))
-                }
-            }
-            d.deserialize_map(V)
-        }
-    }
-    serde_json::from_str::<Keys>(line).expect("a JSON object").0
-}
-
-/// The documented `score --json` keys: the original six, then the breakdowns.
-const SCORE_KEYS: [&str; 13] = [
-    "samples",
-    "mpjpe_mm",
-    "mpjve_mm",
-    "mpjpe_abs_mm",
-    "final_mm",
-    "per_horizon_mm",
-    "wrist_ade_mm",
-    "wrist_fde_mm",
-    "in_view",
-    "out_of_view",
-    "validity_precision",
-    "validity_recall",
-    "validity_f1",
-];
-
-#[test]
-fn score_json_line_keeps_the_key_order_with_the_breakdowns_appended() {
-    let f = parse(&file(vec![sample_a(), sample_c()])).expect("valid");
-    let s = score(&f);
-    let line = scores_json_line(&s);
-    assert_eq!(keys_in_order(&line), SCORE_KEYS);
-    let v: Value = serde_json::from_str(&line).expect("json");
-    assert!(line.contains(r#""in_view": {"mpjpe_mm": "#), "{line}");
-    assert!(line.contains(r#", "hands": 3}, "out_of_view": {"mpjpe_mm": "#), "{line}");
-    assert_eq!(v["out_of_view"]["hands"], 1);
-    assert_eq!(v["validity_f1"].as_f64(), s.breakdown.validity_f1);
-    // Without pred_valid the validity figures are null, not 0.
-    let line = scores_json_line(&score(&parse(&file(vec![sample_a()])).expect("valid")));
-    assert!(
-        line.ends_with(r#""validity_precision": null, "validity_recall": null, "validity_f1": null}"#),
-        "{line}"
-    );
-}
-
-#[test]
-fn two_samples_pool_entries() {
-    let f = parse(&file(vec![sample_a(), sample_b()])).expect("valid");
-    let fs = score(&f);
-    let s = &fs.scores;
-    assert_eq!(s.samples, 2);
-    close(s.mpjpe_mm, (5.0 + 12.0) / (84.0 + 62.0));
-    close(s.per_horizon_mm[0], (5.0 + 10.0) / (42.0 + 20.0));
-    let json = scores_json(&fs);
-    let keys: Vec<&str> = json.as_object().expect("object").keys().map(String::as_str).collect();
-    let mut expected = SCORE_KEYS.to_vec();
-    expected.sort_unstable();
-    assert_eq!(keys, expected);
-    assert_eq!(json["per_horizon_mm"].as_array().map(Vec::len), Some(H));
-    let line = scores_json_line(&fs);
-    assert!(line.starts_with("{\"samples\": 2, \"mpjpe_mm\": "), "{line}");
-    assert_eq!(serde_json::from_str::<Value>(&line).expect("json"), json);
-    let table = format_scores_table("test", &fs);
-    assert!(table.contains(&format!("| test | {:.2} |", 17.0 / 146.0)), "{table}");
-    // Both samples have both wrists valid in the last observation: four hands in view.
-    assert!(table.contains("| all | "), "{table}");
-    assert!(table.contains(" | 4 | — | — | 0 |"), "{table}");
-    assert!(table.contains("precision —, recall —, F1 —"), "{table}");
 }
 
 #[test]
@@ -503,7 +292,7 @@ fn truncated_file_is_a_syntax_error() {
     let e = parse_forecast_str(&text[..text.len() / 2], "cut.json").expect_err("truncated");
     assert!(matches!(e, ForecastFileError::Syntax { .. }), "{e}");
     assert_eq!(e.to_string(), "cut.json: not valid JSON");
-    let chain = crate::error_chain(&e);
+    let chain = util::error_chain(&e);
     assert!(
         chain.starts_with("cut.json: not valid JSON: ") && chain.len() > e.to_string().len() + 2,
         "{chain}"
@@ -516,5 +305,5 @@ fn missing_file_is_an_io_error_naming_it() {
     assert!(e.to_string().contains("/nonexistent/forecast.json"), "{e}");
     // The cause is the error's source, shown once in the chain.
     let io = std::fs::read("/nonexistent/forecast.json").expect_err("missing").to_string();
-    assert_eq!(crate::error_chain(&e), format!("/nonexistent/forecast.json: {io}"));
+    assert_eq!(util::error_chain(&e), format!("/nonexistent/forecast.json: {io}"));
 }

@@ -51,11 +51,11 @@ use super::json::{FlatNumbers, read_json};
 use super::{Draft, ExoDraft, Prepared, Report, resample, seeded_half};
 use crate::error::{DatasetError, Result};
 use crate::format::{Alignment, Instruction};
-use crate::rng::{SplitMix64, fnv1a};
 use hands::{Hand, Intrinsics, NUM_JOINTS, Pose, Rigid, Validity};
 use serde::Deserialize;
 use std::collections::{BTreeMap, BTreeSet, HashMap};
 use std::path::{Path, PathBuf};
+use util::rng::{SplitMix64, fnv1a};
 
 /// Frame rate of the AssemblyHands annotation timeline.
 pub const ANNOT_FPS: f64 = 60.0;
@@ -439,234 +439,19 @@ fn build_split(
     report: &mut Report,
     drafts: &mut Vec<Draft>,
 ) -> Result<()> {
-    // Per-image validity and sizes of the ego images, by (sequence, camera, frame).
-    // (sequence, camera, frame) → (image id, (width, height)).
-    type ImageKey<'a> = (&'a str, &'a str, u64);
-    let mut images: HashMap<ImageKey, (u64, (u32, u32))> = HashMap::new();
-    for (i, im) in data.ego.images.iter().enumerate() {
-        if im.width == 0 || im.height == 0 {
-            return Err(DatasetError::new(&data.ego_path, "image size is zero").field(format!("images[{i}]")));
-        }
-        images
-            .insert((im.seq_name.as_str(), im.camera.as_str(), im.frame_idx), (im.id, (im.width, im.height)));
-    }
-    let mut image_valid: HashMap<u64, Validity> = HashMap::new();
-    for (i, a) in data.ego.annotations.iter().enumerate() {
-        image_valid.insert(
-            a.image_id,
-            validity(&data.ego_path, &format!("annotations[{i}].joint_valid"), &a.joint_valid)?,
-        );
-    }
+    let mut reader = SplitReader::new(src, opts, split, data)?;
     let seqs: BTreeSet<&String> = data.joints.annotations.keys().collect();
     for seq in data.calib.calibration.keys() {
         if !seqs.contains(seq) {
             report.count(format!("{split}: sequences with calibration but no 3D annotation"), 1);
         }
     }
-    let mut exo_choice: HashMap<&str, Option<String>> = HashMap::new();
     for seg in segments.iter().filter(|s| seqs.contains(&s.seq)) {
         report.expect(split);
-        let seq = seg.seq.as_str();
-        let frames3d = &data.joints.annotations[&seg.seq];
-        let Some(cal) = data.calib.calibration.get(seq) else {
-            report.drop("sequence has no ego calibration");
-            continue;
-        };
-        let serial = ego_serial(opts, &data.calib_path, seq, cal)?;
-        let cam = format!("{serial}_mono10bit");
-        // The 60 fps frames of the segment, resampled.
-        let first = 2 * seg.start as i64 + opts.action_offset;
-        let last = 2 * seg.end as i64 + 1 + opts.action_offset;
-        if last < 0 {
-            report.drop("segment lies before the annotation timeline (action offset)");
-            continue;
+        match reader.segment(seg, report)? {
+            Ok(draft) => drafts.push(draft),
+            Err(why) => report.drop(why),
         }
-        let sampled = resample(first.max(0) as usize, last as usize, ANNOT_FPS, opts.fps)
-            .map_err(|m| DatasetError::new(src, m).field("fps"))?;
-        if sampled.len() < opts.min_frames {
-            report.drop(format!("segment is shorter than {} frames at {} fps", opts.min_frames, opts.fps));
-            continue;
-        }
-        let id = format!("{seq}_{:06}-{:06}_a{}", seg.start, seg.end, seg.action_id);
-        let image_dir = src.join("images/ego_images_rectified").join(split).join(seq).join(&cam);
-        let mut poses = Vec::with_capacity(sampled.len());
-        let mut valid = Vec::with_capacity(sampled.len());
-        let mut rigid: Vec<Option<Rigid>> = Vec::with_capacity(sampled.len());
-        let mut image: Vec<Option<PathBuf>> = Vec::with_capacity(sampled.len());
-        let mut size = None;
-        for &f in &sampled {
-            let key = frame_key(f);
-            let ext = match cal.extrinsics.get(&key).and_then(|m| m.get(&cam)) {
-                Some(m) => {
-                    Some(rigid_of(&data.calib_path, &format!("calibration.{seq}.extrinsics.{key}.{cam}"), m)?)
-                }
-                None => None,
-            };
-            let path = image_dir.join(format!("{key}.jpg"));
-            let img = images.get(&(seq, serial.as_str(), f as u64));
-            if let Some((_, s)) = img {
-                size.get_or_insert(*s);
-            }
-            image.push(path.is_file().then_some(path));
-            let (mut p, mut v): (Pose, Validity) = ([[0.0; 3]; NUM_JOINTS], [false; NUM_JOINTS]);
-            if let (Some(fr), Some(r)) = (frames3d.get(&key), ext) {
-                let at = format!("annotations.{seq}.{key}");
-                if fr.world_coord.len() != NUM_JOINTS {
-                    return Err(DatasetError::new(
-                        &data.joints_path,
-                        format!("{} joints, expected 42", fr.world_coord.len()),
-                    )
-                    .field(format!("{at}.world_coord")));
-                }
-                let from_image = img.and_then(|(id, _)| image_valid.get(id)).copied();
-                let flags = match (from_image, &fr.joint_valid) {
-                    (Some(v), _) => Some(v),
-                    (None, Some(jv)) => Some(validity(&data.joints_path, &format!("{at}.joint_valid"), jv)?),
-                    (None, None) => None,
-                };
-                if let Some(flags) = flags {
-                    for j in 0..NUM_JOINTS {
-                        let w = fr.world_coord[j].map(|x| x.unwrap_or(f64::NAN));
-                        if flags[j] && w.iter().any(|x| !x.is_finite()) {
-                            return Err(DatasetError::new(
-                                &data.joints_path,
-                                format!("valid joint {j} has a non-finite coordinate"),
-                            )
-                            .field(format!("{at}.world_coord[{j}]")));
-                        }
-                        if flags[j] {
-                            let c = r.apply(w);
-                            p[j] = [c[0] as f32, c[1] as f32, c[2] as f32];
-                            v[j] = true;
-                        }
-                    }
-                    for hand in Hand::BOTH {
-                        let n = hand.joints().filter(|&j| v[j]).count();
-                        if n > 0 && (n < opts.min_hand_joints || !v[hand.wrist()]) {
-                            hand.joints().for_each(|j| v[j] = false);
-                            report.count("hands removed by the >10 valid joints + valid wrist filter", 1);
-                        }
-                    }
-                } else {
-                    report.count("frames with world coordinates but no joint_valid", 1);
-                }
-            } else if ext.is_none() {
-                report.count("annotated frames without an ego extrinsic, before segment selection (pose marked invalid)", 1);
-            } else {
-                report.count("frames without a 3D annotation", 1);
-            }
-            poses.push(p);
-            valid.push(v);
-            rigid.push(ext);
-        }
-        if !valid.iter().any(|v| v.iter().any(|&x| x)) {
-            report.drop("no frame of the segment has a valid hand");
-            continue;
-        }
-        let Some(extrinsics) = fill_nearest(&rigid) else {
-            report.drop("no frame of the segment has an ego extrinsic");
-            continue;
-        };
-        let Some(held) = fill_nearest(&image) else {
-            report.drop("no frame of the segment has an ego image");
-            continue;
-        };
-        report.count(
-            "ego frames shown by the nearest earlier image (no image of their own)",
-            image.iter().filter(|i| i.is_none()).count() as u64,
-        );
-        let size = match size {
-            Some(s) => s,
-            None => ::image::image_dimensions(&held[0]).map_err(|e| {
-                DatasetError::new(&held[0], format!("not a readable image: {e}")).episode(&id)
-            })?,
-        };
-        let intrinsics = intrinsics_of(
-            &data.calib_path,
-            &format!("calibration.{seq}.intrinsics.{cam}"),
-            &cal.intrinsics[&cam],
-            size,
-        )?;
-        // Exo view.
-        let choice = exo_choice.entry(seq).or_insert_with(|| {
-            let have = exo_cameras(src, opts, seq);
-            match &opts.exo_view {
-                Some(v) => have.contains(v).then(|| v.clone()),
-                None if have.is_empty() => None,
-                None => {
-                    let mut rng = SplitMix64::substream(opts.seed, fnv1a(seq.as_bytes()));
-                    Some(rng.pick(&have).clone())
-                }
-            }
-        });
-        let Some(exo_cam) = choice.clone() else {
-            report.drop(match &opts.exo_view {
-                Some(v) => format!("sequence has no exo video or frames of {v}"),
-                None => "sequence has no exo video or frames".to_string(),
-            });
-            continue;
-        };
-        let first_annotated = frames3d.keys().filter_map(|k| k.parse::<usize>().ok()).min().unwrap_or(0);
-        let exo_frames: Vec<FrameSrc> = sampled
-            .iter()
-            .map(|&f| {
-                let i = f.saturating_sub(first_annotated) / 2;
-                match &opts.exo_frames {
-                    Some(dir) => {
-                        let d = dir.join(seq).join(&exo_cam);
-                        let jpg = d.join(format!("{i:06}.jpg"));
-                        if jpg.is_file() {
-                            FrameSrc::File(jpg)
-                        } else {
-                            FrameSrc::File(d.join(format!("{i:06}.png")))
-                        }
-                    }
-                    None => FrameSrc::Video {
-                        path: src
-                            .join("videos/exo_videos_rectified")
-                            .join(seq)
-                            .join(format!("{exo_cam}.mp4")),
-                        index: i,
-                    },
-                }
-            })
-            .collect();
-        let calib_txt = src.join("videos/exo_videos_rectified").join(seq).join("calib.txt");
-        let (mut xk, mut xrt) = (None, None);
-        if calib_txt.is_file()
-            && let Some((k, rt)) = read_exo_calib(&calib_txt)?.get(&exo_cam)
-        {
-            rigid_of(&calib_txt, &exo_cam, rt)?;
-            xk = Some(*k);
-            xrt = Some(*rt);
-        }
-        let exo_size = match exo_frames.first() {
-            Some(FrameSrc::File(p)) if p.is_file() => ::image::image_dimensions(p).unwrap_or((0, 0)),
-            _ => (0, 0),
-        };
-        let exo_intrinsics = match (xk, exo_size) {
-            (Some(k), s) if s != (0, 0) => Some(intrinsics_of(&calib_txt, &exo_cam, &k, s)?),
-            _ => None,
-        };
-        let n = sampled.len();
-        drafts.push(Draft {
-            id,
-            split: split.into(),
-            intrinsics,
-            poses,
-            valid,
-            extrinsics,
-            ego_frames: held.into_iter().map(FrameSrc::File).collect(),
-            exo: vec![ExoDraft {
-                name: exo_cam,
-                frames: exo_frames,
-                size: exo_size,
-                intrinsics: exo_intrinsics,
-                extrinsic: xrt,
-                alignment: Alignment::Identity,
-            }],
-            instructions: vec![Instruction { text: seg.text.clone(), start: 0, end: n - 1 }],
-        });
     }
     let outside = segments.iter().filter(|s| !seqs.contains(&s.seq)).count() as u64;
     if outside > 0 {
@@ -676,6 +461,328 @@ fn build_split(
         );
     }
     Ok(())
+}
+
+/// (sequence, camera, frame) of an ego image.
+type ImageKey<'a> = (&'a str, &'a str, u64);
+
+/// One annotation split being turned into episodes, one segment at a time: its inputs, the
+/// lookups into its ego images, and the exo camera chosen per sequence.
+struct SplitReader<'a> {
+    src: &'a Path,
+    opts: &'a Options,
+    split: &'a str,
+    data: &'a SplitData,
+    /// (sequence, camera, frame) → (image id, (width, height)).
+    images: HashMap<ImageKey<'a>, (u64, (u32, u32))>,
+    /// Image id → the per-image `joint_valid` of `ego_data`.
+    image_valid: HashMap<u64, Validity>,
+    /// The exo camera of each sequence, chosen on first use (`None`: the sequence has none).
+    exo_choice: HashMap<String, Option<String>>,
+}
+
+/// The ego camera of one sequence, as a segment reads it.
+struct SeqCam<'a> {
+    seq: &'a str,
+    cal: &'a SeqCalib,
+    /// The sequence's 3D annotation by frame key.
+    frames3d: &'a BTreeMap<String, Frame3d>,
+    /// The headset serial of the chosen ego camera.
+    serial: String,
+    /// `<serial>_mono10bit`, the camera's key in the calibration and its image directory.
+    cam: String,
+}
+
+/// The sampled frames of one segment: poses in the ego camera and their validity, and per frame
+/// its extrinsic and ego image where it has one; `size` is the first known image size.
+struct SegmentFrames {
+    poses: Vec<Pose>,
+    valid: Vec<Validity>,
+    rigid: Vec<Option<Rigid>>,
+    image: Vec<Option<PathBuf>>,
+    size: Option<(u32, u32)>,
+}
+
+impl<'a> SplitReader<'a> {
+    /// Indexes the split's ego images: id and size by (sequence, camera, frame), and the
+    /// per-image validity.
+    fn new(src: &'a Path, opts: &'a Options, split: &'a str, data: &'a SplitData) -> Result<Self> {
+        let mut images: HashMap<ImageKey, (u64, (u32, u32))> = HashMap::new();
+        for (i, im) in data.ego.images.iter().enumerate() {
+            if im.width == 0 || im.height == 0 {
+                return Err(
+                    DatasetError::new(&data.ego_path, "image size is zero").field(format!("images[{i}]"))
+                );
+            }
+            images.insert(
+                (im.seq_name.as_str(), im.camera.as_str(), im.frame_idx),
+                (im.id, (im.width, im.height)),
+            );
+        }
+        let mut image_valid: HashMap<u64, Validity> = HashMap::new();
+        for (i, a) in data.ego.annotations.iter().enumerate() {
+            image_valid.insert(
+                a.image_id,
+                validity(&data.ego_path, &format!("annotations[{i}].joint_valid"), &a.joint_valid)?,
+            );
+        }
+        Ok(SplitReader { src, opts, split, data, images, image_valid, exo_choice: HashMap::new() })
+    }
+
+    /// The draft episode of one segment (of a sequence with 3D annotation), or the reason it is
+    /// dropped.
+    fn segment(&mut self, seg: &Segment, report: &mut Report) -> Result<std::result::Result<Draft, String>> {
+        let (src, opts, data) = (self.src, self.opts, self.data);
+        let seq = seg.seq.as_str();
+        let frames3d = &data.joints.annotations[&seg.seq];
+        let Some(cal) = data.calib.calibration.get(seq) else {
+            return Ok(Err("sequence has no ego calibration".into()));
+        };
+        let serial = ego_serial(opts, &data.calib_path, seq, cal)?;
+        let cam = format!("{serial}_mono10bit");
+        let sc = SeqCam { seq, cal, frames3d, serial, cam };
+        // The 60 fps frames of the segment, resampled.
+        let first = 2 * seg.start as i64 + opts.action_offset;
+        let last = 2 * seg.end as i64 + 1 + opts.action_offset;
+        if last < 0 {
+            return Ok(Err("segment lies before the annotation timeline (action offset)".into()));
+        }
+        let sampled = resample(first.max(0) as usize, last as usize, ANNOT_FPS, opts.fps)
+            .map_err(|m| DatasetError::new(src, m).field("fps"))?;
+        if sampled.len() < opts.min_frames {
+            return Ok(Err(format!(
+                "segment is shorter than {} frames at {} fps",
+                opts.min_frames, opts.fps
+            )));
+        }
+        let id = format!("{seq}_{:06}-{:06}_a{}", seg.start, seg.end, seg.action_id);
+        let image_dir = src.join("images/ego_images_rectified").join(self.split).join(seq).join(&sc.cam);
+        let frames = self.read_frames(&sc, &sampled, &image_dir, report)?;
+        if !frames.valid.iter().any(|v| v.iter().any(|&x| x)) {
+            return Ok(Err("no frame of the segment has a valid hand".into()));
+        }
+        let Some(extrinsics) = fill_nearest(&frames.rigid) else {
+            return Ok(Err("no frame of the segment has an ego extrinsic".into()));
+        };
+        let Some(held) = fill_nearest(&frames.image) else {
+            return Ok(Err("no frame of the segment has an ego image".into()));
+        };
+        report.count(
+            "ego frames shown by the nearest earlier image (no image of their own)",
+            frames.image.iter().filter(|i| i.is_none()).count() as u64,
+        );
+        let size = match frames.size {
+            Some(s) => s,
+            None => ::image::image_dimensions(&held[0]).map_err(|e| {
+                DatasetError::new(&held[0], format!("not a readable image: {e}")).episode(&id)
+            })?,
+        };
+        let intrinsics = intrinsics_of(
+            &data.calib_path,
+            &format!("calibration.{seq}.intrinsics.{}", sc.cam),
+            &cal.intrinsics[&sc.cam],
+            size,
+        )?;
+        // Exo view.
+        let choice =
+            self.exo_choice.entry(seq.to_string()).or_insert_with(|| pick_exo_camera(src, opts, seq));
+        let Some(exo_cam) = choice.clone() else {
+            return Ok(Err(match &opts.exo_view {
+                Some(v) => format!("sequence has no exo video or frames of {v}"),
+                None => "sequence has no exo video or frames".to_string(),
+            }));
+        };
+        let first_annotated = frames3d.keys().filter_map(|k| k.parse::<usize>().ok()).min().unwrap_or(0);
+        let exo = exo_draft(src, opts, seq, exo_cam, &sampled, first_annotated)?;
+        let n = sampled.len();
+        Ok(Ok(Draft {
+            id,
+            split: self.split.into(),
+            intrinsics,
+            poses: frames.poses,
+            valid: frames.valid,
+            extrinsics,
+            ego_frames: held.into_iter().map(FrameSrc::File).collect(),
+            exo: vec![exo],
+            instructions: vec![Instruction { text: seg.text.clone(), start: 0, end: n - 1 }],
+        }))
+    }
+
+    /// Reads the sampled annotation frames of a segment: extrinsic, ego image and pose of each.
+    fn read_frames(
+        &self,
+        sc: &SeqCam,
+        sampled: &[usize],
+        image_dir: &Path,
+        report: &mut Report,
+    ) -> Result<SegmentFrames> {
+        let mut out = SegmentFrames {
+            poses: Vec::with_capacity(sampled.len()),
+            valid: Vec::with_capacity(sampled.len()),
+            rigid: Vec::with_capacity(sampled.len()),
+            image: Vec::with_capacity(sampled.len()),
+            size: None,
+        };
+        let (seq, cam) = (sc.seq, sc.cam.as_str());
+        for &f in sampled {
+            let key = frame_key(f);
+            let ext = match sc.cal.extrinsics.get(&key).and_then(|m| m.get(cam)) {
+                Some(m) => Some(rigid_of(
+                    &self.data.calib_path,
+                    &format!("calibration.{seq}.extrinsics.{key}.{cam}"),
+                    m,
+                )?),
+                None => None,
+            };
+            let path = image_dir.join(format!("{key}.jpg"));
+            let img = self.images.get(&(seq, sc.serial.as_str(), f as u64));
+            if let Some((_, s)) = img {
+                out.size.get_or_insert(*s);
+            }
+            out.image.push(path.is_file().then_some(path));
+            let (mut p, mut v): (Pose, Validity) = ([[0.0; 3]; NUM_JOINTS], [false; NUM_JOINTS]);
+            if let (Some(fr), Some(r)) = (sc.frames3d.get(&key), ext) {
+                let from_image = img.and_then(|(id, _)| self.image_valid.get(id)).copied();
+                (p, v) = self.frame_pose(seq, &key, fr, &r, from_image, report)?;
+            } else if ext.is_none() {
+                report.count("annotated frames without an ego extrinsic, before segment selection (pose marked invalid)", 1);
+            } else {
+                report.count("frames without a 3D annotation", 1);
+            }
+            out.poses.push(p);
+            out.valid.push(v);
+            out.rigid.push(ext);
+        }
+        Ok(out)
+    }
+
+    /// Step 1 and 2 of the module docs for one annotated frame `key` with extrinsic `r`: the
+    /// validity flags (the image's, else the frame's own `joint_valid`), the valid joints in the
+    /// ego camera, and the hand filter. Without any flags the frame stays unannotated (counted).
+    fn frame_pose(
+        &self,
+        seq: &str,
+        key: &str,
+        fr: &Frame3d,
+        r: &Rigid,
+        from_image: Option<Validity>,
+        report: &mut Report,
+    ) -> Result<(Pose, Validity)> {
+        let joints_path = &self.data.joints_path;
+        let (mut p, mut v): (Pose, Validity) = ([[0.0; 3]; NUM_JOINTS], [false; NUM_JOINTS]);
+        let at = format!("annotations.{seq}.{key}");
+        if fr.world_coord.len() != NUM_JOINTS {
+            return Err(DatasetError::new(
+                joints_path,
+                format!("{} joints, expected 42", fr.world_coord.len()),
+            )
+            .field(format!("{at}.world_coord")));
+        }
+        let flags = match (from_image, &fr.joint_valid) {
+            (Some(v), _) => Some(v),
+            (None, Some(jv)) => Some(validity(joints_path, &format!("{at}.joint_valid"), jv)?),
+            (None, None) => None,
+        };
+        let Some(flags) = flags else {
+            report.count("frames with world coordinates but no joint_valid", 1);
+            return Ok((p, v));
+        };
+        for j in 0..NUM_JOINTS {
+            let w = fr.world_coord[j].map(|x| x.unwrap_or(f64::NAN));
+            if flags[j] && w.iter().any(|x| !x.is_finite()) {
+                return Err(DatasetError::new(
+                    joints_path,
+                    format!("valid joint {j} has a non-finite coordinate"),
+                )
+                .field(format!("{at}.world_coord[{j}]")));
+            }
+            if flags[j] {
+                let c = r.apply(w);
+                p[j] = [c[0] as f32, c[1] as f32, c[2] as f32];
+                v[j] = true;
+            }
+        }
+        for hand in Hand::BOTH {
+            let n = hand.joints().filter(|&j| v[j]).count();
+            if n > 0 && (n < self.opts.min_hand_joints || !v[hand.wrist()]) {
+                hand.joints().for_each(|j| v[j] = false);
+                report.count("hands removed by the >10 valid joints + valid wrist filter", 1);
+            }
+        }
+        Ok((p, v))
+    }
+}
+
+/// Step 4 of the module docs: the exo camera of sequence `seq`, `--exo-view` if it has it, else
+/// one seeded pick among the cameras with a video or frames; `None` if there is none.
+fn pick_exo_camera(src: &Path, opts: &Options, seq: &str) -> Option<String> {
+    let have = exo_cameras(src, opts, seq);
+    match &opts.exo_view {
+        Some(v) => have.contains(v).then(|| v.clone()),
+        None if have.is_empty() => None,
+        None => {
+            let mut rng = SplitMix64::substream(opts.seed, fnv1a(seq.as_bytes()));
+            Some(rng.pick(&have).clone())
+        }
+    }
+}
+
+/// The exo view of a segment: the frame (or video frame) of camera `exo_cam` for every sampled
+/// annotation frame, and the camera's size and calibration where `calib.txt` has them.
+fn exo_draft(
+    src: &Path,
+    opts: &Options,
+    seq: &str,
+    exo_cam: String,
+    sampled: &[usize],
+    first_annotated: usize,
+) -> Result<ExoDraft> {
+    let exo_frames: Vec<FrameSrc> = sampled
+        .iter()
+        .map(|&f| {
+            let i = f.saturating_sub(first_annotated) / 2;
+            match &opts.exo_frames {
+                Some(dir) => {
+                    let d = dir.join(seq).join(&exo_cam);
+                    let jpg = d.join(format!("{i:06}.jpg"));
+                    if jpg.is_file() {
+                        FrameSrc::File(jpg)
+                    } else {
+                        FrameSrc::File(d.join(format!("{i:06}.png")))
+                    }
+                }
+                None => FrameSrc::Video {
+                    path: src.join("videos/exo_videos_rectified").join(seq).join(format!("{exo_cam}.mp4")),
+                    index: i,
+                },
+            }
+        })
+        .collect();
+    let calib_txt = src.join("videos/exo_videos_rectified").join(seq).join("calib.txt");
+    let (mut xk, mut xrt) = (None, None);
+    if calib_txt.is_file()
+        && let Some((k, rt)) = read_exo_calib(&calib_txt)?.get(&exo_cam)
+    {
+        rigid_of(&calib_txt, &exo_cam, rt)?;
+        xk = Some(*k);
+        xrt = Some(*rt);
+    }
+    let exo_size = match exo_frames.first() {
+        Some(FrameSrc::File(p)) if p.is_file() => ::image::image_dimensions(p).unwrap_or((0, 0)),
+        _ => (0, 0),
+    };
+    let exo_intrinsics = match (xk, exo_size) {
+        (Some(k), s) if s != (0, 0) => Some(intrinsics_of(&calib_txt, &exo_cam, &k, s)?),
+        _ => None,
+    };
+    Ok(ExoDraft {
+        name: exo_cam,
+        frames: exo_frames,
+        size: exo_size,
+        intrinsics: exo_intrinsics,
+        extrinsic: xrt,
+        alignment: Alignment::Identity,
+    })
 }
 
 /// 42 validity flags from `joint_valid` values (0 or 1).

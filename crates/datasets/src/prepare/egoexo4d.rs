@@ -108,13 +108,13 @@ use super::json::{LooseBool, nan_hint, read_json};
 use super::{Draft, ExoDraft, Prepared, Report, seeded_half};
 use crate::error::{DatasetError, Result};
 use crate::format::{Alignment, Instruction};
-use crate::rng::{SplitMix64, fnv1a};
 use hands::joints::{from_egoexo_order, index_of_egoexo_key};
 use hands::{Hand, Intrinsics, NUM_HAND_JOINTS, NUM_JOINTS, Pose, Rigid, Validity};
 use serde::Deserialize;
 use serde::de::DeserializeOwned;
 use std::collections::{BTreeMap, BTreeSet};
 use std::path::{Path, PathBuf};
+use util::rng::{SplitMix64, fnv1a};
 
 /// The benchmark name written into the manifest.
 pub const BENCHMARK: &str = "egoexo4d";
@@ -813,50 +813,8 @@ pub fn read(src: &Path, opts: &Options) -> Result<Prepared> {
     let splits_path = src.join("annotations").join("splits.json");
     let takes = read_takes(&takes_path)?;
     let splits: SplitsFile = read_json(&splits_path)?;
-
-    // The takes of the hand benchmark, in split order.
-    let mut used: Vec<(&Take, &'static str)> = Vec::new();
-    let mut seen: BTreeMap<&str, &str> = BTreeMap::new();
-    for split in ["train", "val"] {
-        let Some(uids) = splits.split_to_take_uids.get(split) else { continue };
-        for (i, uid) in uids.iter().enumerate() {
-            let ego_pose =
-                splits.take_uid_to_benchmark.get(uid).is_some_and(|b| b.iter().any(|x| x == "ego_pose"));
-            if !ego_pose {
-                continue;
-            }
-            let field = format!("split_to_take_uids.{split}[{i}]");
-            let take = takes.get(uid).ok_or_else(|| {
-                DatasetError::new(&splits_path, format!("take `{uid}` is not in {}", takes_path.display()))
-                    .field(&field)
-            })?;
-            if let Some(other) = seen.insert(uid.as_str(), split) {
-                return Err(DatasetError::new(
-                    &splits_path,
-                    format!("take `{uid}` is listed in both `{other}` and `{split}`"),
-                )
-                .field(field));
-            }
-            used.push((take, split));
-        }
-    }
-
-    // Atomic descriptions of both splits.
-    let mut atomic: BTreeMap<String, (PathBuf, Vec<AtomicAnnotation>)> = BTreeMap::new();
-    for split in ["train", "val"] {
-        let path = src.join("annotations").join(format!("atomic_descriptions_{split}.json"));
-        let file: AtomicFile = read_json(&path)?;
-        for (uid, anns) in file.annotations {
-            if atomic.contains_key(&uid) {
-                return Err(DatasetError::new(
-                    &path,
-                    format!("take `{uid}` also has atomic descriptions in the other split's file"),
-                )
-                .field(format!("annotations.{uid}")));
-            }
-            atomic.insert(uid, (path.clone(), anns));
-        }
-    }
+    let used = hand_takes(&takes, &splits, &takes_path, &splits_path)?;
+    let atomic = read_atomic(src)?;
     let used_uids: BTreeSet<&str> = used.iter().map(|(t, _)| t.uid.as_str()).collect();
     let outside: usize = atomic
         .iter()
@@ -869,66 +827,7 @@ pub fn read(src: &Path, opts: &Options) -> Result<Prepared> {
             outside as u64,
         );
     }
-
-    // Candidates, with the ids of val split in half for test.
-    let mut per_take: Vec<(&Take, &'static str, Vec<Candidate>)> = Vec::new();
-    let mut ids = BTreeSet::new();
-    let mut val_ids = Vec::new();
-    let mut undescribed = 0u64;
-    for &(take, split) in &used {
-        let Some((path, anns)) = atomic.get(&take.uid) else {
-            undescribed += 1;
-            continue;
-        };
-        if take.name.is_empty() || take.name.contains(['/', '\\']) || take.name.starts_with('.') {
-            return Err(DatasetError::new(
-                &takes_path,
-                format!("take name `{}` is not a plain directory name", take.name),
-            )
-            .field(format!("[{}].take_name", take.index)));
-        }
-        let mut cands = Vec::new();
-        for (ai, ann) in anns.iter().enumerate() {
-            let rejected = ann.rejected.is_some_and(|b| b.0);
-            for (di, d) in ann.descriptions.iter().enumerate() {
-                let in_take = d.timestamp.is_finite() && d.timestamp >= 0.0;
-                if !rejected && !in_take {
-                    return Err(DatasetError::new(
-                        path,
-                        format!("timestamp {} is not a time in the take (finite seconds ≥ 0)", d.timestamp),
-                    )
-                    .field(format!("annotations.{}[{ai}].descriptions[{di}].timestamp", take.uid)));
-                }
-                let id = format!("{}-{ai}-{di}", take.name);
-                if !ids.insert(id.clone()) {
-                    return Err(DatasetError::new(
-                        &takes_path,
-                        format!("two takes give the episode id `{id}`"),
-                    )
-                    .field(format!("[{}].take_name", take.index)));
-                }
-                if split == "val" {
-                    val_ids.push(id.clone());
-                }
-                cands.push(Candidate {
-                    id,
-                    split: split.into(),
-                    rejected,
-                    text: d.text.trim().to_string(),
-                    timestamp: d.timestamp,
-                });
-            }
-        }
-        per_take.push((take, split, cands));
-    }
-    let test: BTreeSet<String> = seeded_half(&val_ids, opts.seed).1.into_iter().collect();
-    for (_, _, cands) in &mut per_take {
-        for c in cands.iter_mut() {
-            if test.contains(&c.id) {
-                c.split = "test".into();
-            }
-        }
-    }
+    let (per_take, undescribed) = candidates(&used, &atomic, &takes_path, opts.seed)?;
 
     let mut processed: BTreeMap<&'static str, BTreeMap<String, ProcessedTake>> = BTreeMap::new();
     let mut drafts = Vec::new();
@@ -963,9 +862,143 @@ pub fn read(src: &Path, opts: &Options) -> Result<Prepared> {
     }
     tally.into_report(&mut report, opts, step);
     drafts.sort_by(|a, b| a.id.cmp(&b.id));
+    let source = source_record(src, opts, step);
+    Ok(Prepared { benchmark: BENCHMARK.into(), fps, drafts, report, source })
+}
 
+/// The takes of the hand benchmark, in split order: those of `train` and `val` whose benchmarks
+/// include `ego_pose`. A take missing from `takes.json`, or listed in both splits, is an error.
+fn hand_takes<'t>(
+    takes: &'t BTreeMap<String, Take>,
+    splits: &SplitsFile,
+    takes_path: &Path,
+    splits_path: &Path,
+) -> Result<Vec<(&'t Take, &'static str)>> {
+    let mut used: Vec<(&Take, &'static str)> = Vec::new();
+    let mut seen: BTreeMap<&str, &str> = BTreeMap::new();
+    for split in ["train", "val"] {
+        let Some(uids) = splits.split_to_take_uids.get(split) else { continue };
+        for (i, uid) in uids.iter().enumerate() {
+            let ego_pose =
+                splits.take_uid_to_benchmark.get(uid).is_some_and(|b| b.iter().any(|x| x == "ego_pose"));
+            if !ego_pose {
+                continue;
+            }
+            let field = format!("split_to_take_uids.{split}[{i}]");
+            let take = takes.get(uid).ok_or_else(|| {
+                DatasetError::new(splits_path, format!("take `{uid}` is not in {}", takes_path.display()))
+                    .field(&field)
+            })?;
+            if let Some(other) = seen.insert(uid.as_str(), split) {
+                return Err(DatasetError::new(
+                    splits_path,
+                    format!("take `{uid}` is listed in both `{other}` and `{split}`"),
+                )
+                .field(field));
+            }
+            used.push((take, split));
+        }
+    }
+    Ok(used)
+}
+
+/// The atomic descriptions of both splits by take uid, with the file each came from. A take
+/// described in both files is an error.
+fn read_atomic(src: &Path) -> Result<BTreeMap<String, (PathBuf, Vec<AtomicAnnotation>)>> {
+    let mut atomic: BTreeMap<String, (PathBuf, Vec<AtomicAnnotation>)> = BTreeMap::new();
+    for split in ["train", "val"] {
+        let path = src.join("annotations").join(format!("atomic_descriptions_{split}.json"));
+        let file: AtomicFile = read_json(&path)?;
+        for (uid, anns) in file.annotations {
+            if atomic.contains_key(&uid) {
+                return Err(DatasetError::new(
+                    &path,
+                    format!("take `{uid}` also has atomic descriptions in the other split's file"),
+                )
+                .field(format!("annotations.{uid}")));
+            }
+            atomic.insert(uid, (path.clone(), anns));
+        }
+    }
+    Ok(atomic)
+}
+
+/// Each used take with descriptions: the take, its split and its candidates.
+type PerTake<'t> = Vec<(&'t Take, &'static str, Vec<Candidate>)>;
+
+/// The candidate episodes of each used take — one per atomic description — with a seeded half
+/// of the val candidates moved to test; and the number of used takes without descriptions.
+fn candidates<'t>(
+    used: &[(&'t Take, &'static str)],
+    atomic: &BTreeMap<String, (PathBuf, Vec<AtomicAnnotation>)>,
+    takes_path: &Path,
+    seed: u64,
+) -> Result<(PerTake<'t>, u64)> {
+    let mut per_take: PerTake<'t> = Vec::new();
+    let mut ids = BTreeSet::new();
+    let mut val_ids = Vec::new();
+    let mut undescribed = 0u64;
+    for &(take, split) in used {
+        let Some((path, anns)) = atomic.get(&take.uid) else {
+            undescribed += 1;
+            continue;
+        };
+        if take.name.is_empty() || take.name.contains(['/', '\\']) || take.name.starts_with('.') {
+            return Err(DatasetError::new(
+                takes_path,
+                format!("take name `{}` is not a plain directory name", take.name),
+            )
+            .field(format!("[{}].take_name", take.index)));
+        }
+        let mut cands = Vec::new();
+        for (ai, ann) in anns.iter().enumerate() {
+            let rejected = ann.rejected.is_some_and(|b| b.0);
+            for (di, d) in ann.descriptions.iter().enumerate() {
+                let in_take = d.timestamp.is_finite() && d.timestamp >= 0.0;
+                if !rejected && !in_take {
+                    return Err(DatasetError::new(
+                        path,
+                        format!("timestamp {} is not a time in the take (finite seconds ≥ 0)", d.timestamp),
+                    )
+                    .field(format!("annotations.{}[{ai}].descriptions[{di}].timestamp", take.uid)));
+                }
+                let id = format!("{}-{ai}-{di}", take.name);
+                if !ids.insert(id.clone()) {
+                    return Err(DatasetError::new(
+                        takes_path,
+                        format!("two takes give the episode id `{id}`"),
+                    )
+                    .field(format!("[{}].take_name", take.index)));
+                }
+                if split == "val" {
+                    val_ids.push(id.clone());
+                }
+                cands.push(Candidate {
+                    id,
+                    split: split.into(),
+                    rejected,
+                    text: d.text.trim().to_string(),
+                    timestamp: d.timestamp,
+                });
+            }
+        }
+        per_take.push((take, split, cands));
+    }
+    let test: BTreeSet<String> = seeded_half(&val_ids, seed).1.into_iter().collect();
+    for (_, _, cands) in &mut per_take {
+        for c in cands.iter_mut() {
+            if test.contains(&c.id) {
+                c.split = "test".into();
+            }
+        }
+    }
+    Ok((per_take, undescribed))
+}
+
+/// The `source` record of the manifest: the files read and the options.
+fn source_record(src: &Path, opts: &Options, step: usize) -> serde_json::Value {
     let hand_dir = |s: &str| format!("annotations/ego_pose/{s}/hand/{}", opts.annotations.dir_name());
-    let source = serde_json::json!({
+    serde_json::json!({
         "reader": "egoexo4d",
         "root": src.display().to_string(),
         "files": {
@@ -993,8 +1026,7 @@ pub fn read(src: &Path, opts: &Options) -> Result<Prepared> {
             "exo_size": opts.exo_size,
         },
         "test_split": "a seeded half of the val candidates",
-    });
-    Ok(Prepared { benchmark: BENCHMARK.into(), fps, drafts, report, source })
+    })
 }
 
 /// Reads a take's labels, camera pose and frame sources, and picks its exo view.

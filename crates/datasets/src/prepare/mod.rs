@@ -30,8 +30,8 @@ use crate::format::{
     Alignment, EgoCamera, EpisodeEntry, EpisodeMeta, ExoCamera, Instruction, make_manifest, write_episode,
     write_manifest,
 };
-use crate::fsio::{remove_temp_entries, replace_dir, sha256_file, sha256_hex, temp_sibling, write_atomic};
-use crate::rng::fnv1a;
+use util::fsio::{remove_temp_entries, replace_dir, sha256_file, sha256_hex, temp_sibling, write_atomic};
+use util::rng::fnv1a;
 use frames::{FrameSrc, write_frames};
 use hands::{Intrinsics, NUM_JOINTS, Pose, Rigid, Validity};
 use serde::{Deserialize, Serialize};
@@ -622,7 +622,7 @@ pub fn merge_shards(out: &Path) -> Result<Report> {
 pub fn seeded_half(ids: &[String], seed: u64) -> (Vec<String>, Vec<String>) {
     let mut v: Vec<String> = ids.to_vec();
     v.sort();
-    let mut rng = crate::rng::SplitMix64::substream(seed, 0x7e57);
+    let mut rng = util::rng::SplitMix64::substream(seed, 0x7e57);
     for i in (1..v.len()).rev() {
         let j = rng.below(i + 1);
         v.swap(i, j);

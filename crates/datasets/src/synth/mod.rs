@@ -27,9 +27,7 @@ use crate::format::{
     Alignment, EgoCamera, EpisodeEntry, EpisodeMeta, ExoCamera, Instruction, Manifest, frame_path,
     make_manifest, write_episode, write_manifest,
 };
-use crate::fsio::{replace_dir, temp_sibling};
 use crate::image::{RgbImage, write_png};
-use crate::rng::SplitMix64;
 use hand::{HandShape, joints};
 use hands::camera::{Vec3, add, axis_angle, mat_mul, mat_vec, scale};
 use hands::{Hand, Intrinsics, NUM_JOINTS, Pose, Rigid, Validity};
@@ -37,6 +35,8 @@ use noise::Smooth;
 use render::{Canvas, NEAR};
 use script::{Hands, Script, Shape, TABLE_X, TABLE_Y_FAR, TABLE_Y_NEAR};
 use std::path::Path;
+use util::fsio::{replace_dir, temp_sibling};
+use util::rng::SplitMix64;
 
 /// Generator settings (`exo2egopose synth` flags).
 #[derive(Debug, Clone, PartialEq)]
@@ -271,75 +271,57 @@ fn split_of(i: usize, n: usize) -> &'static str {
     }
 }
 
-fn generate_episode(cfg: &SynthConfig, index: usize) -> Generated {
-    let mut rng = SplitMix64::substream(cfg.seed, index as u64);
-    let script = script::make_script(&mut rng);
-    let id = format!("ep{index:04}");
-    let n = (script.duration * cfg.fps).ceil() as usize + 1;
-    let shape = HandShape { scale: rng.range(0.9, 1.1) };
-    let jitter: [[f64; 5]; 2] = std::array::from_fn(|_| std::array::from_fn(|_| rng.range(0.85, 1.15)));
-    let tremor: Vec<Smooth> = (0..6).map(|_| Smooth::new(&mut rng, 3, 0.5, 2.5)).collect();
-    let sway: Vec<Smooth> = (0..3).map(|_| Smooth::new(&mut rng, 3, 0.1, 0.6)).collect();
-    let shake: Vec<Smooth> = (0..3).map(|_| Smooth::new(&mut rng, 4, 2.0, 6.0)).collect();
-    let head0 = [rng.range(-25.0, 25.0), rng.range(-420.0, -380.0), rng.range(380.0, 430.0)];
-    let lag = rng.range(0.45, 0.8);
-    let ego_k = Intrinsics::from_fov(cfg.image_size, cfg.image_size, cfg.ego_fov_deg);
-    let exo_k = exo_intrinsics(cfg.image_size);
-    let exo = exo_poses(cfg.exo_views);
-    // Annotation gaps: (hand, first frame, length).
-    let gaps: Vec<(usize, usize, usize)> =
-        (0..rng.below(3)).map(|_| (rng.below(2), rng.below(n.max(1)), 3 + rng.below(6))).collect();
+/// The random draws that shape an episode beyond its script: hand size and finger proportions,
+/// wrist tremor, head sway and shake, the head's rest position, the gaze lag and the annotation
+/// gaps. [`Rig::draw`] takes them from the episode's stream right after the script, in a fixed
+/// order (the order is part of the output: the same seed gives the same bytes).
+struct Rig {
+    shape: HandShape,
+    jitter: [[f64; 5]; 2],
+    tremor: Vec<Smooth>,
+    sway: Vec<Smooth>,
+    shake: Vec<Smooth>,
+    head0: Vec3,
+    lag: f64,
+    /// Annotation gaps: (hand, first frame, length).
+    gaps: Vec<(usize, usize, usize)>,
+}
 
-    let dt = 1.0 / cfg.fps;
-    let mut gaze: Option<Vec3> = None;
-    let mut g = Generated {
-        meta: EpisodeMeta {
-            id: id.clone(),
-            fps: cfg.fps,
-            num_frames: n,
-            ego: EgoCamera { frames: "ego".into(), ext: "png".into(), intrinsics: ego_k },
-            exo: exo
-                .iter()
-                .enumerate()
-                .map(|(v, pose)| ExoCamera {
-                    name: format!("exo{v}"),
-                    frames: format!("exo{v}"),
-                    ext: "png".into(),
-                    num_frames: n,
-                    intrinsics: Some(exo_k),
-                    extrinsic: Some(pose.to_3x4()),
-                    alignment: Alignment::Identity,
-                })
-                .collect(),
-            instructions: Vec::new(),
-        },
-        poses: Vec::with_capacity(n),
-        valid: Vec::with_capacity(n),
-        extrinsics: Vec::with_capacity(n),
-        ego_frames: Vec::with_capacity(n),
-        exo_frames: vec![Vec::with_capacity(n); exo.len()],
-        counts: Counts::default(),
-    };
-    // Instruction frame ranges: a segment covers the frames whose time lies in [start, end].
-    let mut seg_frames = Vec::new();
-    for (i, s) in script.segments.iter().enumerate() {
-        let start = ((s.start * cfg.fps).ceil() as usize).min(n - 1);
-        let next = script.segments.get(i + 1).map(|x| ((x.start * cfg.fps).ceil() as usize).min(n));
-        let end = next.map(|x| x.saturating_sub(1)).unwrap_or(n - 1).max(start);
-        g.meta.instructions.push(Instruction { text: s.text.clone(), start, end });
-        seg_frames.push((start, end, s.target));
+impl Rig {
+    /// Draws the rig of an episode of `n` frames.
+    fn draw(rng: &mut SplitMix64, n: usize) -> Self {
+        let shape = HandShape { scale: rng.range(0.9, 1.1) };
+        let jitter: [[f64; 5]; 2] = std::array::from_fn(|_| std::array::from_fn(|_| rng.range(0.85, 1.15)));
+        let tremor: Vec<Smooth> = (0..6).map(|_| Smooth::new(rng, 3, 0.5, 2.5)).collect();
+        let sway: Vec<Smooth> = (0..3).map(|_| Smooth::new(rng, 3, 0.1, 0.6)).collect();
+        let shake: Vec<Smooth> = (0..3).map(|_| Smooth::new(rng, 4, 2.0, 6.0)).collect();
+        let head0 = [rng.range(-25.0, 25.0), rng.range(-420.0, -380.0), rng.range(380.0, 430.0)];
+        let lag = rng.range(0.45, 0.8);
+        let gaps: Vec<(usize, usize, usize)> =
+            (0..rng.below(3)).map(|_| (rng.below(2), rng.below(n.max(1)), 3 + rng.below(6))).collect();
+        Rig { shape, jitter, tremor, sway, shake, head0, lag, gaps }
     }
-    for f in 0..n {
-        let t = f as f64 * dt;
-        let hands_world: [[Vec3; 21]; 2] = std::array::from_fn(|h| {
+
+    /// World positions of both hands' joints at time `t`: the scripted motion plus wrist tremor.
+    fn hands_at(&self, script: &Script, t: f64) -> [[Vec3; 21]; 2] {
+        let tremor = &self.tremor;
+        std::array::from_fn(|h| {
             let hand = if h == 0 { Hand::Right } else { Hand::Left };
             let mut p = script.hands[h].at(t);
             p.wrist = add(
                 p.wrist,
                 [3.0 * tremor[3 * h].at(t), 3.0 * tremor[3 * h + 1].at(t), 2.0 * tremor[3 * h + 2].at(t)],
             );
-            joints(hand, &shape, &p, &jitter[h])
-        });
+            joints(hand, &self.shape, &p, &self.jitter[h])
+        })
+    }
+
+    /// The ego camera (world → camera) at time `t`: the head sways around its rest position and
+    /// looks at the gaze point, which follows the grip point of the hands the current
+    /// instruction uses with a lag (`gaze` carries it from frame to frame, `dt` apart); a small
+    /// head shake rotates the view on top.
+    fn ego_camera(&self, script: &Script, t: f64, dt: f64, gaze: &mut Option<Vec3>) -> Rigid {
+        let (sway, shake) = (&self.sway, &self.shake);
         // Attention point: the grip point of the hands the current instruction uses.
         let seg = script.segments.iter().rposition(|s| s.start <= t).unwrap_or(0);
         let active: Vec<usize> = match script.segments[seg].hands {
@@ -355,13 +337,15 @@ fn generate_episode(cfg: &SynthConfig, index: usize) -> Generated {
                 scale(hand::to_world(hand, &script.hands[h].at(t), hand::GRIP), 1.0 / active.len() as f64),
             );
         }
-        let gz = match gaze {
+        let gz = match *gaze {
             None => att,
-            Some(prev) => add(prev, scale(hands::camera::sub(att, prev), 1.0 - (-dt / lag).exp())),
+            Some(prev) => add(prev, scale(hands::camera::sub(att, prev), 1.0 - (-dt / self.lag).exp())),
         };
-        gaze = Some(gz);
-        let head =
-            add(head0, [15.0 * sway[0].at(t) + 0.08 * gz[0], 12.0 * sway[1].at(t), 10.0 * sway[2].at(t)]);
+        *gaze = Some(gz);
+        let head = add(
+            self.head0,
+            [15.0 * sway[0].at(t) + 0.08 * gz[0], 12.0 * sway[1].at(t), 10.0 * sway[2].at(t)],
+        );
         let look = Rigid::look_at(head, gz, [0.0, 0.0, 1.0]);
         let deg = 1.0f64.to_radians();
         let s = mat_mul(
@@ -371,11 +355,21 @@ fn generate_episode(cfg: &SynthConfig, index: usize) -> Generated {
                 &axis_angle([0.0, 0.0, 1.0], 0.6 * deg * shake[2].at(t)),
             ),
         );
-        let ego = Rigid { r: mat_mul(&s, &look.r), t: mat_vec(&s, look.t) };
+        Rigid { r: mat_mul(&s, &look.r), t: mat_vec(&s, look.t) }
+    }
 
-        let mut canvas = Canvas::new(ego_k, ego);
-        let scene_depth = draw_scene(&mut canvas, &script, t, &hands_world);
-        // Ego annotation with the validity rule.
+    /// The ego annotation of frame `f` under the validity rule of the module docs: each joint in
+    /// the ego camera, valid iff in front of it, inside the image and not behind the table or an
+    /// object (`scene_depth`, 15 mm margin); a hand with fewer than 4 valid joints, or inside an
+    /// annotation gap, is absent; invalid joints are stored as zeros.
+    fn annotate(
+        &self,
+        f: usize,
+        ego: &Rigid,
+        ego_k: &Intrinsics,
+        hands_world: &[[Vec3; 21]; 2],
+        scene_depth: &[f32],
+    ) -> (Pose, Validity) {
         let mut pose: Pose = [[0.0; 3]; NUM_JOINTS];
         let mut valid: Validity = [false; NUM_JOINTS];
         for h in 0..2 {
@@ -392,7 +386,7 @@ fn generate_episode(cfg: &SynthConfig, index: usize) -> Generated {
                 valid[k] = visible;
                 count += visible as usize;
             }
-            let gap = gaps.iter().any(|&(gh, s, l)| gh == h && f >= s && f < s + l);
+            let gap = self.gaps.iter().any(|&(gh, s, l)| gh == h && f >= s && f < s + l);
             if count < 4 || gap {
                 valid[h * 21..h * 21 + 21].iter_mut().for_each(|v| *v = false);
             }
@@ -402,7 +396,74 @@ fn generate_episode(cfg: &SynthConfig, index: usize) -> Generated {
                 pose[k] = [0.0; 3];
             }
         }
-        let c = &mut g.counts;
+        (pose, valid)
+    }
+}
+
+/// The episode's metadata before its instructions: cameras and frame counts.
+fn episode_meta(
+    cfg: &SynthConfig,
+    id: String,
+    n: usize,
+    ego_k: Intrinsics,
+    exo_k: Intrinsics,
+    exo: &[Rigid],
+) -> EpisodeMeta {
+    EpisodeMeta {
+        id,
+        fps: cfg.fps,
+        num_frames: n,
+        ego: EgoCamera { frames: "ego".into(), ext: "png".into(), intrinsics: ego_k },
+        exo: exo
+            .iter()
+            .enumerate()
+            .map(|(v, pose)| ExoCamera {
+                name: format!("exo{v}"),
+                frames: format!("exo{v}"),
+                ext: "png".into(),
+                num_frames: n,
+                intrinsics: Some(exo_k),
+                extrinsic: Some(pose.to_3x4()),
+                alignment: Alignment::Identity,
+            })
+            .collect(),
+        instructions: Vec::new(),
+    }
+}
+
+/// Instruction frame ranges of an episode of `n` frames: a segment covers the frames whose time
+/// lies in [start, end]. Returns the instructions and, per segment, (first frame, last frame,
+/// target object).
+fn instruction_frames(script: &Script, fps: f64, n: usize) -> (Vec<Instruction>, Vec<(usize, usize, usize)>) {
+    let mut instructions = Vec::new();
+    let mut seg_frames = Vec::new();
+    for (i, s) in script.segments.iter().enumerate() {
+        let start = ((s.start * fps).ceil() as usize).min(n - 1);
+        let next = script.segments.get(i + 1).map(|x| ((x.start * fps).ceil() as usize).min(n));
+        let end = next.map(|x| x.saturating_sub(1)).unwrap_or(n - 1).max(start);
+        instructions.push(Instruction { text: s.text.clone(), start, end });
+        seg_frames.push((start, end, s.target));
+    }
+    (instructions, seg_frames)
+}
+
+impl Counts {
+    /// Counts frame `f` at time `t`: absent hands, invalid joints and, inside an instruction
+    /// segment, whether its target object is outside the ego and the (first) exo view.
+    #[allow(clippy::too_many_arguments)]
+    fn count_frame(
+        &mut self,
+        f: usize,
+        t: f64,
+        valid: &Validity,
+        seg_frames: &[(usize, usize, usize)],
+        script: &Script,
+        ego: &Rigid,
+        ego_k: &Intrinsics,
+        exo: &[Rigid],
+        exo_k: &Intrinsics,
+    ) {
+        let c = self;
         c.frames += 1;
         c.right_absent += valid[..21].iter().all(|v| !v) as usize;
         c.left_absent += valid[21..].iter().all(|v| !v) as usize;
@@ -420,6 +481,42 @@ fn generate_episode(cfg: &SynthConfig, index: usize) -> Generated {
                 c.start_out_exo += out_exo as usize;
             }
         }
+    }
+}
+
+/// Generates episode `index` of the benchmark `cfg`: draws its script and rig from the episode's
+/// own random stream, then renders, annotates and counts every frame.
+fn generate_episode(cfg: &SynthConfig, index: usize) -> Generated {
+    let mut rng = SplitMix64::substream(cfg.seed, index as u64);
+    let script = script::make_script(&mut rng);
+    let id = format!("ep{index:04}");
+    let n = (script.duration * cfg.fps).ceil() as usize + 1;
+    let rig = Rig::draw(&mut rng, n);
+    let ego_k = Intrinsics::from_fov(cfg.image_size, cfg.image_size, cfg.ego_fov_deg);
+    let exo_k = exo_intrinsics(cfg.image_size);
+    let exo = exo_poses(cfg.exo_views);
+
+    let dt = 1.0 / cfg.fps;
+    let mut gaze: Option<Vec3> = None;
+    let (instructions, seg_frames) = instruction_frames(&script, cfg.fps, n);
+    let mut g = Generated {
+        meta: EpisodeMeta { instructions, ..episode_meta(cfg, id, n, ego_k, exo_k, &exo) },
+        poses: Vec::with_capacity(n),
+        valid: Vec::with_capacity(n),
+        extrinsics: Vec::with_capacity(n),
+        ego_frames: Vec::with_capacity(n),
+        exo_frames: vec![Vec::with_capacity(n); exo.len()],
+        counts: Counts::default(),
+    };
+    for f in 0..n {
+        let t = f as f64 * dt;
+        let hands_world = rig.hands_at(&script, t);
+        let ego = rig.ego_camera(&script, t, dt, &mut gaze);
+
+        let mut canvas = Canvas::new(ego_k, ego);
+        let scene_depth = draw_scene(&mut canvas, &script, t, &hands_world);
+        let (pose, valid) = rig.annotate(f, &ego, &ego_k, &hands_world, &scene_depth);
+        g.counts.count_frame(f, t, &valid, &seg_frames, &script, &ego, &ego_k, &exo, &exo_k);
         g.poses.push(pose);
         g.valid.push(valid);
         g.extrinsics.push(ego);
@@ -512,8 +609,8 @@ fn build_benchmark(
 }
 
 /// Generates the benchmark into `out`, which must not exist or be empty. Output is built in a
-/// temporary sibling directory ([`crate::fsio::temp_sibling`]) and swapped into place when
-/// complete ([`crate::fsio::replace_dir`]), so an interrupted run leaves no half-written
+/// temporary sibling directory ([`util::fsio::temp_sibling`]) and swapped into place when
+/// complete ([`util::fsio::replace_dir`]), so an interrupted run leaves no half-written
 /// benchmark. `progress` is called after each episode with (done, total).
 pub fn generate(out: &Path, cfg: &SynthConfig, progress: &(dyn Fn(usize, usize) + Sync)) -> Result<Summary> {
     if cfg.episodes == 0 {

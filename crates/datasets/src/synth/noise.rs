@@ -1,7 +1,7 @@
 //! Smooth noise for the synthetic benchmark (tremor, head sway, camera shake), drawn from the
-//! workspace generator [`crate::rng::SplitMix64`].
+//! workspace generator [`util::rng::SplitMix64`].
 
-use crate::rng::SplitMix64;
+use util::rng::SplitMix64;
 
 /// Smooth 1-D noise: a sum of sinusoids with random frequencies in `[f_lo, f_hi]` Hz and phases,
 /// of unit RMS amplitude. Used for tremor, head sway and camera shake.

@@ -7,9 +7,9 @@
 //! vary per episode.
 
 use super::hand::{GRIP, HandPose, to_world};
-use crate::rng::SplitMix64;
 use hands::Hand;
 use hands::camera::{Vec3, add, norm, scale, sub};
+use util::rng::SplitMix64;
 
 /// Object shapes.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -389,6 +389,142 @@ fn make_objects(rng: &mut SplitMix64) -> Vec<Object> {
     out
 }
 
+/// What one instruction segment did: its text, its target object and the hands it used.
+type Action = (String, usize, Hands);
+
+impl Builder<'_> {
+    /// The next action with the held object `o`: put it down, move it in a direction, or place
+    /// it next to another object (one draw picks which).
+    fn continue_held(&mut self, hands: Hands, o: usize) -> Action {
+        let phrase = self.objects[o].phrase();
+        match self.rng.below(3) {
+            0 => {
+                self.lower_to_table(hands, o, 0.7);
+                self.let_go(hands, true);
+                (format!("put down {phrase}"), o, hands)
+            }
+            1 => {
+                let (word, _, d) = *self.rng.pick(&DIRS);
+                let ob = self.obj(o);
+                let to = self.clamp_on_table(o, add(ob.pos, scale(d, 180.0)));
+                let lift = 60.0f64.max(self.objects[o].size * 0.5 + 40.0 - ob.pos[2]);
+                self.carry(hands, o, [0.0, 0.0, lift], 0.5);
+                let ob = self.obj(o);
+                self.carry(hands, o, [to[0] - ob.pos[0], to[1] - ob.pos[1], 0.0], 1.0);
+                self.lower_to_table(hands, o, 0.5);
+                let to_rest = self.rng.chance(0.5);
+                self.let_go(hands, to_rest);
+                (format!("move {phrase} {word} {}", hands.words()), o, hands)
+            }
+            _ => {
+                let others: Vec<usize> = (0..self.objects.len()).filter(|&i| i != o).collect();
+                let o2 = *self.rng.pick(&others);
+                let (ob, ob2) = (self.obj(o), self.obj(o2));
+                let away = sub([ob.pos[0], ob.pos[1], 0.0], [ob2.pos[0], ob2.pos[1], 0.0]);
+                let gap = 25.0 + 0.5 * (self.objects[o].size + self.objects[o2].size);
+                let dir = if norm(away) > 1e-6 { scale(away, 1.0 / norm(away)) } else { [1.0, 0.0, 0.0] };
+                let to = self.clamp_on_table(o, add(ob2.pos, scale(dir, gap)));
+                let lift = 70.0f64.max(self.objects[o].size * 0.5 + 50.0 - ob.pos[2]);
+                self.carry(hands, o, [0.0, 0.0, lift], 0.5);
+                let ob = self.obj(o);
+                self.carry(hands, o, [to[0] - ob.pos[0], to[1] - ob.pos[1], 0.0], 1.2);
+                self.lower_to_table(hands, o, 0.5);
+                let to_rest = self.rng.chance(0.5);
+                self.let_go(hands, to_rest);
+                (format!("place {phrase} next to {}", self.objects[o2].phrase()), o, hands)
+            }
+        }
+    }
+
+    /// A new action with empty hands: draws the object, the hand (usually the one on the
+    /// object's side) and the verb — reach (which forces a grasp of the same object next, set in
+    /// `forced`), grasp, pick up / lift, push or rotate.
+    fn start_action(&mut self, forced: &mut Option<(Hands, usize, &str)>) -> Action {
+        let o = self.rng.below(self.objects.len());
+        let x = self.obj(o).pos[0];
+        let near = if x > 60.0 {
+            Hand::Right
+        } else if x < -60.0 {
+            Hand::Left
+        } else if self.rng.chance(0.5) {
+            Hand::Right
+        } else {
+            Hand::Left
+        };
+        let other = if near == Hand::Right { Hand::Left } else { Hand::Right };
+        let one = Hands::One(if self.rng.chance(0.85) { near } else { other });
+        let phrase = self.objects[o].phrase();
+        let roll = self.rng.f64();
+        if roll < 0.12 {
+            let Hands::One(h) = one else { unreachable!() };
+            let (pre, _, _) = self.grasp_poses(h, o, false);
+            self.go(1.2, &[(h, pre)], &[]);
+            *forced = Some((one, o, "grasp"));
+            (format!("reach for {phrase} {}", one.words()), o, one)
+        } else if roll < 0.22 {
+            self.acquire(one, o);
+            (format!("grasp {phrase} {}", one.words()), o, one)
+        } else if roll < 0.50 {
+            let hands = if self.rng.chance(0.2) { Hands::Both } else { one };
+            self.acquire(hands, o);
+            let up = self.rng.range(120.0, 170.0);
+            self.carry(hands, o, [0.0, 0.0, up], 0.8);
+            let verb = if hands == Hands::Both { "lift" } else { "pick up" };
+            (format!("{verb} {phrase} {}", hands.words()), o, hands)
+        } else if roll < 0.75 {
+            self.push(one, o, &phrase)
+        } else {
+            self.rotate(one, o, &phrase)
+        }
+    }
+
+    /// Hand `one` pushes object `o` 150 mm in a drawn direction (left, right or forward), then
+    /// backs off and maybe returns to rest.
+    fn push(&mut self, one: Hands, o: usize, phrase: &str) -> Action {
+        let Hands::One(h) = one else { unreachable!() };
+        let (word, _, d) = *self.rng.pick(&DIRS[..3]);
+        let ob = self.obj(o);
+        let size = self.objects[o].size;
+        let contact = add(sub(ob.pos, scale(d, size * 0.5 + 22.0)), [0.0, 0.0, 25.0 - ob.pos[2]]);
+        let yaw = d[1].atan2(d[0]);
+        let push_pose = self.grip_pose(h, contact, yaw, 0.45, side(h) * 0.2, 0.05);
+        let back = [-d[0] * 60.0, -d[1] * 60.0, 60.0];
+        self.go(1.2, &[(h, HandPose { wrist: add(push_pose.wrist, back), ..push_pose })], &[]);
+        self.go(0.4, &[(h, push_pose)], &[]);
+        let to = self.clamp_on_table(o, add(ob.pos, scale(d, 150.0)));
+        let dd = sub(to, ob.pos);
+        let p = self.hand(h);
+        self.go(1.0, &[(h, HandPose { wrist: add(p.wrist, dd), ..p })], &[(o, ObjState { pos: to, ..ob })]);
+        let p = self.hand(h);
+        self.go(
+            0.5,
+            &[(h, HandPose { wrist: add(p.wrist, [-d[0] * 50.0, -d[1] * 50.0, 70.0]), flex: 0.2, ..p })],
+            &[],
+        );
+        if self.rng.chance(0.5) {
+            self.go(0.9, &[(h, self.rest[hi(h)])], &[]);
+        }
+        (format!("push {phrase} {word} {}", one.words()), o, one)
+    }
+
+    /// Hand `one` grasps object `o`, turns it about the vertical by a drawn angle and lets go.
+    fn rotate(&mut self, one: Hands, o: usize, phrase: &str) -> Action {
+        self.acquire(one, o);
+        let Hands::One(h) = one else { unreachable!() };
+        let ang = self.rng.range(0.8, 1.3) * if self.rng.chance(0.5) { 1.0 } else { -1.0 };
+        let p = self.hand(h);
+        let ob = self.obj(o);
+        self.go(
+            1.0,
+            &[(h, HandPose { roll: p.roll + ang, ..p })],
+            &[(o, ObjState { yaw: ob.yaw + ang, ..ob })],
+        );
+        let to_rest = self.rng.chance(0.5);
+        self.let_go(one, to_rest);
+        (format!("rotate {phrase} {}", one.words()), o, one)
+    }
+}
+
 /// Draws a whole episode script: 2–3 instruction segments.
 pub fn make_script(rng: &mut SplitMix64) -> Script {
     let objects = make_objects(rng);
@@ -428,123 +564,9 @@ pub fn make_script(rng: &mut SplitMix64) -> Script {
             (text, o, hands)
         } else if let Some((hands, o)) = b.held {
             // Continue with the held object.
-            let phrase = b.objects[o].phrase();
-            match b.rng.below(3) {
-                0 => {
-                    b.lower_to_table(hands, o, 0.7);
-                    b.let_go(hands, true);
-                    (format!("put down {phrase}"), o, hands)
-                }
-                1 => {
-                    let (word, _, d) = *b.rng.pick(&DIRS);
-                    let ob = b.obj(o);
-                    let to = b.clamp_on_table(o, add(ob.pos, scale(d, 180.0)));
-                    let lift = 60.0f64.max(b.objects[o].size * 0.5 + 40.0 - ob.pos[2]);
-                    b.carry(hands, o, [0.0, 0.0, lift], 0.5);
-                    let ob = b.obj(o);
-                    b.carry(hands, o, [to[0] - ob.pos[0], to[1] - ob.pos[1], 0.0], 1.0);
-                    b.lower_to_table(hands, o, 0.5);
-                    let to_rest = b.rng.chance(0.5);
-                    b.let_go(hands, to_rest);
-                    (format!("move {phrase} {word} {}", hands.words()), o, hands)
-                }
-                _ => {
-                    let others: Vec<usize> = (0..b.objects.len()).filter(|&i| i != o).collect();
-                    let o2 = *b.rng.pick(&others);
-                    let (ob, ob2) = (b.obj(o), b.obj(o2));
-                    let away = sub([ob.pos[0], ob.pos[1], 0.0], [ob2.pos[0], ob2.pos[1], 0.0]);
-                    let gap = 25.0 + 0.5 * (b.objects[o].size + b.objects[o2].size);
-                    let dir = if norm(away) > 1e-6 { scale(away, 1.0 / norm(away)) } else { [1.0, 0.0, 0.0] };
-                    let to = b.clamp_on_table(o, add(ob2.pos, scale(dir, gap)));
-                    let lift = 70.0f64.max(b.objects[o].size * 0.5 + 50.0 - ob.pos[2]);
-                    b.carry(hands, o, [0.0, 0.0, lift], 0.5);
-                    let ob = b.obj(o);
-                    b.carry(hands, o, [to[0] - ob.pos[0], to[1] - ob.pos[1], 0.0], 1.2);
-                    b.lower_to_table(hands, o, 0.5);
-                    let to_rest = b.rng.chance(0.5);
-                    b.let_go(hands, to_rest);
-                    (format!("place {phrase} next to {}", b.objects[o2].phrase()), o, hands)
-                }
-            }
+            b.continue_held(hands, o)
         } else {
-            let o = b.rng.below(b.objects.len());
-            let x = b.obj(o).pos[0];
-            let near = if x > 60.0 {
-                Hand::Right
-            } else if x < -60.0 {
-                Hand::Left
-            } else if b.rng.chance(0.5) {
-                Hand::Right
-            } else {
-                Hand::Left
-            };
-            let other = if near == Hand::Right { Hand::Left } else { Hand::Right };
-            let one = Hands::One(if b.rng.chance(0.85) { near } else { other });
-            let phrase = b.objects[o].phrase();
-            let roll = b.rng.f64();
-            if roll < 0.12 {
-                let Hands::One(h) = one else { unreachable!() };
-                let (pre, _, _) = b.grasp_poses(h, o, false);
-                b.go(1.2, &[(h, pre)], &[]);
-                forced = Some((one, o, "grasp"));
-                (format!("reach for {phrase} {}", one.words()), o, one)
-            } else if roll < 0.22 {
-                b.acquire(one, o);
-                (format!("grasp {phrase} {}", one.words()), o, one)
-            } else if roll < 0.50 {
-                let hands = if b.rng.chance(0.2) { Hands::Both } else { one };
-                b.acquire(hands, o);
-                let up = b.rng.range(120.0, 170.0);
-                b.carry(hands, o, [0.0, 0.0, up], 0.8);
-                let verb = if hands == Hands::Both { "lift" } else { "pick up" };
-                (format!("{verb} {phrase} {}", hands.words()), o, hands)
-            } else if roll < 0.75 {
-                let Hands::One(h) = one else { unreachable!() };
-                let (word, _, d) = *b.rng.pick(&DIRS[..3]);
-                let ob = b.obj(o);
-                let size = b.objects[o].size;
-                let contact = add(sub(ob.pos, scale(d, size * 0.5 + 22.0)), [0.0, 0.0, 25.0 - ob.pos[2]]);
-                let yaw = d[1].atan2(d[0]);
-                let push_pose = b.grip_pose(h, contact, yaw, 0.45, side(h) * 0.2, 0.05);
-                let back = [-d[0] * 60.0, -d[1] * 60.0, 60.0];
-                b.go(1.2, &[(h, HandPose { wrist: add(push_pose.wrist, back), ..push_pose })], &[]);
-                b.go(0.4, &[(h, push_pose)], &[]);
-                let to = b.clamp_on_table(o, add(ob.pos, scale(d, 150.0)));
-                let dd = sub(to, ob.pos);
-                let p = b.hand(h);
-                b.go(
-                    1.0,
-                    &[(h, HandPose { wrist: add(p.wrist, dd), ..p })],
-                    &[(o, ObjState { pos: to, ..ob })],
-                );
-                let p = b.hand(h);
-                b.go(
-                    0.5,
-                    &[(
-                        h,
-                        HandPose { wrist: add(p.wrist, [-d[0] * 50.0, -d[1] * 50.0, 70.0]), flex: 0.2, ..p },
-                    )],
-                    &[],
-                );
-                if b.rng.chance(0.5) {
-                    b.go(0.9, &[(h, b.rest[hi(h)])], &[]);
-                }
-                (format!("push {phrase} {word} {}", one.words()), o, one)
-            } else {
-                b.acquire(one, o);
-                let Hands::One(h) = one else { unreachable!() };
-                let ang = b.rng.range(0.8, 1.3) * if b.rng.chance(0.5) { 1.0 } else { -1.0 };
-                let p = b.hand(h);
-                let ob = b.obj(o);
-                b.go(
-                    1.0,
-                    &[(h, HandPose { roll: p.roll + ang, ..p })],
-                    &[(o, ObjState { yaw: ob.yaw + ang, ..ob })],
-                );
-                let to_rest = b.rng.chance(0.5);
-                b.let_go(one, to_rest);
-                (format!("rotate {phrase} {}", one.words()), o, one)
-            }
+            b.start_action(&mut forced)
         };
         segments.push(Segment { text, start, end: b.t, target, hands });
     }

@@ -33,8 +33,9 @@ use burn::tensor::{Device, Distribution, Int, Tensor, TensorData};
 use super::shared::{check_no_exo, check_sizes, shared_backbone};
 use crate::error::ModelError;
 use crate::exo2egopose::{Exo2EgoPose, Exo2EgoPoseConfig};
-use crate::layers::{l2_normalise, linear_default};
+use crate::layers::linear_default;
 use crate::{Batch, ForecastOutput, Forecaster, Inputs, LossReport, TrainStats};
+use nn::l2_normalise;
 
 /// Config of [`ArVrm`].
 #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
@@ -245,7 +246,7 @@ impl ArVrm {
 
 impl Forecaster for ArVrm {
     fn name(&self) -> &str {
-        "ar-vrm"
+        <ArVrmConfig as crate::MethodConfig>::NAME
     }
     fn forward(&self, inputs: &Inputs, aux: bool) -> Result<ForecastOutput, ModelError> {
         let (obs, q) = self.backbone.tokens(inputs)?;

@@ -79,7 +79,7 @@ impl crate::Method for Gcbc {
 
 impl Forecaster for Gcbc {
     fn name(&self) -> &str {
-        "gcbc"
+        <GcbcConfig as crate::MethodConfig>::NAME
     }
     fn forward(&self, inputs: &Inputs, aux: bool) -> Result<ForecastOutput, ModelError> {
         let (obs, q) = self.backbone.tokens(inputs)?;

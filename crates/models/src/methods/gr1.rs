@@ -59,7 +59,7 @@ impl crate::Method for Gr1 {
 
 impl Forecaster for Gr1 {
     fn name(&self) -> &str {
-        "gr1"
+        <Gr1Config as crate::MethodConfig>::NAME
     }
     fn forward(&self, inputs: &Inputs, aux: bool) -> Result<ForecastOutput, ModelError> {
         self.backbone.forward(inputs, aux)

@@ -243,7 +243,7 @@ impl Hulc {
 
 impl Forecaster for Hulc {
     fn name(&self) -> &str {
-        "hulc"
+        <HulcConfig as crate::MethodConfig>::NAME
     }
     fn forward(&self, inputs: &Inputs, aux: bool) -> Result<ForecastOutput, ModelError> {
         let (obs, q) = self.backbone.tokens(inputs)?;

@@ -238,7 +238,7 @@ pub(crate) fn sample(g: &Gaussian) -> Tensor<3> {
 
 impl Forecaster for Mcil {
     fn name(&self) -> &str {
-        "mcil"
+        <McilConfig as crate::MethodConfig>::NAME
     }
     fn forward(&self, inputs: &Inputs, aux: bool) -> Result<ForecastOutput, ModelError> {
         let (obs, q) = self.backbone.tokens(inputs)?;

@@ -4,7 +4,9 @@
 //! - the comparison methods of Table 1 on the shared backbone ([`shared`]): [`usst`], [`gcbc`],
 //!   [`mcil`], [`hulc`], [`gr1`], [`ar_vrm`] (docs/methods.md);
 //! - [`constant_pose`], [`constant_velocity`], [`random`]: the parameterless sanity baselines and
-//!   random forecasting of Table 1.
+//!   random forecasting of Table 1;
+//! - [`registry`]: the one list of every method (name, config type, labels, Table 1 row) that
+//!   the CLI and the tables read.
 //!
 //! A method is a burn [`Module`] that implements [`Forecaster`] (forward and its own loss) and
 //! [`Method`] (its config type and, optionally, statistics it fits from the training split before
@@ -88,6 +90,7 @@ pub mod gr1;
 pub mod hulc;
 pub mod mcil;
 pub mod random;
+pub mod registry;
 pub mod shared;
 pub mod usst;
 
@@ -107,23 +110,9 @@ pub use gr1::{Gr1, Gr1Config};
 pub use hulc::{Hulc, HulcConfig};
 pub use mcil::{Mcil, McilConfig};
 pub use random::{RandomUniform, RandomUniformConfig};
+pub use registry::{METHODS, MethodInfo, REGISTRY, info, label};
 pub use shared::TestPlan;
 pub use usst::{Usst, UsstConfig};
-
-/// The method names [`MethodConfig::NAME`] takes, in the order tables list them (Table 1's, then
-/// the sanity baselines the paper lacks).
-pub const METHODS: [&str; 10] = [
-    "random",
-    "usst",
-    "gcbc",
-    "mcil",
-    "hulc",
-    "gr1",
-    "ar-vrm",
-    "exo2egopose",
-    "constant-pose",
-    "constant-velocity",
-];
 
 /// The frozen-feature sizes a method reads (the feature cache must match them).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -194,7 +183,7 @@ pub struct ExoBank {
 /// The key of an episode in [`ExoBank::episodes`] and [`Inputs::episodes`]: the FNV-1a hash of its
 /// id, shifted to 31 bits so that it is exact in every integer tensor type.
 pub fn episode_key(id: &str) -> u64 {
-    datasets::rng::fnv1a(id.as_bytes()) >> 33
+    util::rng::fnv1a(id.as_bytes()) >> 33
 }
 
 impl TrainStats {
@@ -309,14 +298,12 @@ pub fn baseline_loss(
     batch: &crate::Batch,
     out: &crate::ForecastOutput,
 ) -> Result<crate::LossReport, ModelError> {
-    use crate::losses::{bce_with_logits, masked_mean, smooth_l1};
+    use crate::losses::{pose_loss, validity_loss};
     let (x, y) = (&batch.inputs, &batch.targets);
-    let [b, l, h, j] = y.future_valid.dims();
     let step = x.step_mask.clone();
-    let joint_mask = (y.future_valid.clone() * step.clone().reshape([b, l, 1, 1])).reshape([b, l, h, j, 1]);
-    let pose = masked_mean(smooth_l1(out.pose.clone(), y.future_pose.clone(), 1.0), joint_mask);
-    let m = (y.future_mask.clone() * step.reshape([b, l, 1])).reshape([b, l, h, 1]);
-    let validity = masked_mean(bce_with_logits(out.validity_logits.clone(), y.future_valid.clone()), m);
+    let pose = pose_loss(out.pose.clone(), y.future_pose.clone(), y.future_valid.clone(), step.clone(), 1.0);
+    let validity =
+        validity_loss(out.validity_logits.clone(), y.future_valid.clone(), y.future_mask.clone(), step);
     let zero = pose.zeros_like();
     Ok(crate::LossReport {
         total: pose.clone() + validity.clone(),
@@ -342,22 +329,5 @@ impl Default for Lengths {
     /// The paper's L = T̄ = 10.
     fn default() -> Self {
         Lengths { seq_len: 10, horizon: 10 }
-    }
-}
-
-/// The name tables print for method `name` (one of [`METHODS`]; other names print as given).
-pub fn label(name: &str) -> &str {
-    match name {
-        "random" => "Random",
-        "constant-pose" => "Constant pose",
-        "constant-velocity" => "Constant velocity",
-        "usst" => "USST",
-        "gcbc" => "GCBC",
-        "mcil" => "MCIL",
-        "hulc" => "HULC",
-        "gr1" => "GR-1",
-        "ar-vrm" => "AR-VRM",
-        "exo2egopose" => "Exo2EgoPose",
-        other => other,
     }
 }

@@ -8,8 +8,8 @@ use std::sync::{Arc, Mutex};
 
 use burn::module::{Module, Param};
 use burn::tensor::{Device, Tensor, TensorData};
-use datasets::rng::SplitMix64;
 use serde::{Deserialize, Serialize};
+use util::rng::SplitMix64;
 
 use super::{
     DataNeeds, Lengths, Method, MethodConfig, TrainStats, baseline_loss, baseline_preset, check_lengths,

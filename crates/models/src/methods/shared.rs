@@ -19,8 +19,9 @@ use burn::tensor::{Device, Distribution, Tensor};
 
 use crate::error::ModelError;
 use crate::exo2egopose::Exo2EgoPoseConfig;
-use crate::layers::{LN_EPS, LayerNorm, l2_normalise, linear_default};
+use crate::layers::{LN_EPS, LayerNorm, linear_default};
 use crate::{JOINTS, Targets};
+use nn::l2_normalise;
 
 /// The shared backbone of preset `name` (`paper` or `tiny`): [`Exo2EgoPoseConfig`] without Exo
 /// (Table 2's last row) and without ego frame reconstruction.

@@ -172,7 +172,7 @@ pub fn uncertainty_loss(
 
 impl Forecaster for Usst {
     fn name(&self) -> &str {
-        "usst"
+        <UsstConfig as crate::MethodConfig>::NAME
     }
     fn forward(&self, inputs: &Inputs, aux: bool) -> Result<ForecastOutput, ModelError> {
         let silent = Inputs { text: inputs.text.zeros_like(), ..inputs.clone() };

@@ -254,7 +254,7 @@ fn saving_again_replaces_and_an_interrupted_swap_recovers() {
         .filter_map(|e| e.ok())
         .map(|e| e.file_name().to_string_lossy().into_owned())
         .collect();
-    assert!(names.iter().all(|n| !datasets::fsio::is_temp_name(n)), "{names:?}");
+    assert!(names.iter().all(|n| !util::fsio::is_temp_name(n)), "{names:?}");
 }
 
 #[test]

@@ -41,7 +41,7 @@ use crate::checkpoint::CheckpointError;
 use crate::config::{ConfigError, ExperimentConfig, Resolved};
 use crate::data::{DataError, for_each_batch};
 use crate::device::DeviceError;
-use crate::evaluate::EvalError;
+use crate::forecast::ForecastError;
 use crate::guard::NonFiniteLoss;
 use crate::metrics_log::MetricsLogError;
 use crate::progress::ProgressMode;
@@ -85,9 +85,9 @@ pub enum TrainError {
     /// Data loading.
     #[error(transparent)]
     Data(#[from] DataError),
-    /// Validation.
+    /// Validation: running the method on the validation split.
     #[error(transparent)]
-    Eval(#[from] EvalError),
+    Forecast(#[from] ForecastError),
     /// The device.
     #[error(transparent)]
     Device(#[from] DeviceError),
@@ -114,7 +114,7 @@ pub enum TrainError {
     },
     /// The training plots.
     #[error("writing the training plots")]
-    Plot(#[from] crate::plot::PlotError),
+    Plot(#[from] datasets::chart::PlotError),
 }
 
 /// What [`train`] is asked to do.
@@ -206,7 +206,7 @@ pub fn train<C: MethodConfig>(opts: &TrainOptions<C>) -> Result<TrainOutcome, Tr
     }
     s.loggers.progress.finish();
     if s.finished() {
-        crate::plot::write_training_plots(&s.run.plots_dir(), &s.progress.metrics, &TERMS)?;
+        crate::curves::write_training_plots(&s.run.plots_dir(), &s.progress.metrics, &TERMS)?;
     }
     Ok(TrainOutcome {
         global_step: s.progress.global_step,

@@ -11,7 +11,7 @@
 //!
 //! Every loss term is a masked mean (`models::losses::masked_mean`: valid joints, real future
 //! steps, exo frames present), so the shards' own means would weigh their entries differently
-//! from the whole batch's. The workers' losses run inside `models::losses::with_sharded_means`
+//! from the whole batch's. The workers' losses run inside `models::sharded::with_sharded_means`
 //! with an [`Exchange`]: at each masked mean a shard posts its mask sum, waits for the others',
 //! and divides by the whole batch's. The shards' terms and gradients then add up to the
 //! one-device loss and gradient of the same global batch, for every method.
@@ -29,7 +29,7 @@ use burn::optim::{GradientsAccumulator, GradientsParams};
 use burn::tensor::Device;
 use burn_train::train::MultiDevicesTrainStep;
 use burn_train::{InferenceStep, ItemLazy, TrainOutput, TrainStep};
-use models::losses::{ShardedMeans, with_sharded_means};
+use models::sharded::{ShardedMeans, with_sharded_means};
 use models::{LossValues, Method};
 
 use crate::data::HostBatch;

@@ -51,7 +51,7 @@ pub fn load_run_model<C: MethodConfig>(
     let state = read_checkpoint_state(&dir)?;
     let model_file = dir.join("model.safetensors");
     if let Some(h) = state.files.get("model.safetensors") {
-        let now = datasets::fsio::sha256_file(&model_file)
+        let now = util::fsio::sha256_file(&model_file)
             .map_err(|source| TrainError::Io { path: model_file.clone(), source })?;
         if &now != h {
             return Err(CheckpointError::Hash { path: model_file }.into());
@@ -78,7 +78,7 @@ pub fn run_method(run: &Path) -> Result<String, TrainError> {
             message: format!("{}: {}", rd.config_path().display(), e.message()),
         })?;
     match table.get("method") {
-        None => Ok("exo2egopose".into()),
+        None => Ok(<models::Exo2EgoPoseConfig as models::MethodConfig>::NAME.into()),
         Some(toml::Value::String(m)) => Ok(m.clone()),
         Some(_) => Err(crate::config::ConfigError::Invalid {
             key: "method".into(),

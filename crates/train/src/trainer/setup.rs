@@ -174,7 +174,7 @@ impl<C: MethodConfig> Session<C> {
         };
         // Leftovers of an earlier process of this run killed while writing (temporary files and
         // half-written checkpoint directories; only the project's temporary-name pattern).
-        let removed = datasets::fsio::remove_temp_entries(run.root())
+        let removed = util::fsio::remove_temp_entries(run.root())
             .map_err(|source| TrainError::Io { path: run.root().to_path_buf(), source })?;
         let windows = train_data.training_windows();
         let plan = SeedPlan::new(cfg.seed);

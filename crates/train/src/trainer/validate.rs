@@ -1,11 +1,13 @@
-//! Validation during training: the evaluation protocol (`crate::evaluate`) on the validation
-//! split, logged, and `checkpoints/best` kept by the lowest MPJPE.
+//! Validation during training: the evaluation protocol (`crate::forecast::forecast_split`) on the
+//! validation split, scored with `hands::metrics` (the paper's figures only; the breakdowns of
+//! `eval` are not needed to pick a checkpoint), logged, and `checkpoints/best` kept by the lowest
+//! MPJPE.
 
 use burn::module::Module;
-use hands::metrics::Scores;
+use hands::metrics::{ForecastSample, MetricsAccumulator, Scores};
 use models::MethodConfig;
 
-use crate::evaluate::{forecast_split, score_samples};
+use crate::forecast::{ForecastError, forecast_split};
 
 use super::{Session, TrainError};
 
@@ -44,4 +46,17 @@ impl<C: MethodConfig> Session<C> {
         }
         Ok(sc)
     }
+}
+
+/// Scores forecasts with the fixed metrics (`hands::metrics`); a sample whose horizon is not
+/// `horizon` is an error naming it.
+fn score_samples(horizon: usize, samples: &[ForecastSample]) -> Result<Scores, ForecastError> {
+    let mut acc = MetricsAccumulator::new(horizon);
+    for (i, s) in samples.iter().enumerate() {
+        acc.add_sample(s).map_err(|e| ForecastError::Output {
+            method: format!("sample {i} (episode {} t {})", s.episode, s.t),
+            message: e.to_string(),
+        })?;
+    }
+    Ok(acc.finish())
 }

@@ -4,9 +4,9 @@
 //! missing cells grey with a dash.
 
 use super::{BLACK, PlotError, Rgb, WHITE, frame, luminance};
-use datasets::draw::{fill_rect, text, text_vertical, text_width};
-use datasets::font::GLYPH_H;
-use datasets::image::RgbImage;
+use crate::draw::{fill_rect, text, text_vertical, text_width};
+use crate::font::GLYPH_H;
+use crate::image::RgbImage;
 
 /// Fill of a missing cell.
 const MISSING: Rgb = [200, 200, 200];

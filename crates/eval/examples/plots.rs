@@ -1,9 +1,12 @@
 //! Writes example figures (per-horizon curve, training curves, a three-panel scatter plot, a heat
 //! map) into a directory, to look at the plot code's output:
-//! `cargo run -p train --example plots -- OUT_DIR`.
+//! `cargo run -p eval --example plots -- OUT_DIR`. The chart primitives are `datasets::chart`, the
+//! training curves `train::curves`, the per-horizon curve `eval::plot`.
 
+use datasets::chart::{HeatMap, ScatterPanel, ScatterPlot, save_png};
+use eval::plot::per_horizon_plot;
+use train::curves::write_training_plots;
 use train::metrics_log::MetricsRecord;
-use train::plot::{HeatMap, ScatterPanel, ScatterPlot, per_horizon_plot, save_png, write_training_plots};
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
     let out = std::path::PathBuf::from(std::env::args().nth(1).unwrap_or_else(|| "plots".into()));

@@ -4,9 +4,9 @@
 //! frame and no axis numbers, and each is scaled on its own with equal x and y scales.
 
 use super::{BLACK, PALETTE, PlotError, Rgb, WHITE, frame};
-use datasets::draw::{fill_rect, line, text, text_width};
-use datasets::font::GLYPH_H;
-use datasets::image::RgbImage;
+use crate::draw::{fill_rect, line, text, text_width};
+use crate::font::GLYPH_H;
+use crate::image::RgbImage;
 
 /// Font scale of all text.
 const SCALE: usize = 2;

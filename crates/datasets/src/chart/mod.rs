@@ -1,9 +1,13 @@
-//! Plots as PNG with no system fonts (the built-in 5×7 bitmap font of [`datasets::font`]), drawn
-//! on the workspace's one raster type, [`RgbImage`], with [`datasets::draw`]: the per-horizon
-//! error curve (MPJPE against the forecast step k, one line per method), the training curves
-//! (loss terms and validation MPJPE against the step, from `metrics.jsonl`), labelled scatter
-//! plots in side-by-side panels ([`ScatterPlot`], the t-SNE maps of the paper's Fig. 5) and heat
-//! maps over two hyper-parameters ([`HeatMap`], the λ grid of Fig. 6).
+//! Charts as PNG with no system fonts (the built-in 5×7 bitmap font of [`crate::font`]), drawn on
+//! the workspace's one raster type, [`RgbImage`], with [`crate::draw`]: line charts ([`LinePlot`]
+//! with linear or log axes and "nice" ticks), labelled scatter plots in side-by-side panels
+//! ([`ScatterPlot`], the t-SNE maps of the paper's Fig. 5) and heat maps over two
+//! hyper-parameters ([`HeatMap`], the λ grid of Fig. 6), written atomically ([`save_png`]).
+//!
+//! These are the drawing primitives only, with no knowledge of what is drawn: the training curves
+//! are `train::curves` (the trainer writes them at the end of a run), the per-horizon error curve
+//! is `eval::plot`. They live here, beside [`crate::draw`] and [`crate::image`], so that both
+//! crates draw with them and the crate graph keeps pointing down.
 
 mod heatmap;
 mod scatter;
@@ -11,12 +15,11 @@ mod scatter;
 pub use heatmap::{HeatMap, viridis};
 pub use scatter::{ScatterPanel, ScatterPlot};
 
-use crate::metrics_log::MetricsRecord;
-use datasets::draw::{fill_rect, line_square, text, text_vertical, text_width};
-use datasets::font::GLYPH_H;
-use datasets::fsio::write_atomic;
-use datasets::image::{PngCompression, RgbImage, encode_png_with};
+use crate::draw::{fill_rect, line_square, text, text_vertical, text_width};
+use crate::font::GLYPH_H;
+use crate::image::{PngCompression, RgbImage, encode_png_with};
 use std::path::Path;
+use util::fsio::write_atomic;
 
 /// An RGB colour.
 pub type Rgb = [u8; 3];
@@ -33,7 +36,8 @@ pub const PALETTE: [Rgb; 8] = [
     [127, 127, 127],
 ];
 
-const WHITE: Rgb = [255, 255, 255];
+/// The background of every chart.
+pub const WHITE: Rgb = [255, 255, 255];
 const BLACK: Rgb = [0, 0, 0];
 const GRID: Rgb = [225, 225, 225];
 
@@ -89,7 +93,7 @@ pub struct Series {
 
 impl Series {
     /// The colour of the `i`-th series of a plot.
-    fn rgb(&self, i: usize) -> Rgb {
+    pub fn rgb(&self, i: usize) -> Rgb {
         self.color.unwrap_or(PALETTE[i % PALETTE.len()])
     }
 }
@@ -324,124 +328,6 @@ impl LinePlot {
     }
 }
 
-/// The per-horizon error curve: root-aligned MPJPE (mm) against the forecast step k = 1..T̄, one
-/// line per `(method, per_horizon_mm)`; steps without a value break the line.
-pub fn per_horizon_plot(methods: &[(&str, &[Option<f64>])]) -> LinePlot {
-    LinePlot {
-        title: "MPJPE per forecast step".into(),
-        x_label: "forecast step k".into(),
-        y_label: "MPJPE (mm)".into(),
-        series: methods
-            .iter()
-            .map(|(name, v)| Series {
-                name: (*name).to_string(),
-                points: v.iter().enumerate().map(|(k, e)| ((k + 1) as f64, e.unwrap_or(f64::NAN))).collect(),
-                color: None,
-            })
-            .collect(),
-        y_from_zero: true,
-        markers: true,
-        integer_x: true,
-        log_y: false,
-    }
-}
-
-/// Training curves from `metrics.jsonl` records: every figure named in `figures` of the records of
-/// `split` against the step (e.g. `split = "train"`, `figures = ["loss", "loss_pose"]`, or `"val"`
-/// with `["mpjpe_mm"]`).
-pub fn curves_plot(
-    records: &[MetricsRecord],
-    split: &str,
-    figures: &[&str],
-    title: &str,
-    y_label: &str,
-) -> LinePlot {
-    let series = figures
-        .iter()
-        .map(|f| Series {
-            name: (*f).to_string(),
-            points: records
-                .iter()
-                .filter(|r| r.split == split)
-                .filter_map(|r| r.get(f).map(|v| (r.step as f64, v)))
-                .collect(),
-            color: None,
-        })
-        .filter(|s| !s.points.is_empty())
-        .collect();
-    LinePlot {
-        title: title.into(),
-        x_label: "step".into(),
-        y_label: y_label.into(),
-        series,
-        y_from_zero: true,
-        markers: split != "train",
-        integer_x: false,
-        log_y: false,
-    }
-}
-
-/// The training-loss figure: a first panel with every term of `loss_terms` that has a positive
-/// value on one log axis (terms differ by decades, so a linear axis flattens all but the largest),
-/// then one panel per such term on its own linear axis, two panels a row. A term that is zero at
-/// every logged step (a method without it) is left out; an empty figure is [`PlotError::Empty`].
-pub fn loss_panels(records: &[MetricsRecord], loss_terms: &[&str]) -> Result<RgbImage, PlotError> {
-    let mut all = curves_plot(records, "train", loss_terms, "Training loss terms (log scale)", "loss");
-    let series: Vec<Series> = std::mem::take(&mut all.series)
-        .into_iter()
-        .filter(|s| s.points.iter().any(|p| p.1 > 0.0 && p.1.is_finite()))
-        .collect();
-    if series.is_empty() {
-        return Err(PlotError::Empty("training loss".into()));
-    }
-    let (pw, ph) = (640usize, 400usize);
-    let series: Vec<Series> =
-        series.into_iter().enumerate().map(|(i, s)| Series { color: Some(s.rgb(i)), ..s }).collect();
-    let overview = LinePlot { series: series.clone(), log_y: true, ..all };
-    let mut panels = vec![overview.render(pw, ph)?];
-    for s in &series {
-        let one = LinePlot {
-            title: s.name.clone(),
-            series: vec![Series { name: String::new(), ..s.clone() }],
-            log_y: false,
-            ..overview.clone()
-        };
-        panels.push(one.render(pw, ph)?);
-    }
-    if panels.len() % 2 == 1 {
-        panels.push(RgbImage::filled(pw as u32, ph as u32, WHITE));
-    }
-    let rows: Vec<RgbImage> = panels.chunks(2).map(datasets::draw::hcat).collect();
-    Ok(datasets::draw::vcat(&rows))
-}
-
-/// Writes the training figures of a run into `dir`, skipping a figure that has no data, and
-/// returns the files written: `train_loss.png` ([`loss_panels`] of `loss_terms`) and
-/// `val_error.png` (validation MPJPE and MPJVE against the step).
-pub fn write_training_plots(
-    dir: &Path,
-    records: &[MetricsRecord],
-    loss_terms: &[&str],
-) -> Result<Vec<std::path::PathBuf>, PlotError> {
-    let mut written = Vec::new();
-    let mut save = |name: &str, img: &RgbImage| -> Result<(), PlotError> {
-        let p = dir.join(name);
-        save_png(img, &p)?;
-        written.push(p);
-        Ok(())
-    };
-    match loss_panels(records, loss_terms) {
-        Ok(img) => save("train_loss.png", &img)?,
-        Err(PlotError::Empty(_)) => {}
-        Err(e) => return Err(e),
-    }
-    let val = curves_plot(records, "val", &["mpjpe_mm", "mpjve_mm"], "Validation error", "mm");
-    if !val.series.is_empty() {
-        save("val_error.png", &val.render(800, 500)?)?;
-    }
-    Ok(written)
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -457,44 +343,6 @@ mod tests {
     }
 
     #[test]
-    fn per_horizon_plot_renders_and_encodes() {
-        let a = [Some(10.0), Some(14.0), Some(19.0), None, Some(30.0)];
-        let b = [Some(12.0), Some(15.0), Some(17.0), Some(20.0), Some(22.0)];
-        let plot = per_horizon_plot(&[("constant pose", &a), ("Exo2EgoPose", &b)]);
-        let c = plot.render(640, 400).expect("render");
-        // Both line colours appear.
-        let has = |col: Rgb| (0..c.height).any(|y| (0..c.width).any(|x| c.get(x, y) == col));
-        assert!(has(PALETTE[0]) && has(PALETTE[1]));
-        let dir = tempfile::tempdir().expect("tempdir");
-        let p = dir.path().join("h.png");
-        save_png(&c, &p).expect("save");
-        assert_eq!(&std::fs::read(&p).expect("read")[..8], b"\x89PNG\r\n\x1a\n");
-        let decoder = png::Decoder::new(std::io::BufReader::new(std::fs::File::open(&p).expect("open")));
-        let reader = decoder.read_info().expect("info");
-        assert_eq!((reader.info().width, reader.info().height), (640, 400));
-    }
-
-    #[test]
-    fn empty_plot_is_an_error_and_training_plots_skip_missing_data() {
-        let e = per_horizon_plot(&[("x", &[None, None])]).render(100, 100);
-        assert!(matches!(e, Err(PlotError::Empty(_))));
-        let recs: Vec<MetricsRecord> = (0..20)
-            .map(|i| {
-                MetricsRecord::new(
-                    i * 10,
-                    i / 5,
-                    "train",
-                    &[("loss", 1.0 / (1.0 + i as f64)), ("loss_pose", 0.5)],
-                )
-            })
-            .collect();
-        let dir = tempfile::tempdir().expect("tempdir");
-        let files = write_training_plots(dir.path(), &recs, &["loss", "loss_pose"]).expect("plots");
-        assert_eq!(files.len(), 1);
-        assert!(files[0].ends_with("train_loss.png"));
-    }
-
-    #[test]
     fn log_ticks_cover_the_decades() {
         let t = log_ticks(-3.0, 0.0);
         let labels: Vec<&str> = t.iter().map(|(_, l)| l.as_str()).collect();
@@ -503,42 +351,5 @@ mod tests {
         let fine: Vec<String> = log_ticks(0.0, 1.0).into_iter().map(|t| t.1).collect();
         assert_eq!(fine, ["1", "2", "5", "10"]);
         assert_eq!(log_ticks(-6.0, -5.0)[0].1, "1e-6");
-    }
-
-    #[test]
-    fn loss_panels_show_every_nonzero_term() {
-        // Terms four decades apart, and one that is zero at every step (left out).
-        let recs: Vec<MetricsRecord> = (1..40)
-            .map(|i| {
-                let d = 1.0 / f64::from(i);
-                MetricsRecord::new(
-                    u64::from(i as u32),
-                    0,
-                    "train",
-                    &[("loss", 1.0 + d), ("loss_pose", 1e-4 * d), ("loss_ego", 0.0)],
-                )
-            })
-            .collect();
-        let img = loss_panels(&recs, &["loss", "loss_pose", "loss_ego"]).expect("panels");
-        // Overview + two term panels, padded to two rows of two 640 × 400 panels.
-        assert_eq!((img.width, img.height), (1280, 800));
-        let count = |col: Rgb, x0: u32, y0: u32| {
-            (y0..y0 + 400).map(|y| (x0..x0 + 640).filter(|&x| img.get(x, y) == col).count()).sum::<usize>()
-        };
-        // Both terms are drawn on the log overview; each term panel draws its own colour only.
-        assert!(count(PALETTE[0], 0, 0) > 200 && count(PALETTE[1], 0, 0) > 200);
-        assert!(count(PALETTE[0], 640, 0) > 200 && count(PALETTE[1], 640, 0) == 0);
-        assert!(count(PALETTE[1], 0, 400) > 200 && count(PALETTE[0], 0, 400) == 0);
-        // On the log overview the 1e-4 term lies wholly below the total (a linear axis would draw
-        // it on the zero line); measured in a middle column band, away from the legend.
-        let rows = |col: Rgb| {
-            let ys: Vec<u32> = (0..400).filter(|&y| (300..340).any(|x| img.get(x, y) == col)).collect();
-            (ys[0], ys[ys.len() - 1])
-        };
-        let (total, pose) = (rows(PALETTE[0]), rows(PALETTE[1]));
-        assert!(pose.0 > total.1, "pose rows {pose:?} below total rows {total:?}");
-        let zeros: Vec<MetricsRecord> =
-            (0..3).map(|i| MetricsRecord::new(i, 0, "train", &[("loss_ego", 0.0)])).collect();
-        assert!(matches!(loss_panels(&zeros, &["loss_ego"]), Err(PlotError::Empty(_))));
     }
 }

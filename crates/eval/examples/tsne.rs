@@ -1,10 +1,10 @@
 //! Times an exact t-SNE of seeded Gaussian clusters and writes the map as a scatter plot:
-//! `cargo run -p train --release --example tsne -- OUT_DIR [POINTS=1000] [DIM=384] [ITERATIONS=1000]`.
+//! `cargo run -p eval --release --example tsne -- OUT_DIR [POINTS=1000] [DIM=384] [ITERATIONS=1000]`.
 
-use datasets::rng::SplitMix64;
+use datasets::chart::{ScatterPanel, ScatterPlot, save_png};
+use eval::tsne::{TsneConfig, tsne_flat};
 use std::time::Instant;
-use train::plot::{ScatterPanel, ScatterPlot, save_png};
-use train::tsne::{TsneConfig, tsne_flat};
+use util::rng::SplitMix64;
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
     let args: Vec<String> = std::env::args().skip(1).collect();

@@ -24,7 +24,7 @@
 //! The 2008 paper used exaggeration 4 for 50 iterations and a rate of 100, which [`TsneConfig`] can
 //! express as well.
 
-use datasets::rng::SplitMix64;
+use util::rng::SplitMix64;
 
 /// Bisection tolerance on the entropy H(P_i) in nats.
 const ENTROPY_TOL: f64 = 1e-5;
