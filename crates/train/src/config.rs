@@ -69,10 +69,6 @@ pub struct DataConfig {
     pub batch_size: usize,
     /// Data-loading worker threads.
     pub workers: usize,
-    /// Window length L = T'max (paper: 10).
-    pub window: usize,
-    /// Forecast horizon T̄ (paper: 10).
-    pub horizon: usize,
 }
 
 /// `[optim]`: AdamW with linear warm-up and cosine decay (docs/design.md §4).
@@ -120,9 +116,22 @@ pub struct TrainConfig {
     pub log_every: usize,
 }
 
+impl<M: models::MethodConfig> ExperimentConfig<M> {
+    /// The window length L = T'max the data loader cuts (the model's `seq_len`; paper: 10).
+    pub fn window(&self) -> usize {
+        self.model.data_needs().seq_len
+    }
+
+    /// The forecast horizon T̄ (the model's `horizon`; paper: 10).
+    pub fn horizon(&self) -> usize {
+        self.model.data_needs().horizon
+    }
+}
+
 impl<M> ExperimentConfig<M> {
     /// The paper's recipe (docs/design.md §4): batch 48, 20 epochs, AdamW lr 1e-4 → 5e-6 cosine after 1
-    /// warm-up epoch, weight decay 1e-4, window 10, horizon 10.
+    /// warm-up epoch, weight decay 1e-4 (the window length and horizon are the model's:
+    /// `model.seq_len`, `model.horizon`).
     pub fn paper(model: M) -> Self {
         ExperimentConfig {
             preset: "paper".into(),
@@ -135,8 +144,6 @@ impl<M> ExperimentConfig<M> {
                 val_split: "val".into(),
                 batch_size: 48,
                 workers: 2,
-                window: 10,
-                horizon: 10,
             },
             optim: OptimConfig {
                 lr: 1e-4,
@@ -196,9 +203,6 @@ impl<M> ExperimentConfig<M> {
         let o = &self.optim;
         if self.data.batch_size == 0 {
             return bad("data.batch_size", "must be at least 1");
-        }
-        if self.data.window == 0 || self.data.horizon == 0 {
-            return bad("data.window", "window and horizon must be at least 1");
         }
         if !(o.lr.is_finite() && o.lr > 0.0) {
             return bad("optim.lr", "must be a positive number");

@@ -78,7 +78,7 @@ fn evaluate_loaded<C: MethodConfig>(run: &Path) -> f64 {
     let source = FeatureSource::OnTheFly { seed: 0 };
     let val = SplitData::load(&bench, "val", &source, Dims::of(rm.config.model.data_needs())).expect("val");
     let samples = forecast_split(&rm.model, &val, &device, 64, 1).expect("forecast");
-    let mut acc = MetricsAccumulator::new(rm.config.data.horizon);
+    let mut acc = MetricsAccumulator::new(rm.config.horizon());
     for s in &samples {
         acc.add_sample(s).expect("horizon");
     }

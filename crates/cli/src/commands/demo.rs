@@ -18,6 +18,7 @@ use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use anyhow::Context;
+use burn::tensor::Device;
 use eval::protocol::{Evaluation, write_eval_files};
 use eval::table::format_comparison;
 use hands::metrics::Scores;
@@ -27,7 +28,7 @@ use train::config::Layer;
 use train::data::{Dims, FeatureSource, SplitData, open_benchmark};
 use train::forecast::{forecast_at, overlay_figure};
 use train::progress::ProgressMode;
-use train::trainer::{TrainError, TrainOptions, Which, load_run_model, resolve_experiment, train};
+use train::trainer::{RunModel, TrainError, TrainOptions, Which, load_run_model, resolve_experiment, train};
 
 use super::train::toml_string;
 
@@ -79,7 +80,13 @@ fn stage(name: &str, t: Instant) {
     println!("[demo] {name} done in {:.1} s", t.elapsed().as_secs_f64());
 }
 
-/// Runs `demo`.
+/// The trained presets: (preset, run name, table label).
+type Preset = (&'static str, &'static str, &'static str);
+
+/// One evaluated row of the table: its label and its scores.
+type Row = (String, Scores);
+
+/// Runs `demo`: the six stages of the module docs in order, each timed.
 pub fn run(args: Args) -> anyhow::Result<()> {
     let t_all = Instant::now();
     let dir = &args.out;
@@ -90,22 +97,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
 
     // 1. Synthetic benchmark.
     let t = Instant::now();
-    if data.join("manifest.json").is_file() {
-        println!("[demo] benchmark {} exists; reusing it", data.display());
-    } else {
-        if data.exists() {
-            std::fs::remove_dir_all(&data)
-                .with_context(|| format!("removing the incomplete {}", data.display()))?;
-        }
-        super::synth::run(super::synth::Args {
-            out: data.clone(),
-            episodes: args.episodes,
-            seed: args.seed,
-            image_size: args.image_size,
-            fps: datasets::synth::SynthConfig::default().fps,
-            exo_views: 1,
-        })?;
-    }
+    synth_stage(&args, &data)?;
     stage("synth", t);
     times.push(("synth", t.elapsed().as_secs_f64()));
 
@@ -118,13 +110,82 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     // 3. Train Exo2EgoPose tiny (and the no-Exo row), once per training seed.
     let t = Instant::now();
     let seeds = if args.seeds.is_empty() { vec![args.seed] } else { args.seeds.clone() };
-    let mut presets = vec![("tiny", "exo2egopose", "Exo2EgoPose (tiny)")];
+    let mut presets: Vec<Preset> = vec![("tiny", "exo2egopose", "Exo2EgoPose (tiny)")];
     if args.ablations {
         presets.push(("tiny-no-exo", "no-exo", "No Exo (tiny-no-exo)"));
     }
+    let trained = train_stage(&args, &data, &features, &seeds, &presets)?;
+    stage("train", t);
+    times.push(("train", t.elapsed().as_secs_f64()));
+
+    // 4. Evaluate on test: Exo2EgoPose and the baselines.
+    let t = Instant::now();
+    let device = train::device::DeviceSpec::Cpu.device()?;
+    let rm = load_run_model::<Exo2EgoPoseConfig>(&trained[0].dir, Which::Best, &device)?;
+    let ev = eval_stage(&args, &data, &features, &device, &rm, &trained, seeds[0])?;
+    stage("eval", t);
+    times.push(("eval", t.elapsed().as_secs_f64()));
+
+    // 5. Tables.
+    write_tables(&args, &ev, &presets, &seeds, rm.step)?;
+
+    // 6. Overlays: test samples spread over the episodes, with both hands valid at t.
+    let t = Instant::now();
+    let h = rm.config.horizon();
+    let written = write_overlays(dir, &ev.test, &rm, &device, args.overlays, h)?;
+    stage("overlays", t);
+    times.push(("overlays", t.elapsed().as_secs_f64()));
+    let total = t_all.elapsed().as_secs_f64();
+    println!();
+    println!(
+        "[demo] wall time {:.1} s ({})",
+        total,
+        times.iter().map(|(n, s)| format!("{n} {s:.1} s")).collect::<Vec<_>>().join(", ")
+    );
+    println!("[demo] forecast file: {}", rm.run.eval_dir().join("test.forecast.json").display());
+    println!("[demo] per-horizon curves: {}", dir.join("per_horizon.png").display());
+    for p in &written {
+        println!("[demo] overlay: {}", p.display());
+    }
+    check_margin(&ev.rows, dir)?;
+    Ok(())
+}
+
+/// Stage 1: the synthetic benchmark in `data`, unless a complete one is there (an incomplete
+/// one is removed first).
+fn synth_stage(args: &Args, data: &Path) -> anyhow::Result<()> {
+    if data.join("manifest.json").is_file() {
+        println!("[demo] benchmark {} exists; reusing it", data.display());
+    } else {
+        if data.exists() {
+            std::fs::remove_dir_all(data)
+                .with_context(|| format!("removing the incomplete {}", data.display()))?;
+        }
+        super::synth::run(super::synth::Args {
+            out: data.to_path_buf(),
+            episodes: args.episodes,
+            seed: args.seed,
+            image_size: args.image_size,
+            fps: datasets::synth::SynthConfig::default().fps,
+            exo_views: 1,
+        })?;
+    }
+    Ok(())
+}
+
+/// Stage 3: trains every preset once per training seed (resuming a run that exists); the first
+/// run returned is `--seed`'s first preset, the one the table and overlays use.
+fn train_stage(
+    args: &Args,
+    data: &Path,
+    features: &Path,
+    seeds: &[u64],
+    presets: &[Preset],
+) -> anyhow::Result<Vec<Trained>> {
+    let dir = &args.out;
     let mut trained = Vec::new();
-    for &seed in &seeds {
-        for (preset, name, label) in &presets {
+    for &seed in seeds {
+        for (preset, name, label) in presets {
             let run = if seed == args.seed {
                 dir.join("runs").join(name)
             } else {
@@ -161,25 +222,46 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             trained.push(Trained { label: label.to_string(), seed, dir: run });
         }
     }
-    let run_dir = trained[0].dir.clone();
-    stage("train", t);
-    times.push(("train", t.elapsed().as_secs_f64()));
+    Ok(trained)
+}
 
-    // 4. Evaluate on test: Exo2EgoPose and the baselines.
-    let t = Instant::now();
-    let device = train::device::DeviceSpec::Cpu.device()?;
-    let rm = load_run_model::<Exo2EgoPoseConfig>(&run_dir, Which::Best, &device)?;
+/// What stage 4 leaves for the tables and overlays.
+struct Evaluated {
+    /// The benchmark.
+    bench: datasets::Benchmark,
+    /// Its test split.
+    test: SplitData,
+    /// The main table: the baselines, then every trained row of the first seed.
+    rows: Vec<Row>,
+    /// Every trained run: (label, training seed, scores).
+    per_seed: Vec<(String, u64, Scores)>,
+}
+
+/// Stage 4: evaluates the random, constant-pose and constant-velocity baselines and every
+/// trained run on the test split with the fixed protocol, writing each one's eval files.
+/// `rm` is the first trained run, already loaded; `first_seed` picks the main table's rows.
+fn eval_stage(
+    args: &Args,
+    data: &Path,
+    features: &Path,
+    device: &Device,
+    rm: &RunModel<Exo2EgoPoseConfig>,
+    trained: &[Trained],
+    first_seed: u64,
+) -> anyhow::Result<Evaluated> {
+    let dir = &args.out;
+    let run_dir = &trained[0].dir;
     let cfg = &rm.config;
-    let bench = open_benchmark(&data)?;
-    let source = FeatureSource::Cache(features.clone());
+    let bench = open_benchmark(data)?;
+    let source = FeatureSource::Cache(features.to_path_buf());
     let test = SplitData::load(&bench, "test", &source, Dims::of(cfg.model.data_needs()))?;
     // The random baseline's range: the poses of the training split (no features needed).
-    let lengths = Lengths { seq_len: cfg.data.window, horizon: cfg.data.horizon };
+    let lengths = Lengths { seq_len: cfg.window(), horizon: cfg.horizon() };
     let random_cfg = RandomUniformConfig { lengths, seed: args.seed };
     let train_poses =
         SplitData::load(&bench, &cfg.data.train_split, &source, Dims::of(random_cfg.data_needs()))?;
-    let h = cfg.data.horizon;
-    let random = random_cfg.init(&device)?.fit(&train_poses.train_stats());
+    let h = cfg.horizon();
+    let random = random_cfg.init(device)?.fit(&train_poses.train_stats());
     let constant = ConstantPose::new(h);
     let velocity = ConstantVelocity::new(h);
     let methods: Vec<(&str, &dyn Forecaster, PathBuf)> = vec![
@@ -189,7 +271,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     ];
     let workers = cfg.data.workers;
     let evaluate = |name: &str, m: &dyn Forecaster, out_dir: &Path| -> anyhow::Result<Scores> {
-        let Evaluation { samples, report } = eval::protocol::evaluate(m, &test, &device, 64, workers)?;
+        let Evaluation { samples, report } = eval::protocol::evaluate(m, &test, device, 64, workers)?;
         let meta = serde_json::json!({"demo": dir.display().to_string()});
         write_eval_files(out_dir, "test", name, h, &samples, &report, meta)?;
         Ok(report.scores)
@@ -200,33 +282,44 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     }
     // Every trained run; the first seed's rows go into the main table.
     let mut per_seed: Vec<(String, u64, Scores)> = Vec::new();
-    for tr in &trained {
-        let scores = if tr.dir == run_dir {
+    for tr in trained {
+        let scores = if tr.dir == *run_dir {
             evaluate(&tr.label, &rm.model, &rm.run.eval_dir())?
         } else {
-            let other = load_run_model::<Exo2EgoPoseConfig>(&tr.dir, Which::Best, &device)?;
+            let other = load_run_model::<Exo2EgoPoseConfig>(&tr.dir, Which::Best, device)?;
             evaluate(&tr.label, &other.model, &other.run.eval_dir())?
         };
-        if tr.seed == seeds[0] {
+        if tr.seed == first_seed {
             rows.push((tr.label.clone(), scores.clone()));
         }
         per_seed.push((tr.label.clone(), tr.seed, scores));
     }
-    stage("eval", t);
-    times.push(("eval", t.elapsed().as_secs_f64()));
+    Ok(Evaluated { bench, test, rows, per_seed })
+}
 
-    // 5. Tables.
-    let mut table = format_comparison(&rows);
+/// Stage 5: the comparison table (and, over several seeds, the mean ± std table) → stdout and
+/// `DIR/table.md`; the per-horizon curves → `DIR/per_horizon.png`. `best_step` is the step of
+/// the Exo2EgoPose checkpoint evaluated.
+fn write_tables(
+    args: &Args,
+    ev: &Evaluated,
+    presets: &[Preset],
+    seeds: &[u64],
+    best_step: usize,
+) -> anyhow::Result<()> {
+    let dir = &args.out;
+    let rows = &ev.rows;
+    let mut table = format_comparison(rows);
     if seeds.len() > 1 {
-        table.push_str(&seed_table(&presets.iter().map(|p| p.2).collect::<Vec<_>>(), &seeds, &per_seed));
+        table.push_str(&seed_table(&presets.iter().map(|p| p.2).collect::<Vec<_>>(), seeds, &ev.per_seed));
     }
     let header = format!(
         "Synthetic benchmark ({} episodes, {} px), test split, {} samples; trained runs: tiny recipe, training seed {}, the checkpoint with the best val MPJPE (step {} for Exo2EgoPose). Baselines: each joint's last valid value in the observed window (constant pose), the velocity of its last two valid values (constant velocity).\n\n",
-        bench.manifest.episodes.len(),
+        ev.bench.manifest.episodes.len(),
         args.image_size,
         rows.first().map_or(0, |r| r.1.samples),
         seeds[0],
-        rm.step
+        best_step
     );
     println!();
     print!("{header}{table}");
@@ -241,36 +334,31 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let mut plot = eval::plot::per_horizon_plot(&curves);
     plot.title = "MPJPE per forecast step, test split (Random left out)".into();
     datasets::chart::save_png(&plot.render(900, 560)?, &dir.join("per_horizon.png"))?;
+    Ok(())
+}
 
-    // 6. Overlays: test samples spread over the episodes, with both hands valid at t.
-    let t = Instant::now();
+/// Stage 6: overlay figures of `n` test forecasts of `rm` at steps 1, ⌈h/2⌉ and h →
+/// `DIR/overlays/<episode>_t<t>.png`; returns the files written.
+fn write_overlays(
+    dir: &Path,
+    test: &SplitData,
+    rm: &RunModel<Exo2EgoPoseConfig>,
+    device: &Device,
+    n: usize,
+    h: usize,
+) -> anyhow::Result<Vec<PathBuf>> {
     let ov_dir = dir.join("overlays");
     std::fs::create_dir_all(&ov_dir).with_context(|| format!("creating {}", ov_dir.display()))?;
     let mut written = Vec::new();
-    for (e, pick) in super::showcase_samples(&test, args.overlays, h) {
+    for (e, pick) in super::showcase_samples(test, n, h) {
         let ep = &test.episodes[e].episode;
-        let f = forecast_at(&rm.model, &test, e, pick, &device)?;
-        let img = overlay_figure(&test, e, &f, &[1, h.div_ceil(2), h], 4)?;
+        let f = forecast_at(&rm.model, test, e, pick, device)?;
+        let img = overlay_figure(test, e, &f, &[1, h.div_ceil(2), h], 4)?;
         let p = ov_dir.join(format!("{}_t{:03}.png", ep.id(), pick));
         datasets::image::write_png(&p, &img)?;
         written.push(p);
     }
-    stage("overlays", t);
-    times.push(("overlays", t.elapsed().as_secs_f64()));
-    let total = t_all.elapsed().as_secs_f64();
-    println!();
-    println!(
-        "[demo] wall time {:.1} s ({})",
-        total,
-        times.iter().map(|(n, s)| format!("{n} {s:.1} s")).collect::<Vec<_>>().join(", ")
-    );
-    println!("[demo] forecast file: {}", rm.run.eval_dir().join("test.forecast.json").display());
-    println!("[demo] per-horizon curves: {}", dir.join("per_horizon.png").display());
-    for p in &written {
-        println!("[demo] overlay: {}", p.display());
-    }
-    check_margin(&rows, dir)?;
-    Ok(())
+    Ok(written)
 }
 
 /// Prints, for every trained row, its MPJPE against the last-valid constant pose and the horizon

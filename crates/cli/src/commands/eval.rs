@@ -79,12 +79,12 @@ fn run_with<C: MethodConfig>(args: Args) -> anyhow::Result<()> {
     let label = models::methods::label(C::NAME);
     let meta = serde_json::json!({"run": args.run.display().to_string(), "checkpoint": rm.checkpoint.display().to_string(), "step": rm.step});
     let (sp, fp) =
-        write_eval_files(&rm.run.eval_dir(), &args.split, label, cfg.data.horizon, &samples, &report, meta)?;
+        write_eval_files(&rm.run.eval_dir(), &args.split, label, cfg.horizon(), &samples, &report, meta)?;
     // The per-horizon curve, against each joint's last valid value (constant pose) on the same split.
     let mut curves = vec![(label.to_string(), report.scores.per_horizon_mm.clone())];
     if C::NAME != models::methods::ConstantPoseConfig::NAME {
         let reference =
-            eval::baseline::constant_pose(&data, cfg.data.horizon, &device, args.batch, cfg.data.workers)?;
+            eval::baseline::constant_pose(&data, cfg.horizon(), &device, args.batch, cfg.data.workers)?;
         curves.push((eval::baseline::CONSTANT_POSE_LABEL.to_string(), reference.scores.per_horizon_mm));
     }
     let pairs: Vec<(&str, &[Option<f64>])> = curves.iter().map(|(n, v)| (n.as_str(), v.as_slice())).collect();
@@ -95,7 +95,7 @@ fn run_with<C: MethodConfig>(args: Args) -> anyhow::Result<()> {
     plot.title = format!("MPJPE per forecast step, split {}", args.split);
     datasets::chart::save_png(&plot.render(800, 500)?, &hp)?;
     if let Some(dir) = &args.rrd {
-        for (e, t) in super::showcase_samples(&data, args.rrd_samples, cfg.data.horizon) {
+        for (e, t) in super::showcase_samples(&data, args.rrd_samples, cfg.horizon()) {
             let ep = &data.episodes[e].episode;
             let f = train::forecast::forecast_at(&rm.model, &data, e, t, &device)?;
             let path = dir.join(format!("{}_t{:03}.rrd", ep.id(), t));

@@ -33,8 +33,8 @@ pub fn base_experiment<C: MethodConfig>(preset: &str) -> Result<Experiment<C>, T
     Ok(e)
 }
 
-/// Checks an experiment beyond the per-section checks: model validity and that the data window
-/// and horizon are the model's.
+/// Checks an experiment beyond the per-section checks: the method's name and the model's own
+/// constraints (the window length and horizon are the model's: `model.seq_len`, `model.horizon`).
 pub fn validate_experiment<C: MethodConfig>(e: &Experiment<C>) -> Result<(), TrainError> {
     e.validate()?;
     if e.method != C::NAME {
@@ -45,17 +45,6 @@ pub fn validate_experiment<C: MethodConfig>(e: &Experiment<C>) -> Result<(), Tra
         .into());
     }
     e.model.validate()?;
-    let needs = e.model.data_needs();
-    if e.data.window != needs.seq_len || e.data.horizon != needs.horizon {
-        return Err(ConfigError::Invalid {
-            key: "data.window".into(),
-            message: format!(
-                "data.window = {} and data.horizon = {} must equal model.seq_len = {} and model.horizon = {}",
-                e.data.window, e.data.horizon, needs.seq_len, needs.horizon
-            ),
-        }
-        .into());
-    }
     Ok(())
 }
 

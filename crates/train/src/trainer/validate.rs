@@ -21,7 +21,7 @@ impl<C: MethodConfig> Session<C> {
         let valid = self.model().valid();
         let samples =
             forecast_split(&valid, &self.val_data, &self.base_device, VAL_BATCH, self.cfg.data.workers)?;
-        let sc = score_samples(self.cfg.data.horizon, &samples)?;
+        let sc = score_samples(self.cfg.horizon(), &samples)?;
         let m = sc.mpjpe_mm.unwrap_or(f64::INFINITY);
         let vals = [
             ("mpjpe_mm", m),
