@@ -331,7 +331,7 @@ class PoseEncoder(nn.Module):
 
 
 # --------------------------------------------------------------------------------------------
-# GPT-2 backbone with GR-1 masking (backbone.rs, the split form `Backbone::forward`).
+# GPT-2 backbone with GR-1 masking (transformer.rs, the split form `Transformer::forward`).
 # --------------------------------------------------------------------------------------------
 
 
@@ -801,7 +801,7 @@ class Exo2EgoPose(nn.Module):
 
 
 # --------------------------------------------------------------------------------------------
-# Training loss (losses.rs, `Exo2EgoPose::loss` in exo2egopose.rs; eqs. 13-15, 23).
+# Training loss (losses.rs: `exo2egopose_loss` and one function per term; eqs. 13-15, 23).
 # --------------------------------------------------------------------------------------------
 
 #: `LossWeights` defaults (a config JSON's ``loss`` object overrides them).
