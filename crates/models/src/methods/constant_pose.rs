@@ -2,11 +2,11 @@
 //! (`anchor::LastValid`, with its documented fallback for joints not seen yet) over the horizon;
 //! validity logits ±10 from the observed validity. No parameters.
 
-use super::{baseline_loss, check_pose, observed_validity_logits};
-use crate::MethodConfig;
+use burn::tensor::Tensor;
+
+use crate::Inputs;
 use crate::anchor::LastValid;
 use crate::error::ModelError;
-use crate::{AuxOutput, Batch, ForecastOutput, Forecaster, Inputs, LossReport};
 
 lengths_only_method!(
     /// Repeats each joint's last valid value.
@@ -15,26 +15,13 @@ lengths_only_method!(
     "constant-pose"
 );
 
-impl Forecaster for ConstantPose {
-    fn name(&self) -> &str {
-        ConstantPoseConfig::NAME
-    }
-
+impl ConstantPose {
+    /// Each joint's last valid value, repeated over the horizon.
+    ///
     /// # Shapes
-    /// - inputs.pose `[batch, time, 42, 3]` → pose `[batch, time, horizon, 42, 3]`
-    fn forward(&self, inputs: &Inputs, _aux: bool) -> Result<ForecastOutput, ModelError> {
-        let [b, l, j, _] = check_pose(inputs)?;
-        let h = self.horizon;
+    /// - inputs.pose `[batch, time, 42, 3]` → `[batch, time, horizon, 42, 3]`
+    fn forecast_poses(&self, inputs: &Inputs, [b, l, h, j]: [usize; 4]) -> Result<Tensor<5>, ModelError> {
         let anchor = LastValid::of(inputs)?.value_tensor(&inputs.pose.device());
-        let pose = anchor.reshape([b, l, 1, j, 3]).expand([b, l, h, j, 3]);
-        Ok(ForecastOutput {
-            pose,
-            validity_logits: observed_validity_logits(inputs, h),
-            aux: AuxOutput::default(),
-        })
-    }
-
-    fn loss(&self, batch: &Batch, out: &ForecastOutput) -> Result<LossReport, ModelError> {
-        baseline_loss(batch, out)
+        Ok(anchor.reshape([b, l, 1, j, 3]).expand([b, l, h, j, 3]))
     }
 }

@@ -7,11 +7,9 @@
 
 use burn::tensor::{Tensor, TensorData};
 
-use super::{baseline_loss, check_pose, observed_validity_logits};
-use crate::MethodConfig;
+use crate::Inputs;
 use crate::anchor::LastValid;
 use crate::error::ModelError;
-use crate::{AuxOutput, Batch, ForecastOutput, Forecaster, Inputs, LossReport};
 
 lengths_only_method!(
     /// Extrapolates the velocity of each joint's last two valid values.
@@ -20,16 +18,12 @@ lengths_only_method!(
     "constant-velocity"
 );
 
-impl Forecaster for ConstantVelocity {
-    fn name(&self) -> &str {
-        ConstantVelocityConfig::NAME
-    }
-
+impl ConstantVelocity {
+    /// Each joint extrapolated with the velocity of its last two valid values.
+    ///
     /// # Shapes
-    /// - inputs.pose `[batch, time, 42, 3]` → pose `[batch, time, horizon, 42, 3]`
-    fn forward(&self, inputs: &Inputs, _aux: bool) -> Result<ForecastOutput, ModelError> {
-        let [b, l, j, _] = check_pose(inputs)?;
-        let h = self.horizon;
+    /// - inputs.pose `[batch, time, 42, 3]` → `[batch, time, horizon, 42, 3]`
+    fn forecast_poses(&self, inputs: &Inputs, [b, l, h, j]: [usize; 4]) -> Result<Tensor<5>, ModelError> {
         let lv = LastValid::of(inputs)?;
         let mut out = Vec::with_capacity(b * l * h * j * 3);
         for bi in 0..b {
@@ -52,15 +46,6 @@ impl Forecaster for ConstantVelocity {
                 }
             }
         }
-        let pose = Tensor::from_data(TensorData::new(out, [b, l, h, j, 3]), &inputs.pose.device());
-        Ok(ForecastOutput {
-            pose,
-            validity_logits: observed_validity_logits(inputs, h),
-            aux: AuxOutput::default(),
-        })
-    }
-
-    fn loss(&self, batch: &Batch, out: &ForecastOutput) -> Result<LossReport, ModelError> {
-        baseline_loss(batch, out)
+        Ok(Tensor::from_data(TensorData::new(out, [b, l, h, j, 3]), &inputs.pose.device()))
     }
 }

@@ -19,8 +19,10 @@
 
 /// Defines a parameterless baseline whose config is only a window length and a horizon: the
 /// method struct (fields `horizon`, `config`), the config struct, its [`MethodConfig`] (presets
-/// `paper` and `tiny`, no features), `new(horizon)` and the [`Method`] impl. The method's file
-/// adds its [`Forecaster`] impl.
+/// `paper` and `tiny`, no features), `new(horizon)`, the [`Method`] impl and its [`Forecaster`]
+/// impl: validity logits ±10 from the observed validity and [`baseline_loss`]. The method's file
+/// adds the forecast itself, `fn forecast_poses(&self, inputs, [batch, time, horizon, joints]) ->
+/// Result<Tensor<5>, ModelError>`.
 macro_rules! lengths_only_method {
     ($(#[$doc:meta])* $method:ident, $config:ident, $name:literal) => {
         $(#[$doc])*
@@ -77,6 +79,36 @@ macro_rules! lengths_only_method {
             type Config = $config;
             fn config(&self) -> &$config {
                 &self.config
+            }
+        }
+
+        impl $crate::Forecaster for $method {
+            fn name(&self) -> &str {
+                $name
+            }
+
+            /// # Shapes
+            /// - inputs.pose `[batch, time, 42, 3]` → pose `[batch, time, horizon, 42, 3]`
+            fn forward(
+                &self,
+                inputs: &$crate::Inputs,
+                _aux: bool,
+            ) -> Result<$crate::ForecastOutput, $crate::ModelError> {
+                let [b, l, j, _] = $crate::methods::check_pose(inputs)?;
+                let h = self.horizon;
+                Ok($crate::ForecastOutput {
+                    pose: self.forecast_poses(inputs, [b, l, h, j])?,
+                    validity_logits: $crate::methods::observed_validity_logits(inputs, h),
+                    aux: $crate::AuxOutput::default(),
+                })
+            }
+
+            fn loss(
+                &self,
+                batch: &$crate::Batch,
+                out: &$crate::ForecastOutput,
+            ) -> Result<$crate::LossReport, $crate::ModelError> {
+                $crate::methods::baseline_loss(batch, out)
             }
         }
     };
