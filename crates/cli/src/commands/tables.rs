@@ -236,7 +236,8 @@ fn parameterless(method: &str) -> bool {
     [RandomUniformConfig::NAME, ConstantPoseConfig::NAME, ConstantVelocityConfig::NAME].contains(&method)
 }
 
-/// Runs `table1` or `table2`.
+/// Runs `table1`, `table2` or `sweep`: trains and evaluates every (row, seed) run that has no
+/// scores yet, then writes the table over every run that has.
 pub fn run(table: Table, args: Args) -> anyhow::Result<()> {
     let t_all = Instant::now();
     let name = table.name();
@@ -248,25 +249,8 @@ pub fn run(table: Table, args: Args) -> anyhow::Result<()> {
         args.data.display()
     );
     let all_rows = table.rows();
-    let rows: Vec<&Row> =
-        all_rows.iter().filter(|r| args.only.is_empty() || args.only.contains(&r.key)).collect();
-    if let Some(bad) = args.only.iter().find(|o| !all_rows.iter().any(|r| r.key == **o)) {
-        let keys: Vec<&str> = all_rows.iter().map(|r| r.key.as_str()).collect();
-        anyhow::bail!("{name}: unknown row `{bad}` (rows: {keys:?})");
-    }
-    let features = match &args.features {
-        Some(f) => f.clone(),
-        None => {
-            anyhow::ensure!(
-                args.preset == "tiny",
-                "the `{}` preset needs --features (a cache of the full-size encoders)",
-                args.preset
-            );
-            let f = out.join("features");
-            super::extract::run(super::extract::Args::tiny(args.data.clone(), f.clone(), false))?;
-            f
-        }
-    };
+    let rows = selected_rows(name, &all_rows, &args.only)?;
+    let features = features_dir(&args)?;
     let (split, checkpoint) = table.eval();
     let jobs: Vec<Job> = rows
         .iter()
@@ -287,33 +271,7 @@ pub fn run(table: Table, args: Args) -> anyhow::Result<()> {
         todo.len(),
         args.jobs.max(1)
     );
-    let exe = std::env::current_exe().context("locating the exo2egopose executable")?;
-    let queue = Mutex::new(todo.into_iter());
-    let failures = Mutex::new(Vec::new());
-    std::thread::scope(|s| {
-        for _ in 0..args.jobs.max(1) {
-            s.spawn(|| {
-                while let Some(job) = queue.lock().map(|mut q| q.next()).unwrap_or(None) {
-                    let t = Instant::now();
-                    match run_job(&exe, job, &args, &features, split, checkpoint) {
-                        Ok(()) => println!(
-                            "[{name}] {} seed {}: done in {:.0} s",
-                            job.row.key,
-                            job.seed,
-                            t.elapsed().as_secs_f64()
-                        ),
-                        Err(e) => {
-                            println!("[{name}] {} seed {}: FAILED: {e:#}", job.row.key, job.seed);
-                            if let Ok(mut f) = failures.lock() {
-                                f.push(format!("{} seed {}: {e:#}", job.row.key, job.seed));
-                            }
-                        }
-                    }
-                }
-            });
-        }
-    });
-    let failures = failures.into_inner().unwrap_or_default();
+    let failures = run_jobs(name, todo, &args, &features, split, checkpoint)?;
     // The table over every run that has its scores.
     let mut results = Vec::new();
     for r in &rows {
@@ -335,37 +293,7 @@ pub fn run(table: Table, args: Args) -> anyhow::Result<()> {
     util::fsio::write_atomic(&out.join(format!("{name}.json")), json.as_bytes())
         .with_context(|| format!("writing {}", out.join(format!("{name}.json")).display()))?;
     if let Table::Sweep { video, frame } = &table {
-        for (metric, pick) in [("mpjpe", 0usize), ("mpjve", 1)] {
-            let values: Vec<Vec<Option<f64>>> = video
-                .iter()
-                .map(|v| {
-                    frame
-                        .iter()
-                        .map(|f| {
-                            let key = format!("lv{v}-lf{f}");
-                            let (_, per_seed) = results.iter().find(|(r, _)| r.key == key)?;
-                            let xs: Vec<Option<f64>> = per_seed
-                                .iter()
-                                .map(|(_, x)| if pick == 0 { x.mpjpe } else { x.mpjve })
-                                .collect();
-                            mean_std(&xs).map(|m| m.0)
-                        })
-                        .collect()
-                })
-                .collect();
-            let map = datasets::chart::HeatMap {
-                title: format!("{} (mm) on {split}, mean over seeds", metric.to_uppercase()),
-                x_title: "λ_F".into(),
-                y_title: "λ_V".into(),
-                x_labels: frame.iter().map(|f| format!("{f}")).collect(),
-                y_labels: video.iter().map(|v| format!("{v}")).collect(),
-                values,
-                decimals: 2,
-            };
-            let path = out.join(format!("sweep_{metric}.png"));
-            datasets::chart::save_png(&map.render(640, 480)?, &path)?;
-            println!("[{name}] heat map: {}", path.display());
-        }
+        sweep_heat_maps(name, out, split, video, frame, &results)?;
     }
     println!(
         "[{name}] wall time {:.1} s; {}",
@@ -374,6 +302,109 @@ pub fn run(table: Table, args: Args) -> anyhow::Result<()> {
     );
     if !failures.is_empty() {
         anyhow::bail!("{} runs failed: {}", failures.len(), failures.join("; "));
+    }
+    Ok(())
+}
+
+/// The rows `--only` keeps (all when it is empty); an unknown key is an error listing the rows.
+fn selected_rows<'a>(name: &str, all_rows: &'a [Row], only: &[String]) -> anyhow::Result<Vec<&'a Row>> {
+    if let Some(bad) = only.iter().find(|o| !all_rows.iter().any(|r| r.key == **o)) {
+        let keys: Vec<&str> = all_rows.iter().map(|r| r.key.as_str()).collect();
+        anyhow::bail!("{name}: unknown row `{bad}` (rows: {keys:?})");
+    }
+    Ok(all_rows.iter().filter(|r| only.is_empty() || only.contains(&r.key)).collect())
+}
+
+/// `--features`, else the tiny frozen encoders' cache in `OUT/features` (extracted once).
+fn features_dir(args: &Args) -> anyhow::Result<PathBuf> {
+    if let Some(f) = &args.features {
+        return Ok(f.clone());
+    }
+    anyhow::ensure!(
+        args.preset == "tiny",
+        "the `{}` preset needs --features (a cache of the full-size encoders)",
+        args.preset
+    );
+    let f = args.out.join("features");
+    super::extract::run(super::extract::Args::tiny(args.data.clone(), f.clone(), false))?;
+    Ok(f)
+}
+
+/// Runs `todo` on `--jobs` threads, each job a child process; the failures, one line each.
+fn run_jobs(
+    name: &str,
+    todo: Vec<&Job>,
+    args: &Args,
+    features: &Path,
+    split: &str,
+    checkpoint: &str,
+) -> anyhow::Result<Vec<String>> {
+    let exe = std::env::current_exe().context("locating the exo2egopose executable")?;
+    let queue = Mutex::new(todo.into_iter());
+    let failures = Mutex::new(Vec::new());
+    std::thread::scope(|s| {
+        for _ in 0..args.jobs.max(1) {
+            s.spawn(|| {
+                while let Some(job) = queue.lock().map(|mut q| q.next()).unwrap_or(None) {
+                    let t = Instant::now();
+                    match run_job(&exe, job, args, features, split, checkpoint) {
+                        Ok(()) => println!(
+                            "[{name}] {} seed {}: done in {:.0} s",
+                            job.row.key,
+                            job.seed,
+                            t.elapsed().as_secs_f64()
+                        ),
+                        Err(e) => {
+                            println!("[{name}] {} seed {}: FAILED: {e:#}", job.row.key, job.seed);
+                            if let Ok(mut f) = failures.lock() {
+                                f.push(format!("{} seed {}: {e:#}", job.row.key, job.seed));
+                            }
+                        }
+                    }
+                }
+            });
+        }
+    });
+    Ok(failures.into_inner().unwrap_or_default())
+}
+
+/// Fig. 6's two heat maps (MPJPE, MPJVE; λ_V down, λ_F across, the mean over seeds per cell).
+fn sweep_heat_maps(
+    name: &str,
+    out: &Path,
+    split: &str,
+    video: &[f64],
+    frame: &[f64],
+    results: &[(&Row, Vec<(u64, Figures)>)],
+) -> anyhow::Result<()> {
+    for (metric, pick) in [("mpjpe", 0usize), ("mpjve", 1)] {
+        let values: Vec<Vec<Option<f64>>> = video
+            .iter()
+            .map(|v| {
+                frame
+                    .iter()
+                    .map(|f| {
+                        let key = format!("lv{v}-lf{f}");
+                        let (_, per_seed) = results.iter().find(|(r, _)| r.key == key)?;
+                        let xs: Vec<Option<f64>> =
+                            per_seed.iter().map(|(_, x)| if pick == 0 { x.mpjpe } else { x.mpjve }).collect();
+                        mean_std(&xs).map(|m| m.0)
+                    })
+                    .collect()
+            })
+            .collect();
+        let map = datasets::chart::HeatMap {
+            title: format!("{} (mm) on {split}, mean over seeds", metric.to_uppercase()),
+            x_title: "λ_F".into(),
+            y_title: "λ_V".into(),
+            x_labels: frame.iter().map(|f| format!("{f}")).collect(),
+            y_labels: video.iter().map(|v| format!("{v}")).collect(),
+            values,
+            decimals: 2,
+        };
+        let path = out.join(format!("sweep_{metric}.png"));
+        datasets::chart::save_png(&map.render(640, 480)?, &path)?;
+        println!("[{name}] heat map: {}", path.display());
     }
     Ok(())
 }
