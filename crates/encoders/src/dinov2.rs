@@ -16,7 +16,7 @@ use burn::tensor::{Device, Tensor, TensorData};
 use crate::error::EncoderError;
 use crate::frozen::{FrozenEncoder, inherent_frozen_encoder_api};
 use crate::loader::{Init, ModelKind, Specs, TensorSpec, Weights};
-use crate::vit::{PatchEmbeddings, ViTAttention, bicubic_resize_grid, gelu};
+use crate::vit::{PatchEmbeddings, ViTAttention, bicubic_resize_grid, check_square_input, gelu};
 
 /// How the stored position grid is resampled to the input grid.
 #[derive(Config, Debug, Copy, PartialEq, Eq)]
@@ -315,12 +315,8 @@ impl Dinov2Model {
     /// - pixels: `[batch, 3, input_size, input_size]` (ImageNet-normalised)
     /// - output: `[batch, 1 + (input_size/14)², dim]`, row 0 = CLS (`pooler_output`)
     pub fn forward(&self, pixels: Tensor<4>) -> Tensor<3> {
-        let [b, _, h, w] = pixels.dims();
-        assert!(
-            h == self.input_size && w == self.input_size,
-            "DINOv2 built for {0}×{0} input, got {h}×{w}",
-            self.input_size
-        );
+        let [b, _, _, _] = pixels.dims();
+        check_square_input("DINOv2", &pixels, self.input_size);
         let patches = self.embeddings.patch_embeddings.forward(pixels); // [b, n, d]
         let [_, _, d] = patches.dims();
         let cls = self.embeddings.cls_token.val().expand([b, 1, d]); // [b, 1, d]

@@ -12,7 +12,7 @@ use burn::tensor::{Device, Tensor};
 use crate::error::EncoderError;
 use crate::frozen::{FrozenEncoder, inherent_frozen_encoder_api};
 use crate::loader::{Init, ModelKind, Naming, Specs, TensorSpec, Weights};
-use crate::vit::{PatchEmbeddings, ViTAttention, gelu};
+use crate::vit::{PatchEmbeddings, ViTAttention, check_square_input, gelu};
 
 /// MAE encoder hyper-parameters (Hugging Face `ViTMAEConfig` names).
 #[derive(Config, Debug, PartialEq)]
@@ -250,12 +250,8 @@ impl MaeEncoder {
     /// - pixels: `[batch, 3, image_size, image_size]` (ImageNet-normalised)
     /// - output: `[batch, 1 + grid², dim]`, row 0 = CLS
     pub fn forward(&self, pixels: Tensor<4>) -> Tensor<3> {
-        let [b, _, h, w] = pixels.dims();
-        assert!(
-            h == self.image_size && w == self.image_size,
-            "MAE expects {0}×{0} input, got {h}×{w}",
-            self.image_size
-        );
+        let [b, _, _, _] = pixels.dims();
+        check_square_input("MAE", &pixels, self.image_size);
         let pos = self.embeddings.position_embeddings.val(); // [1, 1+n, d]
         let [_, n1, d] = pos.dims();
         let patches =

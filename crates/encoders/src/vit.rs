@@ -195,3 +195,10 @@ pub fn bicubic_resize_grid(
 pub(crate) fn gelu(x: Tensor<3>) -> Tensor<3> {
     burn::tensor::activation::gelu(x)
 }
+
+/// Panics unless `pixels` is `[batch, 3, size, size]`, the input an encoder was built for (the
+/// extractor resizes every frame first, so another size is a broken internal invariant).
+pub(crate) fn check_square_input(encoder: &str, pixels: &Tensor<4>, size: usize) {
+    let [_, _, h, w] = pixels.dims();
+    assert!(h == size && w == size, "{encoder} built for {size}×{size} input, got {h}×{w}");
+}
