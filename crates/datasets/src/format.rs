@@ -14,12 +14,12 @@
 //! joints are stored as zeros and are zeroed again on load, whatever the file holds.
 
 use crate::error::{DatasetError, Result};
-use util::fsio::write_atomic;
 use hands::{Intrinsics, NUM_JOINTS, Pose, Rigid, Validity};
 use safetensors::{Dtype, SafeTensors, tensor::TensorView};
 use serde::{Deserialize, Serialize};
 use std::collections::{BTreeMap, BTreeSet};
 use std::path::{Path, PathBuf};
+use util::fsio::write_atomic;
 
 /// The `format` string of a manifest.
 pub const MANIFEST_FORMAT: &str = "exo2egopose-episodes";
@@ -439,16 +439,32 @@ pub fn read_episode(dir: &Path) -> Result<Episode> {
     let meta_path = dir.join(EPISODE_FILE);
     let text = std::fs::read_to_string(&meta_path).map_err(|e| DatasetError::io(&meta_path, e))?;
     let meta: EpisodeMeta = parse_json(&meta_path, &text)?;
-    let id = meta.id.clone();
+    validate_meta(&meta_path, &meta)?;
+    let arrays = read_arrays(&dir.join(ARRAYS_FILE), &meta.id, meta.num_frames)?;
+    let ep = Episode {
+        dir: dir.to_path_buf(),
+        meta,
+        poses: arrays.poses,
+        valid: arrays.valid,
+        ego_extrinsics: arrays.ego_extrinsics,
+    };
+    check_frame_files(&ep)?;
+    Ok(ep)
+}
+
+/// Checks `episode.json` at `meta_path`: the frame count and rate, the cameras, the frame
+/// directories, the exo views and the instructions.
+fn validate_meta(meta_path: &Path, meta: &EpisodeMeta) -> Result<()> {
+    let id = &meta.id;
     let n = meta.num_frames;
-    let err = |field: &str, msg: String| DatasetError::new(&meta_path, msg).episode(&id).field(field);
+    let err = |field: &str, msg: String| DatasetError::new(meta_path, msg).episode(id).field(field);
     if n == 0 {
         return Err(err("num_frames", "an episode needs at least one frame".into()));
     }
     if !(meta.fps.is_finite() && meta.fps > 0.0) {
         return Err(err("fps", format!("must be a positive number, is {}", meta.fps)));
     }
-    check_intrinsics(&meta_path, &id, "ego.intrinsics", &meta.ego.intrinsics)?;
+    check_intrinsics(meta_path, id, "ego.intrinsics", &meta.ego.intrinsics)?;
     let dirs = std::iter::once(("ego.frames".to_string(), &meta.ego.frames))
         .chain(meta.exo.iter().enumerate().map(|(v, x)| (format!("exo[{v}].frames"), &x.frames)));
     for (field, d) in dirs {
@@ -461,7 +477,7 @@ pub fn read_episode(dir: &Path) -> Result<Episode> {
             return Err(err(&format!("exo[{v}].num_frames"), "an exo view needs at least one frame".into()));
         }
         if let Some(k) = &x.intrinsics {
-            check_intrinsics(&meta_path, &id, &format!("exo[{v}].intrinsics"), k)?;
+            check_intrinsics(meta_path, id, &format!("exo[{v}].intrinsics"), k)?;
         }
         if let Some(m) = &x.extrinsic
             && !is_rotation(m)
@@ -488,17 +504,40 @@ pub fn read_episode(dir: &Path) -> Result<Episode> {
             return Err(err(&format!("instructions[{i}].text"), "empty instruction".into()));
         }
     }
+    Ok(())
+}
 
-    // Dense arrays.
-    let arr_path = dir.join(ARRAYS_FILE);
-    let bytes = std::fs::read(&arr_path).map_err(|e| DatasetError::io(&arr_path, e).episode(&id))?;
+/// The dense arrays of an episode, per frame.
+struct Arrays {
+    poses: Vec<Pose>,
+    valid: Vec<Validity>,
+    ego_extrinsics: Vec<Rigid>,
+}
+
+/// Reads and checks `arrays.safetensors` at `arr_path` of the episode `id` of `n` frames: every
+/// array is there with its dtype and shape before any is decoded.
+fn read_arrays(arr_path: &Path, id: &str, n: usize) -> Result<Arrays> {
+    let bytes = std::fs::read(arr_path).map_err(|e| DatasetError::io(arr_path, e).episode(id))?;
     let st = SafeTensors::deserialize(&bytes)
-        .map_err(|e| DatasetError::new(&arr_path, format!("not a safetensors file: {e}")).episode(&id))?;
-    let pose_t = tensor(&st, &arr_path, &id, "pose_mm", Dtype::F32, &[n, NUM_JOINTS, 3])?;
-    let valid_t = tensor(&st, &arr_path, &id, "pose_valid", Dtype::U8, &[n, NUM_JOINTS])?;
-    let ext_t = tensor(&st, &arr_path, &id, "ego_extrinsics", Dtype::F64, &[n, 3, 4])?;
-    let coords: Vec<f32> = le_f32(pose_t.data()).collect();
-    let vbytes = valid_t.data();
+        .map_err(|e| DatasetError::new(arr_path, format!("not a safetensors file: {e}")).episode(id))?;
+    let pose_t = tensor(&st, arr_path, id, "pose_mm", Dtype::F32, &[n, NUM_JOINTS, 3])?;
+    let valid_t = tensor(&st, arr_path, id, "pose_valid", Dtype::U8, &[n, NUM_JOINTS])?;
+    let ext_t = tensor(&st, arr_path, id, "ego_extrinsics", Dtype::F64, &[n, 3, 4])?;
+    let (poses, valid) = decode_poses(arr_path, id, n, pose_t.data(), valid_t.data())?;
+    let ego_extrinsics = decode_extrinsics(arr_path, id, n, ext_t.data())?;
+    Ok(Arrays { poses, valid, ego_extrinsics })
+}
+
+/// The poses and validity of `n` frames from the bytes of `pose_mm` and `pose_valid`: a flag is
+/// 0 or 1, a valid joint is finite, an invalid one is zeroed whatever the file holds.
+fn decode_poses(
+    arr_path: &Path,
+    id: &str,
+    n: usize,
+    pose_bytes: &[u8],
+    vbytes: &[u8],
+) -> Result<(Vec<Pose>, Vec<Validity>)> {
+    let coords: Vec<f32> = le_f32(pose_bytes).collect();
     let mut poses = Vec::with_capacity(n);
     let mut valid = Vec::with_capacity(n);
     for t in 0..n {
@@ -510,10 +549,10 @@ pub fn read_episode(dir: &Path) -> Result<Episode> {
                 1 => true,
                 x => {
                     return Err(DatasetError::new(
-                        &arr_path,
+                        arr_path,
                         format!("joint {j} has validity {x}, expected 0 or 1"),
                     )
-                    .episode(&id)
+                    .episode(id)
                     .frame(t)
                     .field("pose_valid"));
                 }
@@ -522,13 +561,13 @@ pub fn read_episode(dir: &Path) -> Result<Episode> {
                 let c = &coords[(t * NUM_JOINTS + j) * 3..][..3];
                 if c.iter().any(|x| !x.is_finite()) {
                     return Err(DatasetError::new(
-                        &arr_path,
+                        arr_path,
                         format!(
                             "joint {j} ({}) is valid but has a non-finite coordinate {c:?}",
                             hands::joints::joint_name(j)
                         ),
                     )
-                    .episode(&id)
+                    .episode(id)
                     .frame(t)
                     .field("pose_mm"));
                 }
@@ -538,26 +577,35 @@ pub fn read_episode(dir: &Path) -> Result<Episode> {
         poses.push(p);
         valid.push(v);
     }
-    let ext: Vec<f64> = le_f64(ext_t.data()).collect();
+    Ok((poses, valid))
+}
+
+/// The `n` world→ego camera transforms from the bytes of `ego_extrinsics`, each checked to be a
+/// rotation.
+fn decode_extrinsics(arr_path: &Path, id: &str, n: usize, ext_bytes: &[u8]) -> Result<Vec<Rigid>> {
+    let ext: Vec<f64> = le_f64(ext_bytes).collect();
     let mut ego_extrinsics = Vec::with_capacity(n);
     for t in 0..n {
         let m: [[f64; 4]; 3] = std::array::from_fn(|i| std::array::from_fn(|k| ext[t * 12 + i * 4 + k]));
         if !is_rotation(&m) {
-            return Err(DatasetError::new(&arr_path, "rotation part is not a rotation")
-                .episode(&id)
+            return Err(DatasetError::new(arr_path, "rotation part is not a rotation")
+                .episode(id)
                 .frame(t)
                 .field("ego_extrinsics"));
         }
         ego_extrinsics.push(Rigid::from_3x4(&m));
     }
+    Ok(ego_extrinsics)
+}
 
-    let ep = Episode { dir: dir.to_path_buf(), meta, poses, valid, ego_extrinsics };
-    // Every frame file must be there.
-    for t in 0..n {
+/// Every frame file of the episode is there: the ego frames, then each exo view's.
+fn check_frame_files(ep: &Episode) -> Result<()> {
+    let id = &ep.meta.id;
+    for t in 0..ep.meta.num_frames {
         let p = ep.ego_frame_path(t);
         if !p.is_file() {
             return Err(DatasetError::new(&p, "ego frame file is missing")
-                .episode(&id)
+                .episode(id)
                 .frame(t)
                 .field("ego.frames"));
         }
@@ -567,13 +615,13 @@ pub fn read_episode(dir: &Path) -> Result<Episode> {
             let p = ep.exo_frame_path(v, t);
             if !p.is_file() {
                 return Err(DatasetError::new(&p, "exo frame file is missing")
-                    .episode(&id)
+                    .episode(id)
                     .frame(t)
                     .field(format!("exo[{v}].frames")));
             }
         }
     }
-    Ok(ep)
+    Ok(())
 }
 
 struct Owned {

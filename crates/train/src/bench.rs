@@ -20,7 +20,7 @@ use burn::module::Module;
 use burn::optim::GradientsParams;
 use burn::tensor::{Device, Distribution, Tensor};
 use models::streaming::{StepKind, Stream};
-use models::{Batch, Exo2EgoPoseConfig, Forecaster};
+use models::{Batch, Exo2EgoPose, Exo2EgoPoseConfig, Forecaster, Inputs};
 use serde::Serialize;
 
 /// What to measure.
@@ -250,14 +250,68 @@ pub fn run_bench(opts: &BenchOptions, base: &Device) -> Result<BenchReport, Benc
     let reps = opts.repeats.max(1);
     base.seed(0);
 
-    // Training steps.
+    let train = time_training(&cfg, opts.batch.max(1), reps, base)?;
+    let step_t = Timing::of(&train.step);
+    let inference = time_inference(&cfg, opts, reps, base)?;
+    let encoders = time_encoders(opts, base)?;
+
+    let batch = opts.batch.max(1);
+    let matmul = matmul_shapes(&cfg, batch).into_iter().map(|(w, s)| time_matmul(w, s, reps, base)).collect();
+
+    Ok(BenchReport {
+        forward_phases_ms: inference.phases,
+        matmul,
+        preset: opts.preset.clone(),
+        params: train.params,
+        batch: opts.batch.max(1),
+        threads: threads(),
+        machine: machine(),
+        train_forward_ms: Timing::of(&train.forward),
+        train_backward_ms: Timing::of(&train.backward),
+        train_optimizer_ms: Timing::of(&train.optimizer),
+        train_samples_per_s: opts.batch.max(1) as f64 / (step_t.median_ms / 1e3),
+        train_step_ms: step_t,
+        train_peak_bytes: train.peak,
+        forward_b1_ms: Timing::of(&inference.forward_b1),
+        stream_grow_ms: Timing::of(&inference.grow),
+        stream_slide_ms: Timing::of(&inference.slide),
+        inference_peak_bytes: inference.peak,
+        mae_frames_per_s: encoders.mae,
+        dino_frames_per_s: encoders.dino,
+        encoder_image_px: encoders.px,
+    })
+}
+
+/// The timed training steps, milliseconds per run.
+struct TrainTimes {
+    /// Parameters of the model.
+    params: usize,
+    /// Forward (aux heads) + loss.
+    forward: Vec<f64>,
+    backward: Vec<f64>,
+    /// Clipping + AdamW.
+    optimizer: Vec<f64>,
+    /// The three together.
+    step: Vec<f64>,
+    /// Peak resident memory of the steps, bytes.
+    peak: Option<u64>,
+}
+
+/// Times `reps` training steps (after one warm-up step) of a fresh model of `cfg` on the autodiff
+/// form of `base`, on one random batch of `batch` samples, as the trainer steps.
+fn time_training(
+    cfg: &Exo2EgoPoseConfig,
+    batch: usize,
+    reps: usize,
+    base: &Device,
+) -> Result<TrainTimes, BenchError> {
     let ad = base.clone().autodiff();
     let mut model = cfg.init(&ad)?;
     let params = model.num_params();
     // The trainer's optimiser (`trainer::optimizer`) with the paper recipe's coefficients.
     let recipe = crate::config::ExperimentConfig::paper(cfg.clone()).optim;
     let mut opt = burn::optim::ModuleOptimizer::from(crate::adamw::AdamW::from_config(&recipe));
-    let batch = Batch::random(&cfg, opts.batch.max(1), &ad);
+    let batch = Batch::random(cfg, batch, &ad);
     let (mut fwd, mut bwd, mut optim, mut step) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
     reset_peak();
     for r in 0..=reps {
@@ -280,28 +334,64 @@ pub fn run_bench(opts: &BenchOptions, base: &Device) -> Result<BenchReport, Benc
             step.push(f + b + o);
         }
     }
-    let train_peak = peak_bytes();
+    let peak = peak_bytes();
     drop(model);
-    let step_t = Timing::of(&step);
+    Ok(TrainTimes { params, forward: fwd, backward: bwd, optimizer: optim, step, peak })
+}
 
-    // Inference: forward at batch 1, then streaming.
+/// The timed inference runs, milliseconds per run.
+struct InferenceTimes {
+    /// Forward at batch 1.
+    forward_b1: Vec<f64>,
+    /// Forward at the training batch: tokens, backbone, heads.
+    phases: [Timing; 3],
+    /// Streaming, per new frame while the window grows.
+    grow: Vec<f64>,
+    /// Streaming, per new frame once the window slides.
+    slide: Vec<f64>,
+    /// Peak resident memory of the three, bytes.
+    peak: Option<u64>,
+}
+
+/// Times the inference of a fresh model of `cfg` on `base`: the forward at batch 1, its phases
+/// at the training batch, then streaming; `reps` runs after one warm-up each.
+fn time_inference(
+    cfg: &Exo2EgoPoseConfig,
+    opts: &BenchOptions,
+    reps: usize,
+    base: &Device,
+) -> Result<InferenceTimes, BenchError> {
     let model = cfg.init(base)?;
-    let one = Batch::random(&cfg, 1, base).inputs;
+    let one = Batch::random(cfg, 1, base).inputs;
     reset_peak();
-    let mut b1 = Vec::new();
+    let mut forward_b1 = Vec::new();
     for r in 0..=reps {
         let t0 = Instant::now();
         let out = model.forward(&one, false)?;
         let _ = out.pose.into_data();
         if r > 0 {
-            b1.push(ms(t0));
+            forward_b1.push(ms(t0));
         }
     }
-    let full = Batch::random(&cfg, opts.batch.max(1), base).inputs;
+    let full = Batch::random(cfg, opts.batch.max(1), base).inputs;
+    let phases = time_forward_phases(&model, &full, reps)?;
+    let l = cfg.seq_len;
+    let frames = opts.stream_frames.max(2 * l + 1);
+    let mut stream = Stream::new(&model, base);
+    let (grow, slide) = time_stream(&mut stream, &one, l, frames)?;
+    let peak = peak_bytes();
+    drop(stream);
+    drop(model);
+    Ok(InferenceTimes { forward_b1, phases, grow, slide, peak })
+}
+
+/// The inference forward of `model` on `full`, timed in three phases: tokenisation, the
+/// backbone, and the heads; `reps` runs after one warm-up.
+fn time_forward_phases(model: &Exo2EgoPose, full: &Inputs, reps: usize) -> Result<[Timing; 3], BenchError> {
     let (mut tok, mut bb, mut rest) = (Vec::new(), Vec::new(), Vec::new());
     for r in 0..=reps {
         let t0 = Instant::now();
-        let (obs, q) = model.tokens(&full)?;
+        let (obs, q) = model.tokens(full)?;
         let _ = obs.clone().into_data();
         let t = ms(t0);
         let t1 = Instant::now();
@@ -311,7 +401,7 @@ pub fn run_bench(opts: &BenchOptions, base: &Device) -> Result<BenchReport, Benc
         let _ = q.clone().into_data();
         let b = ms(t1);
         let t2 = Instant::now();
-        let out = model.heads(q, false, model.anchor(&full)?);
+        let out = model.heads(q, false, model.anchor(full)?);
         let _ = out.pose.into_data();
         if r > 0 {
             tok.push(t);
@@ -319,12 +409,18 @@ pub fn run_bench(opts: &BenchOptions, base: &Device) -> Result<BenchReport, Benc
             rest.push(ms(t2));
         }
     }
-    let forward_phases_ms = [Timing::of(&tok), Timing::of(&bb), Timing::of(&rest)];
-    let l = cfg.seq_len;
-    let frames = opts.stream_frames.max(2 * l + 1);
+    Ok([Timing::of(&tok), Timing::of(&bb), Timing::of(&rest)])
+}
+
+/// Per-frame latencies of `stream`: a warm-up pass over the `l` frames of `one`'s window, then
+/// `frames` timed frames cycling through them; (window growing, window sliding).
+fn time_stream(
+    stream: &mut Stream<'_>,
+    one: &Inputs,
+    l: usize,
+    frames: usize,
+) -> Result<(Vec<f64>, Vec<f64>), BenchError> {
     let (mut grow, mut slide) = (Vec::new(), Vec::new());
-    let mut stream = Stream::new(&model, base);
-    // A warm-up pass over one window, then the timed frames.
     for i in 0..l {
         stream.push(&one.frame(0, i))?;
     }
@@ -339,11 +435,21 @@ pub fn run_bench(opts: &BenchOptions, base: &Device) -> Result<BenchReport, Benc
             StepKind::Slide => slide.push(ms(t0)),
         }
     }
-    let inference_peak = peak_bytes();
-    drop(stream);
-    drop(model);
+    Ok((grow, slide))
+}
 
-    // Encoders.
+/// The image encoders' throughput.
+struct EncoderTimes {
+    /// Input sizes (px): MAE, DINOv2.
+    px: [usize; 2],
+    /// MAE frames/s (`None` when skipped).
+    mae: Option<f64>,
+    /// DINOv2 frames/s.
+    dino: Option<f64>,
+}
+
+/// Frames/s of the preset's MAE and then DINOv2 tower at batch 1, unless `opts` skips them.
+fn time_encoders(opts: &BenchOptions, base: &Device) -> Result<EncoderTimes, BenchError> {
     let (mae_cfg, dino_cfg) = match opts.preset.as_str() {
         "paper" => (encoders::mae::MaeConfig::paper(), encoders::dinov2::Dinov2Config::paper()),
         _ => (encoders::mae::MaeConfig::tiny(), encoders::dinov2::Dinov2Config::tiny()),
@@ -358,32 +464,7 @@ pub fn run_bench(opts: &BenchOptions, base: &Device) -> Result<BenchReport, Benc
         let dino = dino_cfg.init(2, base)?;
         dino_fps = Some(frames_per_s(n, px[1], base, |img| dino.forward(img)));
     }
-
-    let batch = opts.batch.max(1);
-    let matmul = matmul_shapes(&cfg, batch).into_iter().map(|(w, s)| time_matmul(w, s, reps, base)).collect();
-
-    Ok(BenchReport {
-        forward_phases_ms,
-        matmul,
-        preset: opts.preset.clone(),
-        params,
-        batch: opts.batch.max(1),
-        threads: threads(),
-        machine: machine(),
-        train_forward_ms: Timing::of(&fwd),
-        train_backward_ms: Timing::of(&bwd),
-        train_optimizer_ms: Timing::of(&optim),
-        train_samples_per_s: opts.batch.max(1) as f64 / (step_t.median_ms / 1e3),
-        train_step_ms: step_t,
-        train_peak_bytes: train_peak,
-        forward_b1_ms: Timing::of(&b1),
-        stream_grow_ms: Timing::of(&grow),
-        stream_slide_ms: Timing::of(&slide),
-        inference_peak_bytes: inference_peak,
-        mae_frames_per_s: mae_fps,
-        dino_frames_per_s: dino_fps,
-        encoder_image_px: px,
-    })
+    Ok(EncoderTimes { px, mae: mae_fps, dino: dino_fps })
 }
 
 /// The report as a table.

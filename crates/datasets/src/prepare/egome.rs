@@ -614,6 +614,8 @@ fn span(start: f64, end: f64, fps: f64, n: usize) -> std::result::Result<(usize,
     Ok((first, last))
 }
 
+/// Reads the steps of one ego–exo pair into `drafts`: each step is expected in `split`, and a
+/// pair or step that is not kept is dropped in `report` with its reason.
 #[allow(clippy::too_many_arguments)]
 fn read_pair(
     ego: &Video,
@@ -644,120 +646,125 @@ fn read_pair(
         return Ok(());
     }
     let track = read_track(&pose_path, ego, opts.min_score)?;
-    let exo_fps = opts.exo_fps.unwrap_or(track.fps);
-    let ego_video = videos_dir.join(format!("{}.mp4", ego.name));
-    let exo_video = videos_dir.join(format!("{}.mp4", exo.name));
-    let mut ego_files: Option<FrameFiles> = None;
-    let mut exo_files: Option<FrameFiles> = None;
-    let sparse = format!(
-        "fewer than {}% of the frames have a hand with score ≥ {}",
-        opts.min_valid_fraction * 100.0,
-        opts.min_score
-    );
-    let short = format!("fewer than {} frames at {} fps", opts.min_frames, opts.fps);
-
+    let mut pair = PairSteps::new(ego, exo, split, videos_dir, opts, track);
     for step in &ego.steps {
+        if let Some(draft) = pair.read_step(step, report)? {
+            drafts.push(draft);
+        }
+    }
+    Ok(())
+}
+
+/// The steps of one kept pair, read in order: the ego video's pose track, the videos, the
+/// extracted frame files (listed on the first step that needs them, then kept for the pair) and
+/// the drop reasons that depend on the options.
+struct PairSteps<'a> {
+    ego: &'a Video,
+    exo: &'a Video,
+    split: &'a str,
+    opts: &'a Options,
+    track: Track,
+    /// The exo video's frame rate: `opts.exo_fps`, else the pose file's.
+    exo_fps: f64,
+    ego_video: PathBuf,
+    exo_video: PathBuf,
+    ego_files: Option<FrameFiles>,
+    exo_files: Option<FrameFiles>,
+    /// Why a step with too few frames with a valid hand is dropped.
+    sparse: String,
+    /// Why a step with fewer than `min_frames` frames is dropped.
+    short: String,
+}
+
+/// The labels of a step's ego frames.
+struct StepLabels {
+    poses: Vec<Pose>,
+    valid: Vec<Validity>,
+    /// Frames with a valid joint.
+    annotated: usize,
+    /// Hands below the score threshold.
+    low: u64,
+}
+
+impl<'a> PairSteps<'a> {
+    /// The reader of the steps of `ego` and `exo` with `track`, the checked pose file of `ego`.
+    fn new(
+        ego: &'a Video,
+        exo: &'a Video,
+        split: &'a str,
+        videos_dir: &Path,
+        opts: &'a Options,
+        track: Track,
+    ) -> Self {
+        let exo_fps = opts.exo_fps.unwrap_or(track.fps);
+        let ego_video = videos_dir.join(format!("{}.mp4", ego.name));
+        let exo_video = videos_dir.join(format!("{}.mp4", exo.name));
+        let sparse = format!(
+            "fewer than {}% of the frames have a hand with score ≥ {}",
+            opts.min_valid_fraction * 100.0,
+            opts.min_score
+        );
+        let short = format!("fewer than {} frames at {} fps", opts.min_frames, opts.fps);
+        PairSteps {
+            ego,
+            exo,
+            split,
+            opts,
+            track,
+            exo_fps,
+            ego_video,
+            exo_video,
+            ego_files: None,
+            exo_files: None,
+            sparse,
+            short,
+        }
+    }
+
+    /// The draft of the ego step `step`, or `None` where it is dropped (the reason goes into
+    /// `report`).
+    fn read_step(&mut self, step: &Step, report: &mut Report) -> Result<Option<Draft>> {
         if step.text.is_empty() {
             report.drop(DROP_NO_TEXT);
-            continue;
+            return Ok(None);
         }
-        let Some(xstep) = exo.steps.iter().find(|s| s.order == step.order) else {
+        let Some(xstep) = self.exo.steps.iter().find(|s| s.order == step.order) else {
             report.drop(DROP_NO_EXO_STEP);
-            continue;
+            return Ok(None);
         };
-        let id = format!("{}_step{:02}", ego.name, step.order);
-        let step_field =
-            |v: &Video, s: &Step| format!("annotations.{}.Fine-level[{}].Step timestamp", v.key, s.index);
-        let (first, last) = span(step.start, step.end, track.fps, track.num_frames).map_err(|m| {
-            DatasetError::new(&ego.file, format!("{m} (num_frames of {})", track.path.display()))
-                .episode(&id)
-                .field(step_field(ego, step))
-        })?;
-        let frames = resample(first, last, track.fps, opts.fps)
-            .map_err(|m| DatasetError::new(&track.path, m).field("fps"))?;
-        if frames.len() < opts.min_frames {
-            report.drop(short.clone());
-            continue;
+        let id = format!("{}_step{:02}", self.ego.name, step.order);
+        let frames = self.ego_frames(step, &id)?;
+        if frames.len() < self.opts.min_frames {
+            report.drop(self.short.clone());
+            return Ok(None);
         }
-        let mut pose_list = Vec::with_capacity(frames.len());
-        let mut valid_list = Vec::with_capacity(frames.len());
-        let mut annotated = 0usize;
-        let mut low = 0u64;
-        for &i in &frames {
-            let (p, v) = match track.frames.get(&i) {
-                Some(l) => {
-                    low += l.low;
-                    (l.pose, l.valid)
-                }
-                None => ([[0.0; 3]; NUM_JOINTS], [false; NUM_JOINTS]),
-            };
-            annotated += v.iter().any(|&x| x) as usize;
-            pose_list.push(p);
-            valid_list.push(v);
-        }
-        if (annotated as f64 / frames.len() as f64) < opts.min_valid_fraction {
-            report.drop(sparse.clone());
-            continue;
+        let labels = self.labels(&frames);
+        if (labels.annotated as f64 / frames.len() as f64) < self.opts.min_valid_fraction {
+            report.drop(self.sparse.clone());
+            return Ok(None);
         }
 
-        if ego_files.is_none()
-            && let Some(root) = &opts.ego_frames
-        {
-            ego_files = Some(list_frames(root, &ego.name)?);
-        }
-        if exo_files.is_none()
-            && let Some(root) = &opts.exo_frames
-        {
-            exo_files = Some(list_frames(root, &exo.name)?);
-        }
-        let exo_count = match &exo_files {
-            Some(f) => f.files.last_key_value().map_or(0, |(k, _)| k + 1),
-            None => (exo.duration * exo_fps).round() as usize,
-        };
-        let (xfirst, xlast) = span(xstep.start, xstep.end, exo_fps, exo_count).map_err(|m| {
-            DatasetError::new(&exo.file, format!("{m} (the exo video)"))
-                .episode(&id)
-                .field(step_field(exo, xstep))
-        })?;
-        let exo_frames = resample(xfirst, xlast, exo_fps, opts.fps)
-            .map_err(|m| DatasetError::new(&track.path, m).field("fps"))?;
-
-        let ego_srcs = frames
-            .iter()
-            .enumerate()
-            .map(|(t, &i)| frame_source(ego_files.as_ref(), &ego_video, i, &id, t, "ego.frames"))
-            .collect::<Result<Vec<_>>>()?;
-        let exo_srcs = exo_frames
-            .iter()
-            .enumerate()
-            .map(|(t, &i)| frame_source(exo_files.as_ref(), &exo_video, i, &id, t, "exo[0].frames"))
-            .collect::<Result<Vec<_>>>()?;
-        let exo_size = match (opts.exo_size, &exo_srcs[0]) {
-            (Some(s), _) => s,
-            (None, FrameSrc::File(p)) => ::image::image_dimensions(p).map_err(|e| {
-                DatasetError::new(p, format!("cannot read the exo frame's size: {e}"))
-                    .episode(&id)
-                    .frame(0)
-                    .field("exo[0].frames")
-            })?,
-            // Not stated: the writer takes the first decoded frame's size for every frame.
-            (None, FrameSrc::Video { .. }) => (0, 0),
-        };
+        self.list_frame_files()?;
+        let exo_frames = self.exo_frames(xstep, &id)?;
+        let ego_srcs = frame_sources(self.ego_files.as_ref(), &self.ego_video, &frames, &id, "ego.frames")?;
+        let exo_srcs =
+            frame_sources(self.exo_files.as_ref(), &self.exo_video, &exo_frames, &id, "exo[0].frames")?;
+        let exo_size = self.exo_size(&exo_srcs[0], &id)?;
         let scale =
             if frames.len() > 1 { (exo_frames.len() - 1) as f64 / (frames.len() - 1) as f64 } else { 0.0 };
-        report.count("hands below min_score in kept frames", low);
-        report.count("kept frames without a valid hand", (frames.len() - annotated) as u64);
+        report.count("hands below min_score in kept frames", labels.low);
+        report.count("kept frames without a valid hand", (frames.len() - labels.annotated) as u64);
         let last_frame = frames.len() - 1;
-        drafts.push(Draft {
+        Ok(Some(Draft {
             id,
-            split: split.to_string(),
-            intrinsics: track.intrinsics,
+            split: self.split.to_string(),
+            intrinsics: self.track.intrinsics,
             extrinsics: vec![Rigid::IDENTITY; frames.len()],
-            poses: pose_list,
-            valid: valid_list,
+            poses: labels.poses,
+            valid: labels.valid,
             ego_frames: ego_srcs,
             exo: vec![ExoDraft {
-                name: exo.name.clone(),
+                name: self.exo.name.clone(),
                 frames: exo_srcs,
                 size: exo_size,
                 intrinsics: None,
@@ -765,9 +772,106 @@ fn read_pair(
                 alignment: Alignment::Linear { scale, offset: 0.0 },
             }],
             instructions: vec![Instruction { text: step.text.clone(), start: 0, end: last_frame }],
-        });
+        }))
     }
-    Ok(())
+
+    /// The pose track's frames of the ego step `step`, resampled to `opts.fps`.
+    fn ego_frames(&self, step: &Step, id: &str) -> Result<Vec<usize>> {
+        let track = &self.track;
+        let (first, last) = span(step.start, step.end, track.fps, track.num_frames).map_err(|m| {
+            DatasetError::new(&self.ego.file, format!("{m} (num_frames of {})", track.path.display()))
+                .episode(id)
+                .field(step_field(self.ego, step))
+        })?;
+        resample(first, last, track.fps, self.opts.fps)
+            .map_err(|m| DatasetError::new(&track.path, m).field("fps"))
+    }
+
+    /// The labels of the track at `frames`; a frame the pose file does not list has no valid
+    /// joint.
+    fn labels(&self, frames: &[usize]) -> StepLabels {
+        let mut poses = Vec::with_capacity(frames.len());
+        let mut valid = Vec::with_capacity(frames.len());
+        let mut annotated = 0usize;
+        let mut low = 0u64;
+        for &i in frames {
+            let (p, v) = match self.track.frames.get(&i) {
+                Some(l) => {
+                    low += l.low;
+                    (l.pose, l.valid)
+                }
+                None => ([[0.0; 3]; NUM_JOINTS], [false; NUM_JOINTS]),
+            };
+            annotated += v.iter().any(|&x| x) as usize;
+            poses.push(p);
+            valid.push(v);
+        }
+        StepLabels { poses, valid, annotated, low }
+    }
+
+    /// Lists the extracted frames of the ego and then the exo video, where the options name
+    /// their roots and they are not listed yet.
+    fn list_frame_files(&mut self) -> Result<()> {
+        if self.ego_files.is_none()
+            && let Some(root) = &self.opts.ego_frames
+        {
+            self.ego_files = Some(list_frames(root, &self.ego.name)?);
+        }
+        if self.exo_files.is_none()
+            && let Some(root) = &self.opts.exo_frames
+        {
+            self.exo_files = Some(list_frames(root, &self.exo.name)?);
+        }
+        Ok(())
+    }
+
+    /// The exo video's frames of the exo step `xstep`, resampled to `opts.fps`. The video has
+    /// as many frames as its last extracted file says, else its Duration at the exo frame rate.
+    fn exo_frames(&self, xstep: &Step, id: &str) -> Result<Vec<usize>> {
+        let exo_count = match &self.exo_files {
+            Some(f) => f.files.last_key_value().map_or(0, |(k, _)| k + 1),
+            None => (self.exo.duration * self.exo_fps).round() as usize,
+        };
+        let (xfirst, xlast) = span(xstep.start, xstep.end, self.exo_fps, exo_count).map_err(|m| {
+            DatasetError::new(&self.exo.file, format!("{m} (the exo video)"))
+                .episode(id)
+                .field(step_field(self.exo, xstep))
+        })?;
+        resample(xfirst, xlast, self.exo_fps, self.opts.fps)
+            .map_err(|m| DatasetError::new(&self.track.path, m).field("fps"))
+    }
+
+    /// The exo frames' size: `opts.exo_size`, else that of `first`, the first exo frame, where it
+    /// is a file; `(0, 0)` where it is decoded from the video.
+    fn exo_size(&self, first: &FrameSrc, id: &str) -> Result<(u32, u32)> {
+        Ok(match (self.opts.exo_size, first) {
+            (Some(s), _) => s,
+            (None, FrameSrc::File(p)) => ::image::image_dimensions(p).map_err(|e| {
+                DatasetError::new(p, format!("cannot read the exo frame's size: {e}"))
+                    .episode(id)
+                    .frame(0)
+                    .field("exo[0].frames")
+            })?,
+            // Not stated: the writer takes the first decoded frame's size for every frame.
+            (None, FrameSrc::Video { .. }) => (0, 0),
+        })
+    }
+}
+
+/// The key path of the timestamp of `v`'s step `s` in its annotation file.
+fn step_field(v: &Video, s: &Step) -> String {
+    format!("annotations.{}.Fine-level[{}].Step timestamp", v.key, s.index)
+}
+
+/// The sources of a video's frames `frames`, in episode order (see [`frame_source`]).
+fn frame_sources(
+    files: Option<&FrameFiles>,
+    video: &Path,
+    frames: &[usize],
+    episode: &str,
+    field: &str,
+) -> Result<Vec<FrameSrc>> {
+    frames.iter().enumerate().map(|(t, &i)| frame_source(files, video, i, episode, t, field)).collect()
 }
 
 /// The frame files of `root/<name>/`.
@@ -821,6 +925,14 @@ fn frame_source(
 /// Reads and checks the pose file of `ego`.
 fn read_track(path: &Path, ego: &Video, min_score: f64) -> Result<Track> {
     let file: PoseFile = read_json(path)?;
+    let intrinsics = check_pose_header(path, &file, ego)?;
+    let frames = read_pose_frames(path, &file, min_score)?;
+    Ok(Track { path: path.to_path_buf(), fps: file.fps, num_frames: file.num_frames, intrinsics, frames })
+}
+
+/// Checks the video, frame rate, length, frame size and intrinsics of the pose file `file` of
+/// `ego` at `path`: the camera.
+fn check_pose_header(path: &Path, file: &PoseFile, ego: &Video) -> Result<Intrinsics> {
     let bad = |field: &str, msg: String| DatasetError::new(path, msg).field(field);
     if video_name(&file.video) != ego.name {
         return Err(bad("video", format!("is `{}`, the file is named for `{}`", file.video, ego.name)));
@@ -853,9 +965,12 @@ fn read_track(path: &Path, ego: &Video, min_score: f64) -> Result<Track> {
             return Err(bad(&format!("intrinsics.{name}"), format!("must be {want}, is {v}")));
         }
     }
-    let intrinsics =
-        Intrinsics { fx: k.fx, fy: k.fy, cx: k.cx, cy: k.cy, width: file.width, height: file.height };
+    Ok(Intrinsics { fx: k.fx, fy: k.fy, cx: k.cx, cy: k.cy, width: file.width, height: file.height })
+}
 
+/// The checked labels of the frames the pose file `file` at `path` lists, by frame number.
+fn read_pose_frames(path: &Path, file: &PoseFile, min_score: f64) -> Result<BTreeMap<usize, FrameLabels>> {
+    let bad = |field: &str, msg: String| DatasetError::new(path, msg).field(field);
     let mut frames: BTreeMap<usize, FrameLabels> = BTreeMap::new();
     let mut entry_of: BTreeMap<usize, usize> = BTreeMap::new();
     for (fi, fr) in file.frames.iter().enumerate() {
@@ -876,82 +991,102 @@ fn read_track(path: &Path, ego: &Video, min_score: f64) -> Result<Track> {
         let mut labels = FrameLabels { pose: [[0.0; 3]; NUM_JOINTS], valid: [false; NUM_JOINTS], low: 0 };
         let mut seen: [Option<usize>; 2] = [None, None];
         for (hi, h) in fr.hands.iter().enumerate() {
-            let at = |field: &str| format!("frames[{fi}].hands[{hi}]{field}");
-            let (slot, base) = match h.side.trim().to_ascii_lowercase().as_str() {
-                "right" => (0, 0),
-                "left" => (1, NUM_HAND_JOINTS),
-                _ => {
-                    return Err(
-                        bad(&at(".side"), format!("is `{}`, expected `right` or `left`", h.side)).frame(t)
-                    );
-                }
-            };
-            if let Some(prev) = seen[slot].replace(hi) {
-                return Err(bad(
-                    &at(".side"),
-                    format!("a second {} hand (also hands[{prev}])", h.side.trim()),
-                )
-                .frame(t));
-            }
-            if !(0.0..=1.0).contains(&h.score) {
-                return Err(
-                    bad(&at(".score"), format!("is {}, expected a confidence in [0, 1]", h.score)).frame(t)
-                );
-            }
-            if h.joints_mm.len() != NUM_HAND_JOINTS {
-                return Err(bad(
-                    &at(".joints_mm"),
-                    format!("has {} joints, expected {NUM_HAND_JOINTS}", h.joints_mm.len()),
-                )
-                .frame(t));
-            }
-            let flags: Vec<bool> = match &h.joint_valid {
-                Some(v) if v.len() != NUM_HAND_JOINTS => {
-                    return Err(bad(
-                        &at(".joint_valid"),
-                        format!("has {} flags, expected {NUM_HAND_JOINTS}", v.len()),
-                    )
-                    .frame(t));
-                }
-                Some(v) => v.iter().map(|b| b.0).collect(),
-                None => vec![true; NUM_HAND_JOINTS],
-            };
-            let kept = h.score >= min_score;
-            if !kept {
-                labels.low += 1;
-            }
-            for (j, c) in h.joints_mm.iter().enumerate() {
-                let mut xyz = [0.0f32; 3];
-                for (k, v) in c.iter().enumerate() {
-                    match v {
-                        Some(x) if x.is_finite() && (*x as f32).is_finite() => xyz[k] = *x as f32,
-                        Some(x) => {
-                            return Err(bad(
-                                &at(&format!(".joints_mm[{j}][{k}]")),
-                                format!("{x} is out of range for millimetres"),
-                            )
-                            .frame(t));
-                        }
-                        None if !flags[j] => {}
-                        None => {
-                            return Err(bad(
-                                &at(&format!(".joints_mm[{j}][{k}]")),
-                                "is not a number (a bare NaN or Infinity reads as null); a joint without a \
-                                 coordinate needs joint_valid 0"
-                                    .to_string(),
-                            )
-                            .frame(t));
-                        }
-                    }
-                }
-                let ok = kept && flags[j] && c.iter().all(Option::is_some);
-                labels.pose[base + j] = if ok { xyz } else { [0.0; 3] };
-                labels.valid[base + j] = ok;
-            }
+            let at = HandAt { path, fi, hi, t };
+            read_hand(&at, h, min_score, &mut seen, &mut labels)?;
         }
         frames.insert(t, labels);
     }
-    Ok(Track { path: path.to_path_buf(), fps: file.fps, num_frames: file.num_frames, intrinsics, frames })
+    Ok(frames)
+}
+
+/// Where a hand is in a pose file: the file, the index of its `frames` entry and of the hand in
+/// that entry's `hands`, and the frame number.
+struct HandAt<'a> {
+    path: &'a Path,
+    fi: usize,
+    hi: usize,
+    t: usize,
+}
+
+impl HandAt<'_> {
+    /// The error `msg` about the hand's `field` (a key path below the hand), at its frame.
+    fn bad(&self, field: &str, msg: String) -> DatasetError {
+        DatasetError::new(self.path, msg)
+            .field(format!("frames[{}].hands[{}]{field}", self.fi, self.hi))
+            .frame(self.t)
+    }
+}
+
+/// Checks the hand `h` at `at` and writes its joints into `labels`: the joints of a hand below
+/// `min_score`, flagged invalid or without a coordinate are invalid zeros. `seen` holds the hand
+/// already read for each side of the frame (right, left).
+fn read_hand(
+    at: &HandAt,
+    h: &RawHand,
+    min_score: f64,
+    seen: &mut [Option<usize>; 2],
+    labels: &mut FrameLabels,
+) -> Result<()> {
+    let (slot, base) = match h.side.trim().to_ascii_lowercase().as_str() {
+        "right" => (0, 0),
+        "left" => (1, NUM_HAND_JOINTS),
+        _ => return Err(at.bad(".side", format!("is `{}`, expected `right` or `left`", h.side))),
+    };
+    if let Some(prev) = seen[slot].replace(at.hi) {
+        return Err(at.bad(".side", format!("a second {} hand (also hands[{prev}])", h.side.trim())));
+    }
+    if !(0.0..=1.0).contains(&h.score) {
+        return Err(at.bad(".score", format!("is {}, expected a confidence in [0, 1]", h.score)));
+    }
+    if h.joints_mm.len() != NUM_HAND_JOINTS {
+        return Err(
+            at.bad(".joints_mm", format!("has {} joints, expected {NUM_HAND_JOINTS}", h.joints_mm.len()))
+        );
+    }
+    let flags: Vec<bool> = match &h.joint_valid {
+        Some(v) if v.len() != NUM_HAND_JOINTS => {
+            return Err(at.bad(".joint_valid", format!("has {} flags, expected {NUM_HAND_JOINTS}", v.len())));
+        }
+        Some(v) => v.iter().map(|b| b.0).collect(),
+        None => vec![true; NUM_HAND_JOINTS],
+    };
+    let kept = h.score >= min_score;
+    if !kept {
+        labels.low += 1;
+    }
+    for (j, c) in h.joints_mm.iter().enumerate() {
+        let xyz = joint_mm(at, j, c, flags[j])?;
+        let ok = kept && flags[j] && c.iter().all(Option::is_some);
+        labels.pose[base + j] = if ok { xyz } else { [0.0; 3] };
+        labels.valid[base + j] = ok;
+    }
+    Ok(())
+}
+
+/// The coordinates of joint `j` of the hand at `at`, millimetres; a missing coordinate reads as
+/// 0 and is refused unless the joint is flagged invalid (`valid` false).
+fn joint_mm(at: &HandAt, j: usize, c: &[Option<f64>; 3], valid: bool) -> Result<[f32; 3]> {
+    let mut xyz = [0.0f32; 3];
+    for (k, v) in c.iter().enumerate() {
+        match v {
+            Some(x) if x.is_finite() && (*x as f32).is_finite() => xyz[k] = *x as f32,
+            Some(x) => {
+                return Err(
+                    at.bad(&format!(".joints_mm[{j}][{k}]"), format!("{x} is out of range for millimetres"))
+                );
+            }
+            None if !valid => {}
+            None => {
+                return Err(at.bad(
+                    &format!(".joints_mm[{j}][{k}]"),
+                    "is not a number (a bare NaN or Infinity reads as null); a joint without a \
+                     coordinate needs joint_valid 0"
+                        .to_string(),
+                ));
+            }
+        }
+    }
+    Ok(xyz)
 }
 
 #[cfg(test)]
