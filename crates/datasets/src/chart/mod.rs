@@ -181,28 +181,74 @@ fn log_label(m: f64, e: i32) -> String {
     }
 }
 
+/// Where a line chart's data land on its canvas: the plot area (`left`, `top`, `pw` × `ph`
+/// pixels) and the data range it spans (`x0..x1`, `y0..y1`, y in plot space).
+struct Frame {
+    left: i64,
+    top: i64,
+    pw: i64,
+    ph: i64,
+    x0: f64,
+    x1: f64,
+    y0: f64,
+    y1: f64,
+}
+
+impl Frame {
+    /// The canvas column of data x.
+    fn px(&self, x: f64) -> f64 {
+        self.left as f64 + (x - self.x0) / (self.x1 - self.x0) * self.pw as f64
+    }
+    /// The canvas row of plot-space y.
+    fn py(&self, y: f64) -> f64 {
+        (self.top + self.ph) as f64 - (y - self.y0) / (self.y1 - self.y0) * self.ph as f64
+    }
+}
+
+/// The font scale of the charts.
+const SCALE: usize = 2;
+
 impl LinePlot {
     /// Renders the plot on a white `width × height` image.
     pub fn render(&self, width: usize, height: usize) -> Result<RgbImage, PlotError> {
-        // Points in plot space: y is log10(y) on a log axis, where y ≤ 0 has no place.
-        let fy = |y: f64| {
-            if !self.log_y {
-                y
-            } else if y > 0.0 {
-                y.log10()
-            } else {
-                f64::NAN
-            }
-        };
         let pts: Vec<(f64, f64)> = self
             .series
             .iter()
-            .flat_map(|s| s.points.iter().map(|&(x, y)| (x, fy(y))))
+            .flat_map(|s| s.points.iter().map(|&(x, y)| (x, self.plot_y(y))))
             .filter(|(x, y)| x.is_finite() && y.is_finite())
             .collect();
         if pts.is_empty() {
             return Err(PlotError::Empty(self.title.clone()));
         }
+        let ([x0, x1], [y0, y1], yticks) = self.ranges(&pts);
+        let xstep = if self.integer_x { nice_step(x1 - x0, 10).max(1.0) } else { nice_step(x1 - x0, 6) };
+
+        let mut c = RgbImage::filled(width as u32, height as u32, WHITE);
+        let ch = (GLYPH_H * SCALE) as i64;
+        let (left, right, top, bottom) = (30 + 7 * 12 * SCALE as i64 / 2, 24i64, 20 + 2 * ch, 34 + 2 * ch);
+        let (pw, ph) = ((width as i64 - left - right).max(10), (height as i64 - top - bottom).max(10));
+        let frame = Frame { left, top, pw, ph, x0, x1, y0, y1 };
+        self.draw_axes(&mut c, &frame, &yticks, xstep, width as i64);
+        self.draw_lines(&mut c, &frame);
+        if self.series.len() > 1 || self.series.first().is_some_and(|s| !s.name.is_empty()) {
+            self.draw_legend(&mut c, &frame, &pts);
+        }
+        Ok(c)
+    }
+
+    /// y in plot space: log10(y) on a log axis, where y ≤ 0 has no place (NaN).
+    fn plot_y(&self, y: f64) -> f64 {
+        if !self.log_y {
+            y
+        } else if y > 0.0 {
+            y.log10()
+        } else {
+            f64::NAN
+        }
+    }
+
+    /// The x and y ranges of the points (plot space) and the y ticks, as (position, label).
+    fn ranges(&self, pts: &[(f64, f64)]) -> ([f64; 2], [f64; 2], Vec<(f64, String)>) {
         let (mut x0, mut x1) = pts.iter().fold((f64::MAX, f64::MIN), |(a, b), p| (a.min(p.0), b.max(p.0)));
         let (mut y0, mut y1) = pts.iter().fold((f64::MAX, f64::MIN), |(a, b), p| (a.min(p.1), b.max(p.1)));
         if x1 - x0 <= 0.0 {
@@ -227,104 +273,97 @@ impl LinePlot {
             }
             ticks(y0, y1, ystep).into_iter().map(|v| (v, tick_label(v, ystep))).collect()
         };
-        let xstep = if self.integer_x { nice_step(x1 - x0, 10).max(1.0) } else { nice_step(x1 - x0, 6) };
+        ([x0, x1], [y0, y1], yticks)
+    }
 
-        let mut c = RgbImage::filled(width as u32, height as u32, WHITE);
-        let sc = 2; // font scale
+    /// Title, grid, ticks with their labels, axes and axis labels.
+    fn draw_axes(&self, c: &mut RgbImage, f: &Frame, yticks: &[(f64, String)], xstep: f64, width: i64) {
+        let sc = SCALE;
         let ch = (GLYPH_H * sc) as i64;
-        let (left, right, top, bottom) = (30 + 7 * 12 * sc as i64 / 2, 24i64, 20 + 2 * ch, 34 + 2 * ch);
-        let (pw, ph) = ((width as i64 - left - right).max(10), (height as i64 - top - bottom).max(10));
-        let px = |x: f64| left as f64 + (x - x0) / (x1 - x0) * pw as f64;
-        let py = |y: f64| (top + ph) as f64 - (y - y0) / (y1 - y0) * ph as f64;
-
-        // Title.
+        let (left, top, pw, ph) = (f.left, f.top, f.pw, f.ph);
         let tw = text_width(&self.title, sc) as i64;
-        text(&mut c, (width as i64 - tw) / 2, 10, &self.title, sc, BLACK);
-        // Grid, ticks, labels.
-        for (v, label) in &yticks {
-            let y = py(*v).round() as i64;
-            fill_rect(&mut c, left, y, left + pw, y + 1, GRID);
+        text(c, (width - tw) / 2, 10, &self.title, sc, BLACK);
+        for (v, label) in yticks {
+            let y = f.py(*v).round() as i64;
+            fill_rect(c, left, y, left + pw, y + 1, GRID);
             let lw = text_width(label, sc) as i64;
-            text(&mut c, left - 8 - lw, y - ch / 2, label, sc, BLACK);
+            text(c, left - 8 - lw, y - ch / 2, label, sc, BLACK);
         }
-        for v in ticks(x0, x1, xstep) {
-            let x = px(v).round() as i64;
-            fill_rect(&mut c, x, top, x + 1, top + ph, GRID);
-            fill_rect(&mut c, x, top + ph, x + 1, top + ph + 5, BLACK);
+        for v in ticks(f.x0, f.x1, xstep) {
+            let x = f.px(v).round() as i64;
+            fill_rect(c, x, top, x + 1, top + ph, GRID);
+            fill_rect(c, x, top + ph, x + 1, top + ph + 5, BLACK);
             let label = tick_label(v, xstep);
             let lw = text_width(&label, sc) as i64;
-            text(&mut c, x - lw / 2, top + ph + 8, &label, sc, BLACK);
+            text(c, x - lw / 2, top + ph + 8, &label, sc, BLACK);
         }
-        // Axes.
-        fill_rect(&mut c, left, top, left + 1, top + ph + 1, BLACK);
-        fill_rect(&mut c, left, top + ph, left + pw + 1, top + ph + 1, BLACK);
+        fill_rect(c, left, top, left + 1, top + ph + 1, BLACK);
+        fill_rect(c, left, top + ph, left + pw + 1, top + ph + 1, BLACK);
         let xw = text_width(&self.x_label, sc) as i64;
-        text(&mut c, left + (pw - xw) / 2, top + ph + 16 + ch, &self.x_label, sc, BLACK);
+        text(c, left + (pw - xw) / 2, top + ph + 16 + ch, &self.x_label, sc, BLACK);
         let yw = text_width(&self.y_label, sc) as i64;
-        text_vertical(&mut c, 6, top + (ph + yw) / 2, &self.y_label, sc, BLACK);
-        // Lines.
+        text_vertical(c, 6, top + (ph + yw) / 2, &self.y_label, sc, BLACK);
+    }
+
+    /// Every series as a line (broken where a value has no place), with markers if asked.
+    fn draw_lines(&self, c: &mut RgbImage, f: &Frame) {
         for (i, s) in self.series.iter().enumerate() {
             let col = s.rgb(i);
             let mut prev: Option<[f64; 2]> = None;
             for &(x, y) in &s.points {
-                let y = fy(y);
+                let y = self.plot_y(y);
                 if !(x.is_finite() && y.is_finite()) {
                     prev = None;
                     continue;
                 }
-                let p = [px(x), py(y)];
+                let p = [f.px(x), f.py(y)];
                 if let Some(q) = prev {
-                    line_square(&mut c, q, p, 2, col);
+                    line_square(c, q, p, 2, col);
                 }
                 if self.markers {
-                    fill_rect(
-                        &mut c,
-                        p[0] as i64 - 3,
-                        p[1] as i64 - 3,
-                        p[0] as i64 + 4,
-                        p[1] as i64 + 4,
-                        col,
-                    );
+                    fill_rect(c, p[0] as i64 - 3, p[1] as i64 - 3, p[0] as i64 + 4, p[1] as i64 + 4, col);
                 }
                 prev = Some(p);
             }
         }
-        // Legend, top right inside the plot area.
-        if self.series.len() > 1 || self.series.first().is_some_and(|s| !s.name.is_empty()) {
-            let lw = self.series.iter().map(|s| text_width(&s.name, sc)).max().unwrap_or(0) as i64;
-            let (bw, bh) = (lw + 40, 8 + self.series.len() as i64 * (ch + 6));
-            // The corner of the plot area that covers the fewest data points.
-            let corners = [
-                (left + pw - 8 - bw, top + 8),
-                (left + 8, top + 8),
-                (left + pw - 8 - bw, top + ph - 8 - bh),
-                (left + 8, top + ph - 8 - bh),
-            ];
-            let covered = |(x, y): (i64, i64)| {
-                pts.iter()
-                    .filter(|p| {
-                        let (u, v) = (px(p.0), py(p.1));
-                        u >= (x - 6) as f64
-                            && u <= (x + bw + 6) as f64
-                            && v >= (y - 6) as f64
-                            && v <= (y + bh + 6) as f64
-                    })
-                    .count()
-            };
-            let (bx0, by0) = corners.iter().copied().min_by_key(|&c| covered(c)).unwrap_or(corners[0]);
-            let (bx1, by1) = (bx0 + bw, by0 + bh);
-            fill_rect(&mut c, bx0, by0, bx1, by1, WHITE);
-            for (x, y) in [(bx0, by0), (bx0, by1)] {
-                fill_rect(&mut c, x, y, bx1, y + 1, GRID);
-            }
-            for (i, s) in self.series.iter().enumerate() {
-                let y = by0 + 6 + i as i64 * (ch + 6);
-                let col = s.rgb(i);
-                fill_rect(&mut c, bx0 + 6, y + ch / 2 - 1, bx0 + 28, y + ch / 2 + 2, col);
-                text(&mut c, bx0 + 34, y, &s.name, sc, BLACK);
-            }
+    }
+
+    /// The legend, in the corner of the plot area that covers the fewest data points `pts`.
+    fn draw_legend(&self, c: &mut RgbImage, f: &Frame, pts: &[(f64, f64)]) {
+        let sc = SCALE;
+        let ch = (GLYPH_H * sc) as i64;
+        let (left, top, pw, ph) = (f.left, f.top, f.pw, f.ph);
+        let lw = self.series.iter().map(|s| text_width(&s.name, sc)).max().unwrap_or(0) as i64;
+        let (bw, bh) = (lw + 40, 8 + self.series.len() as i64 * (ch + 6));
+        let corners = [
+            (left + pw - 8 - bw, top + 8),
+            (left + 8, top + 8),
+            (left + pw - 8 - bw, top + ph - 8 - bh),
+            (left + 8, top + ph - 8 - bh),
+        ];
+        let covered = |(x, y): (i64, i64)| {
+            pts.iter()
+                .filter(|p| {
+                    let (u, v) = (f.px(p.0), f.py(p.1));
+                    u >= (x - 6) as f64
+                        && u <= (x + bw + 6) as f64
+                        && v >= (y - 6) as f64
+                        && v <= (y + bh + 6) as f64
+                })
+                .count()
+        };
+        let (bx0, by0) = corners.iter().copied().min_by_key(|&c| covered(c)).unwrap_or(corners[0]);
+        let (bx1, by1) = (bx0 + bw, by0 + bh);
+        fill_rect(c, bx0, by0, bx1, by1, WHITE);
+        for (x, y) in [(bx0, by0), (bx0, by1)] {
+            fill_rect(c, x, y, bx1, y + 1, GRID);
         }
-        Ok(c)
+        for (i, s) in self.series.iter().enumerate() {
+            let y = by0 + 6 + i as i64 * (ch + 6);
+            let col = s.rgb(i);
+            fill_rect(c, bx0 + 6, y + ch / 2 - 1, bx0 + 28, y + ch / 2 + 2, col);
+            text(c, bx0 + 34, y, &s.name, sc, BLACK);
+        }
     }
 }
 
