@@ -3,8 +3,8 @@
 //! atomically.
 
 use crate::error::{DatasetError, Result};
-use util::fsio::write_atomic;
 use std::path::Path;
+use util::fsio::write_atomic;
 
 /// An 8-bit RGB image, row-major, `data.len() == width * height * 3`.
 #[derive(Debug, Clone, PartialEq, Eq)]

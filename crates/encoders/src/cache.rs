@@ -22,10 +22,10 @@ use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
 use burn::tensor::{Device, Tensor, TensorData};
-use util::fsio::{sha256_file, sha256_hex, write_atomic};
 use half::f16;
 use safetensors::tensor::{Dtype, SafeTensors, TensorView};
 use serde::{Deserialize, Serialize};
+use util::fsio::{sha256_file, sha256_hex, write_atomic};
 
 use crate::error::{EncoderError, Result};
 

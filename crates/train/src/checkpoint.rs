@@ -29,10 +29,10 @@ use burn::module::{Module, ModuleMapper, ModuleVisitor, Param, ParamId};
 use burn::optim::ModuleOptimizer;
 use burn::store::{ModuleSnapshot, SafetensorsStore};
 use burn::tensor::{Bytes, Tensor};
-use util::fsio::{recover_dir, replace_dir, sha256_file, sha256_hex, temp_sibling, write_atomic};
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
+use util::fsio::{recover_dir, replace_dir, sha256_file, sha256_hex, temp_sibling, write_atomic};
 
 /// The `format` of `state.json`.
 pub const CHECKPOINT_FORMAT: &str = "exo2egopose-checkpoint";

@@ -5,11 +5,11 @@
 //! file is rewritten (atomically) from the lines stored in the checkpoint, so lines logged after
 //! the checkpoint by the killed run do not appear twice.
 
-use util::fsio::write_atomic_with;
 use serde_json::{Map, Value};
 use std::fs::{File, OpenOptions};
 use std::io::{self, BufRead, BufReader, Write};
 use std::path::{Path, PathBuf};
+use util::fsio::write_atomic_with;
 
 /// One line of `metrics.jsonl`.
 #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]

@@ -11,11 +11,11 @@
 //!   plots/             PNG figures
 //! ```
 
-use util::fsio::{sha256_file, write_atomic};
 use serde::{Deserialize, Serialize};
 use std::io;
 use std::path::{Path, PathBuf};
 use std::time::{SystemTime, UNIX_EPOCH};
+use util::fsio::{sha256_file, write_atomic};
 
 /// Version of burn this crate is built against (pinned in the workspace).
 pub const BURN_VERSION: &str = "0.22.1";

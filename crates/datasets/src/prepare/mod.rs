@@ -30,13 +30,13 @@ use crate::format::{
     Alignment, EgoCamera, EpisodeEntry, EpisodeMeta, ExoCamera, Instruction, make_manifest, write_episode,
     write_manifest,
 };
-use util::fsio::{remove_temp_entries, replace_dir, sha256_file, sha256_hex, temp_sibling, write_atomic};
-use util::rng::fnv1a;
 use frames::{FrameSrc, write_frames};
 use hands::{Intrinsics, NUM_JOINTS, Pose, Rigid, Validity};
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
+use util::fsio::{remove_temp_entries, replace_dir, sha256_file, sha256_hex, temp_sibling, write_atomic};
+use util::rng::fnv1a;
 
 /// One exo view of a draft episode.
 #[derive(Debug, Clone)]
