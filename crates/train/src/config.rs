@@ -383,16 +383,36 @@ pub fn parse_set(arg: &str) -> Result<toml::Table, ConfigError> {
         Ok(mut t) => t.remove("v").unwrap_or_else(|| Value::String(raw.to_string())),
         Err(_) => Value::String(raw.to_string()),
     };
-    let mut leaf = value;
-    for p in parts.iter().rev() {
-        let mut t = toml::Table::new();
-        t.insert((*p).to_string(), leaf);
-        leaf = Value::Table(t);
+    Ok(leaf_table(&parts, value))
+}
+
+/// The one-leaf tree that sets the key at `path` (`["model", "loss", "video"]`) to `value`.
+///
+/// # Panics
+/// If `path` is empty (a caller's invariant: every setting has a key).
+pub fn leaf_table(path: &[&str], value: Value) -> toml::Table {
+    let (last, outer) = path.split_last().expect("a setting has a key");
+    let mut table = toml::Table::from_iter([(last.to_string(), value)]);
+    for key in outer.iter().rev() {
+        table = toml::Table::from_iter([(key.to_string(), Value::Table(table))]);
     }
-    match leaf {
-        Value::Table(t) => Ok(t),
-        _ => Err(bad("empty key")),
+    table
+}
+
+/// `b` merged into `a`, table by table (a key of `b` replaces the same key of `a`); no check
+/// against a preset (that is [`resolve`]'s, when the merged tree is read as a config file).
+pub fn merge_tables(mut a: toml::Table, b: toml::Table) -> toml::Table {
+    for (key, value) in b {
+        match (a.get_mut(&key), value) {
+            (Some(Value::Table(into)), Value::Table(from)) => {
+                *into = merge_tables(std::mem::take(into), from);
+            }
+            (_, value) => {
+                a.insert(key, value);
+            }
+        }
     }
+    a
 }
 
 fn to_tree<T: Serialize>(x: &T) -> Result<Value, ConfigError> {
@@ -540,6 +560,19 @@ mod tests {
         assert_eq!(r.origins["optim.weight_decay"], a.display().to_string());
         assert_eq!(r.origins["data.batch_size"], b.display().to_string());
         assert!(r.toml.contains("lr = 0.0005"), "{}", r.toml);
+    }
+
+    #[test]
+    fn merged_leaves_keep_their_siblings_and_the_later_value_wins() {
+        let m = merge_tables(
+            merge_tables(
+                leaf_table(&["model", "loss", "video"], 0.5.into()),
+                leaf_table(&["model", "loss", "frame"], 0.2.into()),
+            ),
+            leaf_table(&["model", "loss", "video"], 2.0.into()),
+        );
+        assert_eq!(m, "[model.loss]\nvideo = 2.0\nframe = 0.2\n".parse::<toml::Table>().expect("toml"));
+        assert_eq!(leaf_table(&["a", "b"], 1.into()), parse_set("a.b=1").expect("set"));
     }
 
     #[test]

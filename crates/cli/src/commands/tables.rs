@@ -27,6 +27,7 @@ use anyhow::Context;
 use models::MethodConfig;
 use models::methods::{ConstantPoseConfig, ConstantVelocityConfig, RandomUniformConfig};
 use serde_json::Value;
+use train::config::{leaf_table, merge_tables};
 
 /// Which table.
 #[derive(Clone, Debug, PartialEq)]
@@ -129,31 +130,6 @@ fn ablation(key: &'static str, label: &str, paper: &'static [(f64, f64)]) -> Row
     }
 }
 
-/// The nested table that sets the key at `path` (`["model", "loss", "video"]`) to `value`.
-fn setting(path: &[&str], value: toml::Value) -> toml::Table {
-    let (last, outer) = path.split_last().expect("a setting has a key");
-    let mut table = toml::Table::from_iter([(last.to_string(), value)]);
-    for key in outer.iter().rev() {
-        table = toml::Table::from_iter([(key.to_string(), toml::Value::Table(table))]);
-    }
-    table
-}
-
-/// `b` merged into `a`, table by table (a key of `b` replaces the same key of `a`).
-fn merged(mut a: toml::Table, b: toml::Table) -> toml::Table {
-    for (key, value) in b {
-        match (a.get_mut(&key), value) {
-            (Some(toml::Value::Table(into)), toml::Value::Table(from)) => {
-                *into = merged(std::mem::take(into), from);
-            }
-            (_, value) => {
-                a.insert(key, value);
-            }
-        }
-    }
-    a
-}
-
 /// Table 1: every method of the registry (`models::methods::REGISTRY`), the paper's rows, then
 /// the two sanity baselines it lacks.
 fn table1() -> Vec<Row> {
@@ -175,7 +151,7 @@ fn table2() -> Vec<Row> {
             key: "eq21-literal".into(),
             method: EXO2EGOPOSE,
             suffix: "",
-            settings: setting(&["model", "glmm_mlp_residual"], false.into()),
+            settings: leaf_table(&["model", "glmm_mlp_residual"], false.into()),
             label: "✓ ✓ ✓ ✓, eqs. 19/22 literal (no MLP residual)".into(),
             paper: &[],
         },
@@ -190,9 +166,9 @@ fn sweep_rows(lv: &[f64], lf: &[f64]) -> Vec<Row> {
             key: format!("lv{v}-lf{f}"),
             method: EXO2EGOPOSE,
             suffix: "",
-            settings: merged(
-                setting(&["model", "loss", "video"], v.into()),
-                setting(&["model", "loss", "frame"], f.into()),
+            settings: merge_tables(
+                leaf_table(&["model", "loss", "video"], v.into()),
+                leaf_table(&["model", "loss", "frame"], f.into()),
             ),
             label: format!("λ_V = {v}, λ_F = {f}"),
             paper: &[],
@@ -447,11 +423,11 @@ fn run_job(
     }
     let mut settings = job.row.settings.clone();
     if parameterless(job.row.method) {
-        settings = merged(settings, setting(&["train", "max_steps"], 1.into()));
+        settings = merge_tables(settings, leaf_table(&["train", "max_steps"], 1.into()));
     }
     if job.row.method == RandomUniformConfig::NAME {
         let seed = i64::try_from(job.seed).context("seed beyond TOML's integers")?;
-        settings = merged(settings, setting(&["model", "seed"], seed.into()));
+        settings = merge_tables(settings, leaf_table(&["model", "seed"], seed.into()));
     }
     if !settings.is_empty() {
         let file = job.dir.with_extension("toml");
