@@ -73,8 +73,16 @@ DEFAULTS = dict(
     ego_grid=14, ego_patch_size=16, ego_decoder_dim=384, ego_decoder_depth=2,
     ego_decoder_heads=16, ego_target_shift=3, ego_recon=True, ver=True, cfer=True, gmm=True,
     lmm=True, glmm="modulation", glmm_heads=12, glmm_mlp_residual=True, head_hidden=192,
-    pose_output="anchored",
+    pose_output="anchored", exo_target="cls", validity_output="anchored", exo_input=False,
 )
+
+#: `VALIDITY_COPY_LOGIT` (crates/models/src/exo2egopose.rs).
+VALIDITY_COPY_LOGIT = 4.0
+
+
+def exo_dim(cfg: dict) -> int:
+    """`Exo2EgoPoseConfig::exo_dim`: C_v for CLS targets, N_M·C_v for patch targets."""
+    return cfg["vision_dim"] * (cfg["mae_patches"] if cfg["exo_target"] == "patches" else 1)
 
 #: `Exo2EgoPoseConfig::tiny()`.
 TINY = dict(
@@ -82,6 +90,7 @@ TINY = dict(
     dino_patches=16, num_latents=4, perceiver_depth=1, perceiver_heads=2, perceiver_dim_head=32,
     perceiver_ff_mult=2, pose_dim=64, pose_joint_dim=32, pose_layers=1, pose_heads=4, ego_grid=4,
     ego_decoder_dim=64, ego_decoder_depth=1, ego_decoder_heads=4, glmm_heads=4, head_hidden=64,
+    exo_target="patches",
 )
 
 # Fixed epsilons of the Rust code (not config fields).
@@ -530,7 +539,7 @@ class Glmm(nn.Module):
 
     def __init__(self, cfg: dict):
         super().__init__()
-        d, e, h, res = cfg["hidden"], cfg["vision_dim"], cfg["glmm_heads"], cfg["glmm_mlp_residual"]
+        d, e, h, res = cfg["hidden"], exo_dim(cfg), cfg["glmm_heads"], cfg["glmm_mlp_residual"]
         modulation = cfg["glmm"] == "modulation"
         transformer = cfg["glmm"] == "transformer"
         self.gmm = Gmm(d, e, h, res) if modulation and cfg["gmm"] else None
@@ -693,8 +702,10 @@ class Exo2EgoPose(nn.Module):
         self.video_query = query(1) if cfg["ver"] else None
         self.frame_queries = query(h) if cfg["cfer"] else None
         self.ego_queries = query(n + 1) if cfg["ego_recon"] else None
-        self.ver_proj = nn.Linear(c, cv) if cfg["ver"] else None
-        self.cfer_proj = nn.Linear(c, cv) if cfg["cfer"] else None
+        if cfg["exo_input"]:
+            raise NotImplementedError("exo_input (the Exo upper bound) has no PyTorch reference")
+        self.ver_proj = nn.Linear(c, exo_dim(cfg)) if cfg["ver"] else None
+        self.cfer_proj = nn.Linear(c, exo_dim(cfg)) if cfg["cfer"] else None
         self.glmm = Glmm(cfg)
         self.ego_decoder = (
             EgoDecoder(c, cfg["ego_decoder_dim"], cfg["ego_decoder_depth"], cfg["ego_decoder_heads"],
@@ -705,6 +716,12 @@ class Exo2EgoPose(nn.Module):
         anchored = cfg["pose_output"] == "anchored"
         self.anchor_relative = nn.Parameter(torch.zeros(JOINTS, 3)) if anchored else None
         self.anchor_absolute = nn.Parameter(torch.zeros(JOINTS, 3)) if anchored else None
+        self.validity_copy = (
+            nn.Parameter(torch.full((h,), VALIDITY_COPY_LOGIT)) if cfg["validity_output"] == "anchored" else None
+        )
+        if self.validity_copy is not None:
+            nn.init.zeros_(self.pose_head.valid.weight)
+            nn.init.zeros_(self.pose_head.valid.bias)
 
     def tokens(self, x: dict) -> tuple[Tensor, Tensor]:
         """Observation tokens (with the timestep embedding) and query embeddings.
@@ -756,7 +773,7 @@ class Exo2EgoPose(nn.Module):
         obs, q = self.tokens(x)
         _, q = self.backbone(obs, q, x["step_mask"])
         b, l, _, c = q.shape
-        h, cv = cfg["horizon"], cfg["vision_dim"]
+        h, cv = cfg["horizon"], exo_dim(cfg)
         # Split the decoded queries: pose, [video], [frames], [ego].
         at = 0
 
@@ -784,6 +801,10 @@ class Exo2EgoPose(nn.Module):
         anchor = self.anchor(x)
         if anchor is not None:
             pose = pose + anchor.unsqueeze(2)
+        if self.validity_copy is not None:
+            # a_k·(2v_t − 1) + Δ_k: v_t = 1 where the joint is valid at the position itself.
+            sign = (2.0 * x["pose_valid"] - 1.0).unsqueeze(2)  # [b, l, 1, 42]
+            logits = logits + sign * self.validity_copy.reshape(1, 1, h, 1)
         out = {"pose": pose, "validity_logits": logits}
         if exo_video is not None:
             out["exo_video"] = exo_video.reshape(b, l, cv)
@@ -1022,9 +1043,9 @@ def random_batch(cfg: dict, batch: int, generator: torch.Generator) -> tuple[dic
         "future_pose": torch.stack([track[:, i + 1 : i + 1 + h] for i in range(l)], dim=1),  # [b, l, h, 42, 3]
         "future_valid": torch.ones(b, l, h, JOINTS),
         "future_mask": torch.ones(b, l, h),
-        "exo_video": randn(b, l, cv),
+        "exo_video": randn(b, l, exo_dim(cfg)),
         "exo_video_mask": torch.ones(b, l),
-        "exo_frames": randn(b, l, h, cv),
+        "exo_frames": randn(b, l, h, exo_dim(cfg)),
         "exo_frames_mask": torch.ones(b, l, h),
         "ego_patches": torch.rand(b, l, p, pv, generator=generator),
     }

@@ -166,6 +166,12 @@ pub struct Episode {
     pub poses: Vec<Pose>,
     /// Per-frame joint validity.
     pub valid: Vec<Validity>,
+    /// Per-frame ego visibility: which joints the ego camera sees (array `ego_visible`; equal to
+    /// `valid` when the file has none, the per-image rule of AssemblyHands). It differs from
+    /// `valid` under a multi-view annotation rule, where a joint the ego camera misses can be
+    /// valid; the evaluation's visibility breakdowns read it, inputs, losses and scoring read
+    /// `valid`.
+    pub ego_visible: Vec<Validity>,
     /// Per-frame world→ego-camera transforms.
     pub ego_extrinsics: Vec<Rigid>,
 }
@@ -229,6 +235,19 @@ impl Episode {
         }
         Some(ins.iter().rposition(|s| s.end < t).unwrap_or(0))
     }
+}
+
+/// The ego visibility of a pose from its projection: a joint is visible iff it is valid, in front
+/// of the camera and projects inside the image (what `prepare` stores for the real benchmarks, whose
+/// labels carry no per-view occlusion; occlusion by objects is not modelled).
+pub fn projected_visibility(pose: &Pose, valid: &Validity, k: &Intrinsics) -> Validity {
+    std::array::from_fn(|j| {
+        let p = pose[j].map(f64::from);
+        valid[j]
+            && k.project(p).is_some_and(|[u, v]| {
+                (0.0..k.width as f64).contains(&u) && (0.0..k.height as f64).contains(&v)
+            })
+    })
 }
 
 /// Path of frame `t` in `frames` under `dir`: `dir/frames/000123.ext`.
@@ -446,6 +465,7 @@ pub fn read_episode(dir: &Path) -> Result<Episode> {
         meta,
         poses: arrays.poses,
         valid: arrays.valid,
+        ego_visible: arrays.ego_visible,
         ego_extrinsics: arrays.ego_extrinsics,
     };
     check_frame_files(&ep)?;
@@ -511,6 +531,7 @@ fn validate_meta(meta_path: &Path, meta: &EpisodeMeta) -> Result<()> {
 struct Arrays {
     poses: Vec<Pose>,
     valid: Vec<Validity>,
+    ego_visible: Vec<Validity>,
     ego_extrinsics: Vec<Rigid>,
 }
 
@@ -525,7 +546,14 @@ fn read_arrays(arr_path: &Path, id: &str, n: usize) -> Result<Arrays> {
     let ext_t = tensor(&st, arr_path, id, "ego_extrinsics", Dtype::F64, &[n, 3, 4])?;
     let (poses, valid) = decode_poses(arr_path, id, n, pose_t.data(), valid_t.data())?;
     let ego_extrinsics = decode_extrinsics(arr_path, id, n, ext_t.data())?;
-    Ok(Arrays { poses, valid, ego_extrinsics })
+    let ego_visible = match st.names().contains(&"ego_visible") {
+        true => {
+            let t = tensor(&st, arr_path, id, "ego_visible", Dtype::U8, &[n, NUM_JOINTS])?;
+            decode_flags(arr_path, id, n, t.data(), "ego_visible")?
+        }
+        false => valid.clone(),
+    };
+    Ok(Arrays { poses, valid, ego_visible, ego_extrinsics })
 }
 
 /// The poses and validity of `n` frames from the bytes of `pose_mm` and `pose_valid`: a flag is
@@ -538,25 +566,11 @@ fn decode_poses(
     vbytes: &[u8],
 ) -> Result<(Vec<Pose>, Vec<Validity>)> {
     let coords: Vec<f32> = le_f32(pose_bytes).collect();
+    let valid = decode_flags(arr_path, id, n, vbytes, "pose_valid")?;
     let mut poses = Vec::with_capacity(n);
-    let mut valid = Vec::with_capacity(n);
-    for t in 0..n {
+    for (t, v) in valid.iter().enumerate() {
         let mut p: Pose = [[0.0; 3]; NUM_JOINTS];
-        let mut v: Validity = [false; NUM_JOINTS];
         for j in 0..NUM_JOINTS {
-            v[j] = match vbytes[t * NUM_JOINTS + j] {
-                0 => false,
-                1 => true,
-                x => {
-                    return Err(DatasetError::new(
-                        arr_path,
-                        format!("joint {j} has validity {x}, expected 0 or 1"),
-                    )
-                    .episode(id)
-                    .frame(t)
-                    .field("pose_valid"));
-                }
-            };
             if v[j] {
                 let c = &coords[(t * NUM_JOINTS + j) * 3..][..3];
                 if c.iter().any(|x| !x.is_finite()) {
@@ -575,9 +589,33 @@ fn decode_poses(
             }
         }
         poses.push(p);
-        valid.push(v);
     }
     Ok((poses, valid))
+}
+
+/// The per-joint flags of `n` frames from the bytes of the U8 array `field`: each 0 or 1.
+fn decode_flags(arr_path: &Path, id: &str, n: usize, bytes: &[u8], field: &str) -> Result<Vec<Validity>> {
+    (0..n)
+        .map(|t| {
+            let mut v: Validity = [false; NUM_JOINTS];
+            for (j, flag) in v.iter_mut().enumerate() {
+                *flag = match bytes[t * NUM_JOINTS + j] {
+                    0 => false,
+                    1 => true,
+                    x => {
+                        return Err(DatasetError::new(
+                            arr_path,
+                            format!("joint {j} has {x}, expected 0 or 1"),
+                        )
+                        .episode(id)
+                        .frame(t)
+                        .field(field));
+                    }
+                };
+            }
+            Ok(v)
+        })
+        .collect()
 }
 
 /// The `n` world→ego camera transforms from the bytes of `ego_extrinsics`, each checked to be a
@@ -645,20 +683,31 @@ impl safetensors::View for &Owned {
     }
 }
 
+/// The dense per-frame arrays of an episode to write (each one entry per frame).
+#[derive(Debug, Clone, Copy)]
+pub struct EpisodeArrays<'a> {
+    /// Poses, mm, ego camera of each frame.
+    pub poses: &'a [Pose],
+    /// Joint validity.
+    pub valid: &'a [Validity],
+    /// Ego visibility (`None`: not written, read back as `valid`).
+    pub ego_visible: Option<&'a [Validity]>,
+    /// World→ego-camera transforms.
+    pub ego_extrinsics: &'a [Rigid],
+}
+
 /// Writes `episode.json` and `arrays.safetensors` of an episode into `dir` (created if needed),
 /// each atomically. Frames are written by the caller into the directories `meta` names.
-pub fn write_episode(
-    dir: &Path,
-    meta: &EpisodeMeta,
-    poses: &[Pose],
-    valid: &[Validity],
-    ego_extrinsics: &[Rigid],
-) -> Result<()> {
+pub fn write_episode(dir: &Path, meta: &EpisodeMeta, a: EpisodeArrays<'_>) -> Result<()> {
+    let EpisodeArrays { poses, valid, ego_visible, ego_extrinsics } = a;
     let n = meta.num_frames;
     let path = dir.join(ARRAYS_FILE);
-    for (field, len) in
-        [("pose_mm", poses.len()), ("pose_valid", valid.len()), ("ego_extrinsics", ego_extrinsics.len())]
-    {
+    for (field, len) in [
+        ("pose_mm", poses.len()),
+        ("pose_valid", valid.len()),
+        ("ego_visible", ego_visible.map_or(n, <[Validity]>::len)),
+        ("ego_extrinsics", ego_extrinsics.len()),
+    ] {
         if len != n {
             return Err(DatasetError::new(&path, format!("{len} frames, episode.json says {n}"))
                 .episode(&meta.id)
@@ -680,11 +729,15 @@ pub fn write_episode(
         .flat_map(|r| r.to_3x4().into_iter().flatten())
         .flat_map(f64::to_le_bytes)
         .collect();
-    let arrays = [
+    let mut arrays = vec![
         ("pose_mm", Owned { dtype: Dtype::F32, shape: vec![n, NUM_JOINTS, 3], data: coords }),
         ("pose_valid", Owned { dtype: Dtype::U8, shape: vec![n, NUM_JOINTS], data: flags }),
         ("ego_extrinsics", Owned { dtype: Dtype::F64, shape: vec![n, 3, 4], data: ext }),
     ];
+    if let Some(vis) = ego_visible {
+        let data = vis.iter().flat_map(|v| v.iter().map(|&x| x as u8)).collect();
+        arrays.push(("ego_visible", Owned { dtype: Dtype::U8, shape: vec![n, NUM_JOINTS], data }));
+    }
     let bytes = safetensors::serialize(arrays.iter().map(|(k, v)| (*k, v)), None)
         .map_err(|e| DatasetError::new(&path, format!("cannot serialise arrays: {e}")))?;
     write_atomic(&path, &bytes).map_err(|e| DatasetError::io(&path, e))?;

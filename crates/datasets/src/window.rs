@@ -155,7 +155,8 @@ mod tests {
     fn episode(n: usize) -> Episode {
         // Frame f: every joint at (f, j, 100); the left hand is invalid on odd frames.
         let poses = (0..n).map(|f| std::array::from_fn(|j| [f as f32, j as f32, 100.0])).collect();
-        let valid = (0..n).map(|f| std::array::from_fn(|j| !(f % 2 == 1 && j >= 21))).collect();
+        let valid: Vec<hands::Validity> =
+            (0..n).map(|f| std::array::from_fn(|j| !(f % 2 == 1 && j >= 21))).collect();
         Episode {
             dir: "/nonexistent".into(),
             meta: EpisodeMeta {
@@ -171,6 +172,7 @@ mod tests {
                 instructions: vec![],
             },
             poses,
+            ego_visible: valid.clone(),
             valid,
             ego_extrinsics: vec![Rigid::IDENTITY; n],
         }

@@ -309,3 +309,88 @@ fn generation_into_an_empty_directory_leaves_no_temporary_sibling() {
     assert!(!parent.join(format!("{name}.old")).exists());
     std::fs::remove_dir_all(&d).ok();
 }
+
+#[test]
+fn the_two_validity_rules_differ_only_where_the_ego_camera_misses_a_joint() {
+    use datasets::synth::ValidityRule;
+    let ego = tmp("rule-ego");
+    let multi = tmp("rule-multi");
+    generate(&ego, &small(3, 9), &|_, _| {}).expect("generate ego");
+    let cfg = SynthConfig { validity: ValidityRule::MultiView, ..small(3, 9) };
+    let summary = generate(&multi, &cfg, &|_, _| {}).expect("generate multi-view");
+    assert!(summary.valid_unseen_joints > 0.05, "{summary}");
+    let (be, bm) = (Benchmark::open(&ego).expect("open"), Benchmark::open(&multi).expect("open"));
+    assert_eq!(bm.manifest.source["validity"], "multi-view");
+    let (mut unseen_valid, mut total) = (0usize, 0usize);
+    for e in &be.manifest.episodes {
+        let (a, b) = (be.load_episode(&e.id).expect("ego"), bm.load_episode(&e.id).expect("multi"));
+        // Same scene, same cameras, same ego visibility: only the rule differs.
+        assert_eq!(a.ego_visible, b.ego_visible);
+        for t in 0..a.num_frames() {
+            for j in 0..42 {
+                total += 1;
+                // Under `ego` a valid joint is always seen by the ego camera.
+                assert!(!a.valid[t][j] || a.ego_visible[t][j], "{} frame {t} joint {j}", e.id);
+                // A joint valid under `ego` is valid under `multi-view`, with the same value.
+                if a.valid[t][j] {
+                    assert!(b.valid[t][j]);
+                    assert_eq!(a.poses[t][j], b.poses[t][j]);
+                }
+                unseen_valid += (b.valid[t][j] && !b.ego_visible[t][j]) as usize;
+            }
+        }
+    }
+    assert!(unseen_valid * 20 > total, "{unseen_valid} of {total} valid joints outside the ego view");
+}
+
+#[test]
+fn an_episode_without_the_visibility_array_reads_it_as_the_validity() {
+    let d = make("novis", 3, 4);
+    let ep_dir = d.join("episodes").join("ep0000");
+    let before = read_episode(&ep_dir).expect("read");
+    // Drop the array: the reader falls back to the validity.
+    let path = ep_dir.join(ARRAYS_FILE);
+    let bytes = std::fs::read(&path).expect("read");
+    let st = SafeTensors::deserialize(&bytes).expect("safetensors");
+    let kept: Vec<(String, safetensors::tensor::TensorView<'_>)> = st
+        .names()
+        .into_iter()
+        .filter(|n| *n != "ego_visible")
+        .map(|n| (n.to_string(), st.tensor(n).expect("tensor")))
+        .collect();
+    assert_eq!(kept.len(), 3);
+    let out = safetensors::serialize(kept, None).expect("serialise");
+    std::fs::write(&path, out).expect("write");
+    let after = read_episode(&ep_dir).expect("read without ego_visible");
+    assert_eq!(after.valid, before.valid);
+    assert_eq!(after.ego_visible, after.valid);
+}
+
+#[test]
+fn a_visibility_flag_other_than_0_or_1_names_the_array() {
+    let d = make("badvis", 3, 4);
+    let ep_dir = d.join("episodes").join("ep0000");
+    rewrite_arrays(&ep_dir, |name, shape, mut data| {
+        if name == "ego_visible" {
+            data[5] = 7;
+        }
+        (shape, data)
+    });
+    let e = expect_err(read_episode(&ep_dir));
+    let msg = e.to_string();
+    assert!(msg.contains("ego_visible") && msg.contains("frame 0") && msg.contains("joint 5"), "{msg}");
+}
+
+#[test]
+fn projected_visibility_keeps_the_valid_joints_inside_the_image() {
+    let k = hands::Intrinsics::from_fov(64, 64, 60.0);
+    let mut pose = [[0.0f32; 3]; 42];
+    let mut valid = [true; 42];
+    pose[0] = [0.0, 0.0, 500.0]; // centre
+    pose[1] = [2000.0, 0.0, 500.0]; // right of the image
+    pose[2] = [0.0, 0.0, -500.0]; // behind the camera
+    pose[3] = [10.0, 10.0, 500.0];
+    valid[3] = false; // inside but not valid
+    let v = datasets::format::projected_visibility(&pose, &valid, &k);
+    assert_eq!(&v[..4], &[true, false, false, false]);
+}

@@ -8,7 +8,7 @@
 //! <cache>/episodes/<episode>.safetensors one file per episode, written atomically:
 //!     ego.mae        f16 [T, 1 + Nm, Dm]   MAE CLS + patch tokens per ego frame
 //!     ego.dinov2     f16 [T, 1 + Nd, Dd]   DINOv2 CLS + patch tokens per ego frame
-//!     exo.<v>.mae_cls f16 [T_v, Dm]        MAE CLS per frame of exo view v (v = 0, 1, ...)
+//!     exo.<v>.mae    f16 [T_v, 1 + Nm, Dm] MAE CLS + patch tokens per frame of exo view v (v = 0, 1, ...)
 //!     text.clip      f32 [I, Dt]           L2-normalised CLIP text embedding per instruction
 //!     text.clip_raw  f32 [I, Dt]           the same before normalisation
 //!   metadata: "spec_sha256", "episode", "instructions" (JSON list of strings)
@@ -32,7 +32,7 @@ use crate::error::{EncoderError, Result};
 /// Format tag of `manifest.json`.
 pub const CACHE_FORMAT: &str = "exo2egopose-features";
 /// Version of the layout above.
-pub const CACHE_VERSION: u32 = 1;
+pub const CACHE_VERSION: u32 = 2;
 
 /// Where an encoder's weights came from.
 #[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
@@ -191,14 +191,25 @@ pub struct EpisodeFeatures {
     pub ego_mae: FeatureArray,
     /// `[T, 1 + Nd, Dd]` DINOv2 tokens of the ego frames.
     pub ego_dinov2: FeatureArray,
-    /// Per exo view, `[T_v, Dm]` MAE CLS.
-    pub exo_mae_cls: Vec<FeatureArray>,
+    /// Per exo view, `[T_v, 1 + Nm, Dm]` MAE tokens (row 0 of each frame = CLS).
+    pub exo_mae: Vec<FeatureArray>,
     /// `[I, Dt]` L2-normalised CLIP embeddings, one per instruction.
     pub text: FeatureArray,
     /// `[I, Dt]` before normalisation.
     pub text_raw: FeatureArray,
     /// The instruction texts, in order.
     pub instructions: Vec<String>,
+}
+
+impl EpisodeFeatures {
+    /// The MAE CLS of exo view `v` per frame, `[T_v, Dm]` (`None` without that view).
+    pub fn exo_cls(&self, v: usize) -> Option<FeatureArray> {
+        let a = self.exo_mae.get(v)?;
+        let (t, row) = (a.shape[0], a.shape[1] * a.shape[2]);
+        let d = a.shape[2];
+        let data = (0..t).flat_map(|i| a.data[i * row..i * row + d].iter().copied()).collect();
+        Some(FeatureArray { shape: vec![t, d], data })
+    }
 }
 
 /// Reader of a feature cache.
@@ -307,8 +318,8 @@ impl FeatureCache {
             episode: id.to_string(),
             ego_mae,
             ego_dinov2: get("ego.dinov2")?,
-            exo_mae_cls: (0..entry.exo_frames.len())
-                .map(|v| get(&format!("exo.{v}.mae_cls")))
+            exo_mae: (0..entry.exo_frames.len())
+                .map(|v| get(&format!("exo.{v}.mae")))
                 .collect::<Result<_>>()?,
             text: get("text.clip")?,
             text_raw: get("text.clip_raw")?,
@@ -340,10 +351,10 @@ fn adoptable(path: &Path, id: &str, digest: &str) -> Result<Option<EpisodeEntry>
         let t = st.tensor(name).map_err(|e| bad(format!("tensor `{name}`: {e}")))?;
         Ok(t.shape().first().copied().unwrap_or(0))
     };
-    let views = st.names().iter().filter(|n| n.starts_with("exo.") && n.ends_with(".mae_cls")).count();
+    let views = st.names().iter().filter(|n| n.starts_with("exo.") && n.ends_with(".mae")).count();
     Ok(Some(EpisodeEntry {
         ego_frames: frames("ego.mae")?,
-        exo_frames: (0..views).map(|v| frames(&format!("exo.{v}.mae_cls"))).collect::<Result<_>>()?,
+        exo_frames: (0..views).map(|v| frames(&format!("exo.{v}.mae"))).collect::<Result<_>>()?,
         instructions: frames("text.clip")?,
     }))
 }
@@ -428,7 +439,7 @@ impl CacheWriter {
     ///
     /// # Shapes
     /// - `ego_mae`: `[T, 1 + Nm, Dm]`, `ego_dinov2`: `[T, 1 + Nd, Dd]` (same T)
-    /// - `exo_mae_cls[v]`: `[T_v, Dm]`
+    /// - `exo_mae[v]`: `[T_v, 1 + Nm, Dm]`
     /// - `text`, `text_raw`: `[I, Dt]`
     pub fn write_episode(&mut self, f: &EpisodeFeatures) -> Result<()> {
         let path = episode_path(&self.dir, &f.episode);
@@ -446,8 +457,8 @@ impl CacheWriter {
             ("text.clip".into(), Dtype::F32, f.text.shape.clone(), to_f32_bytes(&f.text.data)),
             ("text.clip_raw".into(), Dtype::F32, f.text_raw.shape.clone(), to_f32_bytes(&f.text_raw.data)),
         ];
-        for (v, a) in f.exo_mae_cls.iter().enumerate() {
-            blobs.push((format!("exo.{v}.mae_cls"), Dtype::F16, a.shape.clone(), to_f16_bytes(&a.data)));
+        for (v, a) in f.exo_mae.iter().enumerate() {
+            blobs.push((format!("exo.{v}.mae"), Dtype::F16, a.shape.clone(), to_f16_bytes(&a.data)));
         }
         let mut views = Vec::with_capacity(blobs.len());
         for (name, dt, shape, bytes) in &blobs {
@@ -467,7 +478,7 @@ impl CacheWriter {
             f.episode.clone(),
             EpisodeEntry {
                 ego_frames: t,
-                exo_frames: f.exo_mae_cls.iter().map(|a| a.shape.first().copied().unwrap_or(0)).collect(),
+                exo_frames: f.exo_mae.iter().map(|a| a.shape.first().copied().unwrap_or(0)).collect(),
                 instructions: f.instructions.len(),
             },
         );

@@ -280,19 +280,6 @@ impl EncoderSet {
         to_vec(y)
     }
 
-    /// MAE CLS of a batch of frames (exo views).
-    ///
-    /// # Shapes
-    /// - output: `[n, Dm]` flattened
-    pub fn mae_cls(&self, images: &[RgbView<'_>]) -> Result<Vec<f32>> {
-        if images.is_empty() {
-            return Ok(Vec::new());
-        }
-        let y = self.mae.forward(self.pixels(images, &self.mae_pre)?);
-        let [n, _, d] = y.dims();
-        to_vec(y.slice([0..n, 0..1, 0..d]))
-    }
-
     /// DINOv2 tokens of a batch of frames.
     ///
     /// # Shapes
@@ -405,14 +392,14 @@ pub fn extract_episode(
     }
     let mut exo = Vec::with_capacity(ep.exo.len());
     for view in &ep.exo {
-        let mut cls = Vec::with_capacity(view.len() * mae_dim);
+        let mut tokens = Vec::with_capacity(view.len() * mae_tok * mae_dim);
         for chunk in view.chunks(batch) {
             let frames = read(chunk)?;
             let views: Vec<RgbView<'_>> = frames.iter().map(Frame::view).collect();
-            cls.extend(set.mae_cls(&views)?);
+            tokens.extend(set.mae_tokens(&views)?);
             progress(chunk.len());
         }
-        exo.push(FeatureArray { shape: vec![view.len(), mae_dim], data: cls });
+        exo.push(FeatureArray { shape: vec![view.len(), mae_tok, mae_dim], data: tokens });
     }
     let texts: Vec<&str> = ep.instructions.iter().map(String::as_str).collect();
     let (text, text_raw) = set.texts(&texts)?;
@@ -421,7 +408,7 @@ pub fn extract_episode(
         episode: ep.id.clone(),
         ego_mae: FeatureArray { shape: vec![ep.ego.len(), mae_tok, mae_dim], data: ego_mae },
         ego_dinov2: FeatureArray { shape: vec![ep.ego.len(), dino_tok, dino_dim], data: ego_dino },
-        exo_mae_cls: exo,
+        exo_mae: exo,
         text: FeatureArray { shape: vec![texts.len(), dt], data: text },
         text_raw: FeatureArray { shape: vec![texts.len(), dt], data: text_raw },
         instructions: ep.instructions.clone(),

@@ -50,9 +50,10 @@ fn extract_write_read_round_trip() {
     assert_eq!(done, ep.num_frames());
     assert_eq!(f.ego_mae.shape, vec![5, 17, 64]);
     assert_eq!(f.ego_dinov2.shape, vec![5, 17, 64]);
-    assert_eq!(f.exo_mae_cls[0].shape, vec![7, 64]);
+    assert_eq!(f.exo_mae[0].shape, vec![7, 17, 64]);
+    assert_eq!(f.exo_cls(0).expect("view 0").shape, vec![7, 64]);
     assert_eq!(f.text.shape, vec![2, 64]);
-    // The exo CLS equals row 0 of the MAE tokens of the same image.
+    // The exo tokens equal the ego MAE tokens of the same image.
     let same = episode("ep0", 1);
     let g = extract_episode(
         &set,
@@ -62,9 +63,9 @@ fn extract_write_read_round_trip() {
         &mut |_| {},
     )
     .expect("extract");
-    let d = g.ego_mae.data[..64]
+    let d = g.ego_mae.data[..17 * 64]
         .iter()
-        .zip(&g.exo_mae_cls[0].data)
+        .zip(&g.exo_mae[0].data)
         .map(|(a, b)| (a - b).abs())
         .fold(0f32, f32::max);
     assert!(d < 1e-5, "{d}");

@@ -139,36 +139,75 @@ impl LastValid {
     }
 }
 
+/// What the heads add their outputs to: the pose anchor s̃_t (`None` for
+/// `pose_output = "absolute"`) and each joint's validity at t (`None` for
+/// `validity_output = "free"`).
+#[derive(Debug, Clone, Default)]
+pub struct Anchors {
+    /// s̃_t: `[batch, time, 42, 3]`.
+    pub pose: Option<Tensor<4>>,
+    /// 1 where the joint is valid at the position itself: `[batch, time, 42]`.
+    pub validity: Option<Tensor<3>>,
+}
+
+impl Anchors {
+    /// The anchors of window positions `start..start + len` only.
+    pub fn narrow(self, start: usize, len: usize) -> Anchors {
+        Anchors {
+            pose: self.pose.map(|p| p.narrow(1, start, len)),
+            validity: self.validity.map(|v| v.narrow(1, start, len)),
+        }
+    }
+}
+
+impl LastValid {
+    /// 1 where the joint is valid at the position itself (its last valid value is from there),
+    /// `[batch, time, 42]`.
+    pub fn valid_now_tensor(&self, device: &Device) -> Tensor<3> {
+        let [b, l] = self.dims;
+        let v: Vec<f32> = (0..b * l * JOINTS)
+            .map(|k| {
+                let t = (k / JOINTS) % l;
+                f32::from(self.seen[k] > 0.5 && self.last_pos[k] == t as f32)
+            })
+            .collect();
+        Tensor::from_data(TensorData::new(v, [b, l, JOINTS]), device)
+    }
+}
+
 impl Exo2EgoPose {
-    /// The anchor s̃_t of the anchored output (`None` for `pose_output = "absolute"`): each joint's
-    /// last valid value in the window (`anchor::LastValid`); a joint not seen yet takes its hand's
-    /// reference plus the learned `anchor_relative` offset, a joint whose hand was not seen the
-    /// learned `anchor_absolute` position (both zero at init, so the untrained model forecasts
-    /// exactly what the constant-pose baseline does).
+    /// The anchors of the outputs ([`Anchors`]): for the pose, each joint's last valid value in
+    /// the window (`anchor::LastValid`), where a joint not seen yet takes its hand's reference
+    /// plus the learned `anchor_relative` offset and a joint whose hand was not seen the learned
+    /// `anchor_absolute` position (both zero at init, so the untrained model forecasts exactly
+    /// what the constant-pose baseline does); for the validity, the validity at t.
     ///
     /// # Shapes
-    /// - output: `[batch, time, 42, 3]`
-    pub fn anchor(&self, x: &Inputs) -> Result<Option<Tensor<4>>, ModelError> {
-        if self.anchor_relative.is_none() {
-            return Ok(None);
+    /// - output: pose `[batch, time, 42, 3]`, validity `[batch, time, 42]`
+    pub fn anchor(&self, x: &Inputs) -> Result<Anchors, ModelError> {
+        let anchored = self.anchor_relative.is_some() || self.validity_copy.is_some();
+        if !anchored {
+            return Ok(Anchors::default());
         }
         Ok(self.anchor_of(&LastValid::of(x)?, &x.pose.device()))
     }
 
-    /// [`Exo2EgoPose::anchor`] from last valid values already on the host (`None` for
-    /// `pose_output = "absolute"`).
+    /// [`Exo2EgoPose::anchor`] from last valid values already on the host.
     ///
     /// # Shapes
-    /// - output: `[batch, time, 42, 3]`
-    pub fn anchor_of(&self, lv: &LastValid, device: &Device) -> Option<Tensor<4>> {
-        let (Some(rel), Some(abs)) = (&self.anchor_relative, &self.anchor_absolute) else { return None };
+    /// - output: pose `[batch, time, 42, 3]`, validity `[batch, time, 42]`
+    pub fn anchor_of(&self, lv: &LastValid, device: &Device) -> Anchors {
+        let validity = self.validity_copy.as_ref().map(|_| lv.valid_now_tensor(device));
+        let (Some(rel), Some(abs)) = (&self.anchor_relative, &self.anchor_absolute) else {
+            return Anchors { pose: None, validity };
+        };
         let [b, l] = lv.dims;
         let unseen = lv.seen_tensor(device).neg().add_scalar(1.0).reshape([b, l, JOINTS, 1]);
         let hand = lv.hand_seen_tensor(device).reshape([b, l, JOINTS, 1]);
         let rel = rel.val().reshape([1, 1, JOINTS, 3]);
         let abs = abs.val().reshape([1, 1, JOINTS, 3]);
         let fill = hand.clone() * rel + hand.neg().add_scalar(1.0) * abs; // [b, l, 42, 3]
-        Some(lv.value_tensor(device) + unseen * fill)
+        Anchors { pose: Some(lv.value_tensor(device) + unseen * fill), validity }
     }
 }
 

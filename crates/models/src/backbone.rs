@@ -15,6 +15,7 @@ use nn::l2_normalise;
 use crate::error::{ModelError, check_shape};
 use crate::exo2egopose::Exo2EgoPose;
 use crate::perceiver::Perceiver;
+use crate::anchor::Anchors;
 use crate::{AuxOutput, ForecastOutput, Inputs, JOINTS};
 
 /// The decoded queries of [`Exo2EgoPose::split_queries`].
@@ -59,7 +60,27 @@ impl Exo2EgoPose {
         let q = self.query_tokens();
         let nq = q.dims()[0];
         let q = q.reshape([1, 1, nq, c]).expand([b, l, nq, c]);
-        Ok((obs, q))
+        Ok((obs, self.with_privileged_exo(q, x)?))
+    }
+
+    /// The Exo upper bound (`exo_input`): adds `W_v·v_exo` (masked) to every pose query and
+    /// `W_f·f_exo[k]` (masked) to pose query k; the identity for every other model.
+    ///
+    /// # Shapes
+    /// - q: `[batch, time, queries, C]` → same
+    pub fn with_privileged_exo(&self, q: Tensor<4>, x: &Inputs) -> Result<Tensor<4>, ModelError> {
+        let (Some(wv), Some(wf)) = (&self.exo_input_video, &self.exo_input_frames) else { return Ok(q) };
+        let p = x.privileged.as_ref().ok_or(ModelError::MissingInput("privileged (Exo targets)"))?;
+        let [b, l, nq, c] = q.dims();
+        let h = self.config.horizon;
+        let e = self.config.exo_dim();
+        check_shape("privileged.exo_video", &p.exo_video, [b, l, e])?;
+        check_shape("privileged.exo_frames", &p.exo_frames, [b, l, h, e])?;
+        let video = wv.forward(p.exo_video.clone()) * p.exo_video_mask.clone().reshape([b, l, 1]);
+        let frames = wf.forward(p.exo_frames.clone()) * p.exo_frames_mask.clone().reshape([b, l, h, 1]);
+        let bias = frames + video.reshape([b, l, 1, c]); // [b, l, h, C]
+        let pose = q.clone().narrow(2, 0, h) + bias;
+        Ok(if nq == h { pose } else { Tensor::cat(vec![pose, q.narrow(2, h, nq - h)], 2) })
     }
 
     /// The observation tokens of each timestep that depend on that timestep's inputs alone
@@ -143,7 +164,7 @@ impl Exo2EgoPose {
     ///
     /// # Shapes
     /// - q: `[batch, time, queries, C]` (backbone output)
-    pub fn heads(&self, q: Tensor<4>, aux: bool, anchor: Option<Tensor<4>>) -> ForecastOutput {
+    pub fn heads(&self, q: Tensor<4>, aux: bool, anchor: Anchors) -> ForecastOutput {
         self.heads_with(q, aux, anchor, |f| f)
     }
 
@@ -156,7 +177,7 @@ impl Exo2EgoPose {
         &self,
         q: Tensor<4>,
         aux: bool,
-        anchor: Option<Tensor<4>>,
+        anchor: Anchors,
         refine: impl FnOnce(Tensor<4>) -> Tensor<4>,
     ) -> ForecastOutput {
         let cfg = self.config();
@@ -166,9 +187,17 @@ impl Exo2EgoPose {
         let (exo_video, exo_frames, guide) = self.guidance(qv, qf, b * l);
         let feats = refine(self.glmm.forward(qp.reshape([b * l, h, c]), &guide).reshape([b, l, h, c]));
         let (pose, validity_logits) = self.pose_head.forward(feats.clone());
-        let pose = match anchor {
+        let pose = match anchor.pose {
             Some(a) => pose + a.unsqueeze_dim::<5>(2), // [b, l, h, 42, 3] + [b, l, 1, 42, 3]
             None => pose,
+        };
+        // Anchored validity: a_k·(2v_t − 1) + Δ_k.
+        let validity_logits = match (&self.validity_copy, anchor.validity) {
+            (Some(a), Some(v)) => {
+                let sign = v.mul_scalar(2.0).sub_scalar(1.0).unsqueeze_dim::<4>(2); // [b, l, 1, 42]
+                validity_logits + sign * a.val().reshape([1, 1, h, 1])
+            }
+            _ => validity_logits,
         };
         let ego_frames = match (&self.ego_decoder, qe, aux) {
             (Some(dec), Some(e), true) if l > cfg.ego_target_shift => {
@@ -184,7 +213,7 @@ impl Exo2EgoPose {
             pose,
             validity_logits,
             aux: AuxOutput {
-                exo_video: exo_video.map(|v| v.reshape([b, l, cfg.vision_dim])),
+                exo_video: exo_video.map(|v| v.reshape([b, l, cfg.exo_dim()])),
                 exo_frames,
                 ego_frames,
                 pose_features: aux.then_some(feats),

@@ -4,7 +4,7 @@
 use burn::tensor::{Device, Distribution, Tensor};
 
 use crate::exo2egopose::Exo2EgoPoseConfig;
-use crate::{Batch, Inputs, JOINTS, Targets};
+use crate::{Batch, Inputs, JOINTS, Privileged, Targets};
 
 impl Batch {
     /// A batch of `batch` full windows (no padding, every joint valid) with random features
@@ -23,7 +23,7 @@ impl Batch {
         let future_pose = Tensor::stack(future, 1); // [b, l, h, 42, 3]
         let ones = |shape: [usize; 3]| Tensor::<3>::ones(shape, device);
         let p = cfg.ego_grid * cfg.ego_grid;
-        Batch {
+        let mut batch = Batch {
             inputs: Inputs {
                 text: Tensor::random([b, l, cfg.text_dim], n, device),
                 mae: Tensor::random([b, l, 1 + cfg.mae_patches, cv], n, device),
@@ -32,14 +32,15 @@ impl Batch {
                 pose_valid: ones([b, l, JOINTS]),
                 step_mask: Tensor::ones([b, l], device),
                 episodes: (0..b as u64).collect(),
+                privileged: None,
             },
             targets: Targets {
                 future_pose,
                 future_valid: Tensor::ones([b, l, h, JOINTS], device),
                 future_mask: ones([b, l, h]),
-                exo_video: Tensor::random([b, l, cv], n, device),
+                exo_video: Tensor::random([b, l, cfg.exo_dim()], n, device),
                 exo_video_mask: Tensor::ones([b, l], device),
-                exo_frames: Tensor::random([b, l, h, cv], n, device),
+                exo_frames: Tensor::random([b, l, h, cfg.exo_dim()], n, device),
                 exo_frames_mask: ones([b, l, h]),
                 ego_patches: Tensor::random(
                     [b, l, p, cfg.ego_patch_values()],
@@ -47,6 +48,8 @@ impl Batch {
                     device,
                 ),
             },
-        }
+        };
+        batch.inputs.privileged = Some(Privileged::of(&batch.targets));
+        batch
     }
 }

@@ -172,7 +172,7 @@ impl Exo2EgoPose {
         n: usize,
     ) -> (Option<Tensor<4>>, Option<Tensor<4>>, Guidance) {
         let cfg = self.config();
-        let (h, c, cv) = (cfg.horizon, cfg.hidden, cfg.vision_dim);
+        let (h, c, cv) = (cfg.horizon, cfg.hidden, cfg.exo_dim());
         let exo_video = match (&self.ver_proj, &qv) {
             (Some(p), Some(v)) => Some(p.forward(v.clone())),
             _ => None,

@@ -32,6 +32,9 @@ pub enum ModelError {
     /// The output lacks a field the loss needs (e.g. `aux` was off in `forward`).
     #[error("output is missing `{0}` (run forward with aux = true for training)")]
     MissingOutput(&'static str),
+    /// The model needs an input the batch does not carry.
+    #[error("the model needs the input `{0}`, which the batch does not carry")]
+    MissingInput(&'static str),
 }
 
 /// `Ok` when `t` has shape `expected`, else [`ModelError::Shape`] naming the batch field `name`.

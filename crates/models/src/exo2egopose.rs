@@ -151,9 +151,50 @@ pub struct Exo2EgoPoseConfig {
     /// coordinates (the paper's head taken literally). docs/model.md.
     #[config(default = "PoseOutput::Anchored")]
     pub pose_output: PoseOutput,
+    /// What the Exo targets v_exo / f_exo (eqs. 11–12) are made of: `cls` (the paper: the frozen
+    /// MAE CLS of each Exo frame, C_v values) or `patches` (every frozen MAE patch token of the
+    /// frame, N_M·C_v values, which keep where in the Exo image things are). docs/model.md.
+    #[config(default = "ExoTarget::Cls")]
+    pub exo_target: ExoTarget,
+    /// Validity output: `anchored` (default) = logits `a_k·(2v_t − 1) + Δ_k` around each joint's
+    /// validity at t, with a learned per-step confidence a_k starting at
+    /// [`VALIDITY_COPY_LOGIT`] and the head's validity Linear zero-initialised, so training
+    /// starts at "each joint keeps its last observed validity"; `free` = the head's logits alone.
+    #[config(default = "ValidityOutput::Anchored")]
+    pub validity_output: ValidityOutput,
+    /// The Exo upper bound (a diagnostic, not a method of the paper): the Exo targets v_exo and
+    /// f_exo of each window position are also given as inputs, at training and at test time,
+    /// added to the pose queries through two Linear maps (`exo_input_video`, `exo_input_frames`).
+    /// It bounds what Exo supervision can transfer (docs/model.md).
+    #[config(default = false)]
+    pub exo_input: bool,
     /// Loss weights (§4.1.3).
     #[config(default = "LossWeights::new()")]
     pub loss: LossWeights,
+}
+
+/// The initial logit of the anchored validity output's copy of the last observed validity
+/// (σ(4) ≈ 0.98: a confident copy).
+pub const VALIDITY_COPY_LOGIT: f32 = 4.0;
+
+/// What the Exo targets are made of (`exo_target`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum ExoTarget {
+    /// The frozen MAE CLS of each Exo frame (`[C_v]`), as the paper.
+    Cls,
+    /// Every frozen MAE patch token of each Exo frame, flattened (`[N_M·C_v]`).
+    Patches,
+}
+
+/// What the validity head outputs (`validity_output`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum ValidityOutput {
+    /// A learned change from each joint's validity at t.
+    Anchored,
+    /// The head's logits alone.
+    Free,
 }
 
 /// What the pose head outputs (`pose_output`).
@@ -186,6 +227,14 @@ impl Exo2EgoPoseConfig {
     /// Values per ego patch (patch²·3).
     pub fn ego_patch_values(&self) -> usize {
         self.ego_patch_size * self.ego_patch_size * 3
+    }
+    /// Width of one Exo target (v_exo, and each frame of f_exo): C_v for `cls`, N_M·C_v for
+    /// `patches`.
+    pub fn exo_dim(&self) -> usize {
+        match self.exo_target {
+            ExoTarget::Cls => self.vision_dim,
+            ExoTarget::Patches => self.mae_patches * self.vision_dim,
+        }
     }
 
     /// Checks the cross-field constraints.
@@ -285,11 +334,11 @@ impl Exo2EgoPoseConfig {
             video_query: self.ver.then(|| query(1)),
             frame_queries: self.cfer.then(|| query(self.horizon)),
             ego_queries: self.ego_recon.then(|| query(self.ego_queries())),
-            ver_proj: self.ver.then(|| linear_default(c, cv, true, device)),
-            cfer_proj: self.cfer.then(|| linear_default(c, cv, true, device)),
+            ver_proj: self.ver.then(|| linear_default(c, self.exo_dim(), true, device)),
+            cfer_proj: self.cfer.then(|| linear_default(c, self.exo_dim(), true, device)),
             glmm: GlmmConfig::new()
                 .with_dim(c)
-                .with_exo_dim(cv)
+                .with_exo_dim(self.exo_dim())
                 .with_heads(self.glmm_heads)
                 .with_gmm(self.gmm)
                 .with_lmm(self.lmm)
@@ -311,11 +360,17 @@ impl Exo2EgoPoseConfig {
                 .with_d_input(c)
                 .with_hidden(self.head_hidden)
                 .with_zero_init_pose(self.pose_output == PoseOutput::Anchored)
+                .with_zero_init_valid(self.validity_output == ValidityOutput::Anchored)
                 .init(device),
             anchor_relative: (self.pose_output == PoseOutput::Anchored)
                 .then(|| Param::from_tensor(Tensor::zeros([JOINTS, 3], device))),
             anchor_absolute: (self.pose_output == PoseOutput::Anchored)
                 .then(|| Param::from_tensor(Tensor::zeros([JOINTS, 3], device))),
+            exo_input_video: self.exo_input.then(|| linear_default(self.exo_dim(), c, true, device)),
+            exo_input_frames: self.exo_input.then(|| linear_default(self.exo_dim(), c, true, device)),
+            validity_copy: (self.validity_output == ValidityOutput::Anchored).then(|| {
+                Param::from_tensor(Tensor::full([self.horizon], VALIDITY_COPY_LOGIT, device))
+            }),
             config: self.clone(),
         })
     }
@@ -373,6 +428,13 @@ pub struct Exo2EgoPose {
     /// Anchored output: learned position `[42, 3]` (m) of a joint whose hand was not seen in the
     /// window (zero init: the camera origin, as the baselines).
     pub anchor_absolute: Option<Param<Tensor<2>>>,
+    /// Exo upper bound: v_exo → a bias of every pose query (`exo_input`).
+    pub exo_input_video: Option<Linear>,
+    /// Exo upper bound: f_exo of step k → a bias of pose query k (`exo_input`).
+    pub exo_input_frames: Option<Linear>,
+    /// Anchored validity: the confidence `[T̄]` (logit) with which step k copies each joint's
+    /// validity at t (init [`VALIDITY_COPY_LOGIT`]).
+    pub validity_copy: Option<Param<Tensor<1>>>,
     /// The config the model was built from.
     #[module(skip)]
     pub config: Exo2EgoPoseConfig,
@@ -436,13 +498,18 @@ impl Exo2EgoPose {
                 + self.pose_query_offsets.num_params()
                 + opt(&self.video_query)
                 + opt(&self.frame_queries)
-                + opt(&self.ego_queries),
+                + opt(&self.ego_queries)
+                + self.exo_input_video.num_params()
+                + self.exo_input_frames.num_params(),
             gmm: glmm.gmm.num_params() + glmm.global_layer.num_params(),
             lmm: glmm.lmm.num_params() + glmm.local_layer.num_params(),
             ver: self.ver_proj.num_params(),
             cfer: self.cfer_proj.num_params(),
             ego_decoder: self.ego_decoder.num_params(),
-            heads: self.pose_head.num_params() + opt(&self.anchor_relative) + opt(&self.anchor_absolute),
+            heads: self.pose_head.num_params()
+                + opt(&self.anchor_relative)
+                + opt(&self.anchor_absolute)
+                + self.validity_copy.as_ref().map_or(0, |p| p.num_params()),
             total_trainable: 0,
         };
         c.total_trainable = c.text_proj
@@ -502,6 +569,7 @@ impl crate::MethodConfig for Exo2EgoPoseConfig {
                 dino_tokens: 1 + self.dino_patches,
                 ego_grid: self.ego_grid,
                 ego_patch: self.ego_patch_size,
+                exo_target: self.exo_target,
             }),
             exo_bank: None,
         }

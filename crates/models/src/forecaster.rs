@@ -30,6 +30,35 @@ pub struct Inputs {
     /// `methods::episode_key` of each window's episode id, or empty when not known. Retrieval methods (AR-VRM) use it to leave a window's own episode out of the
     /// memory they retrieve from.
     pub episodes: Vec<u64>,
+    /// The batch's Exo targets given as inputs, for the Exo upper bound (`exo_input`) only; the
+    /// data loader fills it whenever it has the targets, every other model ignores it.
+    pub privileged: Option<Privileged>,
+}
+
+/// Privileged Exo information: the Exo targets of [`Targets`] as inputs (the diagnostic Exo upper
+/// bound, `Exo2EgoPoseConfig::exo_input`, docs/model.md).
+#[derive(Debug, Clone)]
+pub struct Privileged {
+    /// As `Targets::exo_video`: `[batch, time, exo_dim]`.
+    pub exo_video: Tensor<3>,
+    /// As `Targets::exo_video_mask`: `[batch, time]`.
+    pub exo_video_mask: Tensor<2>,
+    /// As `Targets::exo_frames`: `[batch, time, horizon, exo_dim]`.
+    pub exo_frames: Tensor<4>,
+    /// As `Targets::exo_frames_mask`: `[batch, time, horizon]`.
+    pub exo_frames_mask: Tensor<3>,
+}
+
+impl Privileged {
+    /// The Exo targets of `t` as privileged inputs.
+    pub fn of(t: &Targets) -> Self {
+        Privileged {
+            exo_video: t.exo_video.clone(),
+            exo_video_mask: t.exo_video_mask.clone(),
+            exo_frames: t.exo_frames.clone(),
+            exo_frames_mask: t.exo_frames_mask.clone(),
+        }
+    }
 }
 
 impl Inputs {
@@ -47,6 +76,7 @@ impl Inputs {
             pose_valid: self.pose_valid.clone().narrow(0, b, 1).narrow(1, t, 1),
             step_mask: self.step_mask.clone().narrow(0, b, 1).narrow(1, t, 1),
             episodes: self.episodes.get(b).map(|e| vec![*e]).unwrap_or_default(),
+            privileged: None,
         }
     }
 }

@@ -37,8 +37,10 @@ pub mod streaming;
 pub mod transformer;
 
 pub use error::ModelError;
-pub use exo2egopose::{Exo2EgoPose, Exo2EgoPoseConfig, GlmmKind, ParamCounts, PoseOutput};
-pub use forecaster::{AuxOutput, Batch, ForecastOutput, Forecaster, Inputs, Targets};
+pub use exo2egopose::{
+    Exo2EgoPose, Exo2EgoPoseConfig, ExoTarget, GlmmKind, ParamCounts, PoseOutput, VALIDITY_COPY_LOGIT, ValidityOutput,
+};
+pub use forecaster::{AuxOutput, Batch, ForecastOutput, Forecaster, Inputs, Privileged, Targets};
 pub use losses::{LossReport, LossValues};
 pub use methods::{DataNeeds, FeatureDims, Method, MethodConfig, TrainStats};
 

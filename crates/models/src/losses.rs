@@ -213,7 +213,7 @@ pub fn exo2egopose_loss(
 ) -> Result<LossReport, ModelError> {
     let (x, y) = (&batch.inputs, &batch.targets);
     let b = x.text.dims()[0];
-    let (l, h, cv) = (cfg.seq_len, cfg.horizon, cfg.vision_dim);
+    let (l, h, cv) = (cfg.seq_len, cfg.horizon, cfg.exo_dim());
     check_shape("future_pose", &y.future_pose, [b, l, h, JOINTS, 3])?;
     check_shape("future_valid", &y.future_valid, [b, l, h, JOINTS])?;
     check_shape("future_mask", &y.future_mask, [b, l, h])?;

@@ -26,6 +26,10 @@ pub struct PoseHeadConfig {
     /// pose output: the forecast then starts exactly at the anchor).
     #[config(default = false)]
     pub zero_init_pose: bool,
+    /// Zero-initialise the validity Linear (the anchored validity output: the logits then start
+    /// at the copy of the last observed validity).
+    #[config(default = false)]
+    pub zero_init_valid: bool,
 }
 
 /// The head.
@@ -52,7 +56,11 @@ impl PoseHeadConfig {
             } else {
                 linear_default(self.hidden, JOINTS * 3, true, device)
             },
-            valid: linear_default(self.hidden, JOINTS, true, device),
+            valid: if self.zero_init_valid {
+                linear_zero(self.hidden, JOINTS, device)
+            } else {
+                linear_default(self.hidden, JOINTS, true, device)
+            },
         }
     }
 }

@@ -3,7 +3,7 @@
 //! ablations), and [`Exo2EgoPoseConfig::preset`], which finds any of them by name.
 
 use crate::error::ModelError;
-use crate::exo2egopose::Exo2EgoPoseConfig;
+use crate::exo2egopose::{Exo2EgoPoseConfig, ExoTarget};
 use crate::glmm::GlmmKind;
 
 /// Names of the presets [`Exo2EgoPoseConfig::preset`] accepts (a Table 2 suffix applies to both
@@ -18,6 +18,7 @@ pub const PRESETS: &[&str] = &[
     "paper-cfer-only",
     "paper-ver-only",
     "paper-no-exo",
+    "paper-exo-input",
 ];
 
 impl Exo2EgoPoseConfig {
@@ -28,7 +29,8 @@ impl Exo2EgoPoseConfig {
 
     /// Two-CPU-core preset (docs/design.md §7–8): width 64, 2 layers, 4 heads, 4 latents (12
     /// observation tokens per timestep), 64-wide vision features with 16 patches per encoder
-    /// (64 px frames, 16 px patches), 64 px ego frames (16 patches of 16·16·3).
+    /// (64 px frames, 16 px patches), 64 px ego frames (16 patches of 16·16·3); the Exo targets are
+    /// the exo frames' MAE patch tokens (`exo_target = "patches"`, docs/model.md).
     pub fn tiny() -> Self {
         Self::new()
             .with_hidden(64)
@@ -54,6 +56,7 @@ impl Exo2EgoPoseConfig {
             .with_ego_decoder_heads(4)
             .with_glmm_heads(4)
             .with_head_hidden(64)
+            .with_exo_target(ExoTarget::Patches)
     }
 
     /// Table 2 row 2 ("T"): GMM and LMM replaced by vanilla transformer layers.
@@ -85,6 +88,12 @@ impl Exo2EgoPoseConfig {
         self.no_glmm().with_ver(false).with_cfer(false)
     }
 
+    /// The Exo upper bound (a diagnostic beside Table 2): the full model that also receives the
+    /// Exo targets as inputs at training and test time (`exo_input`).
+    pub fn exo_upper_bound(self) -> Self {
+        self.with_exo_input(true)
+    }
+
     /// A preset by name (see [`PRESETS`]; `tiny-…` variants of every row exist too).
     pub fn preset(name: &str) -> Result<Self, ModelError> {
         let (size, row) = match name.split_once('-') {
@@ -109,6 +118,7 @@ impl Exo2EgoPoseConfig {
             Some("cfer-only") => base.cfer_only(),
             Some("ver-only") => base.ver_only(),
             Some("no-exo") => base.no_exo(),
+            Some("exo-input") => base.exo_upper_bound(),
             Some(_) => {
                 return Err(ModelError::InvalidConfig(format!(
                     "unknown preset `{name}` (known: {PRESETS:?})"

@@ -164,7 +164,7 @@ impl<'m> Stream<'m> {
         let q = m.backbone.read_latest(q.reshape([1, nq, c]), &self.kv).reshape([1, 1, nq, c]);
         let anchor = m
             .anchor_of(&LastValid::from_host(&flat_pose, &flat_valid, 1, h), &self.device)
-            .map(|a| a.narrow(1, h - 1, 1));
+            .narrow(h - 1, 1);
         Ok((m.heads(q, false, anchor), kind))
     }
 }

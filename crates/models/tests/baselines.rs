@@ -188,7 +188,10 @@ fn bank(cfg: &ArVrmConfig, entries: usize, episodes: &[u64], d: &Device) -> ExoB
 #[test]
 fn ar_vrm_retrieval_leaves_the_own_episode_out_and_its_balance_gets_gradient() {
     let d = device(8).autodiff();
-    let cfg = ArVrmConfig { bank_size: 32, ..ArVrmConfig::preset("tiny").unwrap() };
+    let mut cfg = ArVrmConfig { bank_size: 32, ..ArVrmConfig::preset("tiny").unwrap() };
+    // Both output Linears of the anchored heads start at zero, so at initialisation no gradient
+    // reaches the features; the free validity head lets it through.
+    cfg.backbone.validity_output = models::ValidityOutput::Free;
     let (own, other) = (episode_key("ep-a"), episode_key("ep-b"));
     let stats = TrainStats { exo_bank: Some(bank(&cfg, 24, &[own, other], &d)), ..TrainStats::default() };
     let model = cfg.init(&d).unwrap().fit(&stats);

@@ -14,6 +14,7 @@ fn inputs(pose: Vec<f32>, valid: Vec<f32>, l: usize) -> Inputs {
         pose_valid: Tensor::from_data(TensorData::new(valid, [1, l, JOINTS]), &d),
         step_mask: Tensor::ones([1, l], &d),
         episodes: vec![],
+        privileged: None,
     }
 }
 

@@ -162,14 +162,15 @@ fn outputs_are_causal_in_time() {
         let later = max_diff(&base.pose.clone().narrow(1, i + 1, 1), &out.pose.clone().narrow(1, i + 1, 1));
         assert!(later > 1e-6, "changing inputs at t = {} must change its forecast", i + 1);
     }
-    // The instruction reaches the forecast (the validity logits: the anchored pose head is zero
-    // at initialisation, so the coordinates are the anchor's).
+    // The instruction reaches the forecast (the pose features the heads read: both anchored
+    // heads' output Linears are zero at initialisation, so the outputs are the anchors').
     let other_text = Inputs {
         text: batch.inputs.text.random_like(Distribution::Normal(0.0, 1.0)),
         ..batch.inputs.clone()
     };
     let out = model.forward(&other_text, true).expect("forward");
-    assert!(max_diff(&prefix(&base.validity_logits, 1), &prefix(&out.validity_logits, 1)) > 1e-6);
+    let features = |o: &models::ForecastOutput| o.aux.pose_features.clone().expect("aux features");
+    assert!(max_diff(&prefix(&features(&base), 1), &prefix(&features(&out), 1)) > 1e-6);
 }
 
 #[test]
@@ -470,4 +471,72 @@ fn anchored_head_starts_exactly_at_the_last_valid_baseline() {
     // The absolute head does not.
     let abs = tiny_model(&cfg.clone().with_pose_output(models::PoseOutput::Absolute), &dev);
     assert!(max_diff(&abs.forward(&batch.inputs, false).expect("forward").pose, &base.pose) > 1e-3);
+}
+
+#[test]
+fn the_untrained_anchored_validity_copies_the_validity_at_t() {
+    let dev = device(21);
+    let cfg = Exo2EgoPoseConfig::tiny();
+    let model = tiny_model(&cfg, &dev);
+    let batch = with_gaps(Batch::random(&cfg, 2, &dev));
+    let out = model.forward(&batch.inputs, false).expect("forward");
+    let [b, l, h, j] = out.validity_logits.dims();
+    let logits = out.validity_logits.into_data().convert::<f32>().try_into_vec::<f32>().unwrap();
+    let valid = batch.inputs.pose_valid.clone().into_data().convert::<f32>().try_into_vec::<f32>().unwrap();
+    let c = models::VALIDITY_COPY_LOGIT;
+    for bi in 0..b {
+        for t in 0..l {
+            for k in 0..h {
+                for jj in 0..j {
+                    let v = valid[(bi * l + t) * j + jj];
+                    let z = logits[((bi * l + t) * h + k) * j + jj];
+                    let want = if v > 0.5 { c } else { -c };
+                    assert!((z - want).abs() < 1e-5, "b {bi} t {t} k {k} j {jj}: {z} vs {want}");
+                }
+            }
+        }
+    }
+    // A free head does not copy.
+    let free = Exo2EgoPoseConfig { validity_output: models::ValidityOutput::Free, ..cfg };
+    let out = tiny_model(&free, &dev).forward(&batch.inputs, false).expect("forward");
+    assert!(out.validity_logits.abs().max().into_scalar::<f32>() < 2.0);
+}
+
+#[test]
+fn patch_exo_targets_widen_the_reconstructions_to_every_patch() {
+    let dev = device(22);
+    let cfg = Exo2EgoPoseConfig::tiny();
+    assert_eq!(cfg.exo_target, models::ExoTarget::Patches);
+    assert_eq!(cfg.exo_dim(), cfg.mae_patches * cfg.vision_dim);
+    let model = tiny_model(&cfg, &dev);
+    let batch = Batch::random(&cfg, 2, &dev);
+    let out = model.forward(&batch.inputs, true).expect("forward");
+    assert_eq!(out.aux.exo_video.as_ref().unwrap().dims(), [2, cfg.seq_len, cfg.exo_dim()]);
+    assert_eq!(out.aux.exo_frames.as_ref().unwrap().dims(), [2, cfg.seq_len, cfg.horizon, cfg.exo_dim()]);
+    let loss = model.loss(&batch, &out).expect("loss");
+    assert!(loss.video.into_scalar::<f32>() > 0.0);
+    let cls = Exo2EgoPoseConfig { exo_target: models::ExoTarget::Cls, ..cfg };
+    assert_eq!(cls.exo_dim(), cls.vision_dim);
+}
+
+#[test]
+fn the_exo_upper_bound_reads_the_exo_targets_and_nothing_else_does() {
+    let dev = device(23);
+    let cfg = Exo2EgoPoseConfig::preset("tiny-exo-input").expect("preset");
+    assert!(cfg.exo_input);
+    let model = tiny_model(&cfg, &dev);
+    let batch = Batch::random(&cfg, 2, &dev);
+    let features = |x: &Inputs, m: &Exo2EgoPose| m.forward(x, true).expect("forward").aux.pose_features.unwrap();
+    let base = features(&batch.inputs, &model);
+    let mut other = batch.inputs.clone();
+    let p = other.privileged.as_mut().expect("random batches carry the privileged inputs");
+    p.exo_frames = p.exo_frames.random_like(Distribution::Normal(0.0, 1.0));
+    assert!(max_diff(&base, &features(&other, &model)) > 1e-5, "the upper bound reads f_exo");
+    let none = Inputs { privileged: None, ..batch.inputs.clone() };
+    let err = model.forward(&none, false).expect_err("the upper bound needs its inputs");
+    assert!(err.to_string().contains("privileged"), "{err}");
+    // The full model ignores them.
+    let full = tiny_model(&Exo2EgoPoseConfig::tiny(), &dev);
+    assert!(max_diff(&features(&batch.inputs, &full), &features(&other, &full)) < 1e-7);
+    assert!(full.forward(&none, false).is_ok());
 }

@@ -70,6 +70,7 @@ fn inputs(ep: &Episode, start: usize, len: usize, l: usize, dev: &Device) -> Inp
         pose_valid: window(&ep.valid, start, len, l),
         step_mask: Tensor::from_data(TensorData::new(mask, [1, l]), dev),
         episodes: Vec::new(),
+        privileged: None,
     }
 }
 

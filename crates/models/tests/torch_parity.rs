@@ -95,6 +95,9 @@ fn fixture_config() -> Exo2EgoPoseConfig {
         .with_ego_decoder_heads(2)
         .with_glmm_heads(4)
         .with_head_hidden(24)
+        // The fixture's reference outputs were computed with the free validity head; the anchored
+        // one adds a_k·(2v_t − 1) to its logits (tests/model.rs checks that at initialisation).
+        .with_validity_output(models::ValidityOutput::Free)
 }
 
 /// Adds N(0, PERTURB_STD) to every float parameter.
@@ -269,6 +272,7 @@ fn to_inputs(data: &HashMap<String, (Vec<usize>, Vec<f32>)>, dev: &Device) -> In
         pose_valid: tensor(data, "pose_valid", dev),
         step_mask: tensor(data, "step_mask", dev),
         episodes: Vec::new(),
+        privileged: None,
     }
 }
 

@@ -20,7 +20,8 @@ use std::time::Instant;
 use anyhow::Context;
 use burn::tensor::Device;
 use eval::protocol::{Evaluation, write_eval_files};
-use eval::table::format_comparison;
+use eval::report::Report;
+use eval::table::format_report_comparison;
 use hands::metrics::Scores;
 use models::methods::{ConstantPose, ConstantVelocity, Lengths, RandomUniformConfig};
 use models::{Exo2EgoPoseConfig, Forecaster, Method, MethodConfig};
@@ -47,6 +48,9 @@ pub struct Args {
     /// Seed of the benchmark and of training.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
+    /// The benchmark's validity rule (`synth --validity`): `ego` or `multi-view`.
+    #[arg(long, default_value = "ego")]
+    pub validity: datasets::synth::ValidityRule,
     /// `key=value` overrides of the training config (e.g. `train.epochs=1`).
     #[arg(long = "set")]
     pub set: Vec<String>,
@@ -83,8 +87,8 @@ fn stage(name: &str, t: Instant) {
 /// The trained presets: (preset, run name, table label).
 type Preset = (&'static str, &'static str, &'static str);
 
-/// One evaluated row of the table: its label and its scores.
-type Row = (String, Scores);
+/// One evaluated row of the table: its label and its report.
+type Row = (String, Report);
 
 /// Runs `demo`: the six stages of the module docs in order, each timed.
 pub fn run(args: Args) -> anyhow::Result<()> {
@@ -155,6 +159,15 @@ pub fn run(args: Args) -> anyhow::Result<()> {
 /// one is removed first).
 fn synth_stage(args: &Args, data: &Path) -> anyhow::Result<()> {
     if data.join("manifest.json").is_file() {
+        let bench = datasets::Benchmark::open(data)?;
+        let rule = bench.manifest.source.get("validity").and_then(|v| v.as_str()).unwrap_or("ego");
+        if rule != args.validity.name() {
+            anyhow::bail!(
+                "{} holds a benchmark with validity `{rule}`, not `{}`; choose another --out",
+                data.display(),
+                args.validity.name()
+            );
+        }
         println!("[demo] benchmark {} exists; reusing it", data.display());
     } else {
         if data.exists() {
@@ -168,6 +181,7 @@ fn synth_stage(args: &Args, data: &Path) -> anyhow::Result<()> {
             image_size: args.image_size,
             fps: datasets::synth::SynthConfig::default().fps,
             exo_views: 1,
+            validity: args.validity,
         })?;
     }
     Ok(())
@@ -270,11 +284,11 @@ fn eval_stage(
         ("Constant velocity (last two valid)", &velocity, dir.join("baselines").join("constant-velocity")),
     ];
     let workers = cfg.data.workers;
-    let evaluate = |name: &str, m: &dyn Forecaster, out_dir: &Path| -> anyhow::Result<Scores> {
+    let evaluate = |name: &str, m: &dyn Forecaster, out_dir: &Path| -> anyhow::Result<Report> {
         let Evaluation { samples, report } = eval::protocol::evaluate(m, &test, device, 64, workers)?;
         let meta = serde_json::json!({"demo": dir.display().to_string()});
         write_eval_files(out_dir, "test", name, h, &samples, &report, meta)?;
-        Ok(report.scores)
+        Ok(report)
     };
     let mut rows = Vec::new();
     for (name, m, out_dir) in &methods {
@@ -283,16 +297,16 @@ fn eval_stage(
     // Every trained run; the first seed's rows go into the main table.
     let mut per_seed: Vec<(String, u64, Scores)> = Vec::new();
     for tr in trained {
-        let scores = if tr.dir == *run_dir {
+        let report = if tr.dir == *run_dir {
             evaluate(&tr.label, &rm.model, &rm.run.eval_dir())?
         } else {
             let other = load_run_model::<Exo2EgoPoseConfig>(&tr.dir, Which::Best, device)?;
             evaluate(&tr.label, &other.model, &other.run.eval_dir())?
         };
+        per_seed.push((tr.label.clone(), tr.seed, report.scores.clone()));
         if tr.seed == first_seed {
-            rows.push((tr.label.clone(), scores.clone()));
+            rows.push((tr.label.clone(), report));
         }
-        per_seed.push((tr.label.clone(), tr.seed, scores));
     }
     Ok(Evaluated { bench, test, rows, per_seed })
 }
@@ -309,7 +323,7 @@ fn write_tables(
 ) -> anyhow::Result<()> {
     let dir = &args.out;
     let rows = &ev.rows;
-    let mut table = format_comparison(rows);
+    let mut table = format_report_comparison(rows);
     if seeds.len() > 1 {
         table.push_str(&seed_table(&presets.iter().map(|p| p.2).collect::<Vec<_>>(), seeds, &ev.per_seed));
     }
@@ -317,7 +331,7 @@ fn write_tables(
         "Synthetic benchmark ({} episodes, {} px), test split, {} samples; trained runs: tiny recipe, training seed {}, the checkpoint with the best val MPJPE (step {} for Exo2EgoPose). Baselines: each joint's last valid value in the observed window (constant pose), the velocity of its last two valid values (constant velocity).\n\n",
         ev.bench.manifest.episodes.len(),
         args.image_size,
-        rows.first().map_or(0, |r| r.1.samples),
+        rows.first().map_or(0, |r| r.1.scores.samples),
         seeds[0],
         best_step
     );
@@ -329,7 +343,7 @@ fn write_tables(
     let curves: Vec<(&str, &[Option<f64>])> = rows
         .iter()
         .filter(|r| r.0 != "Random")
-        .map(|r| (r.0.as_str(), r.1.per_horizon_mm.as_slice()))
+        .map(|r| (r.0.as_str(), r.1.scores.per_horizon_mm.as_slice()))
         .collect();
     let mut plot = eval::plot::per_horizon_plot(&curves);
     plot.title = "MPJPE per forecast step, test split (Random left out)".into();
@@ -363,9 +377,15 @@ fn write_overlays(
 
 /// Prints, for every trained row, its MPJPE against the last-valid constant pose and the horizon
 /// steps at which it is better.
-fn check_margin(rows: &[(String, Scores)], dir: &Path) -> anyhow::Result<()> {
-    let Some((_, c)) = rows.iter().find(|r| r.0.starts_with("Constant pose")) else { return Ok(()) };
-    for (name, m) in rows.iter().filter(|r| r.0.starts_with("Exo2EgoPose") || r.0.starts_with("No Exo")) {
+fn check_margin(rows: &[Row], dir: &Path) -> anyhow::Result<()> {
+    let Some(c) = rows.iter().find(|r| r.0.starts_with("Constant pose")).map(|r| &r.1.scores) else {
+        return Ok(());
+    };
+    for (name, m) in rows
+        .iter()
+        .filter(|r| r.0.starts_with("Exo2EgoPose") || r.0.starts_with("No Exo"))
+        .map(|r| (&r.0, &r.1.scores))
+    {
         let (Some(mm), Some(cm)) = (m.mpjpe_mm, c.mpjpe_mm) else { continue };
         let better: Vec<String> = m
             .per_horizon_mm

@@ -1,7 +1,7 @@
 //! `exo2egopose synth`: generate the synthetic ego-exo benchmark (docs/design.md §6).
 
 use anyhow::Context;
-use datasets::synth::{SynthConfig, generate};
+use datasets::synth::{SynthConfig, ValidityRule, generate};
 use std::io::{IsTerminal, Write};
 use std::path::PathBuf;
 
@@ -26,6 +26,10 @@ pub struct Args {
     /// Number of static exo cameras (1 or 2).
     #[arg(long, default_value_t = 1)]
     pub exo_views: usize,
+    /// Which joints are annotated valid: `ego` (where the ego image shows them, as
+    /// AssemblyHands) or `multi-view` (where any view shows them, as Ego-Exo4D).
+    #[arg(long, default_value = "ego")]
+    pub validity: ValidityRule,
 }
 
 impl Args {
@@ -37,6 +41,7 @@ impl Args {
             image_size: self.image_size,
             fps: self.fps,
             exo_views: self.exo_views,
+            validity: self.validity,
             ..SynthConfig::default()
         }
     }
@@ -61,13 +66,14 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         eprintln!();
     }
     println!(
-        "synthetic benchmark: {} episodes, seed {}, {}×{} px, {} fps, {} exo view(s) → {} ({:.1} s)",
+        "synthetic benchmark: {} episodes, seed {}, {}×{} px, {} fps, {} exo view(s), validity {} → {} ({:.1} s)",
         cfg.episodes,
         cfg.seed,
         cfg.image_size,
         cfg.image_size,
         cfg.fps,
         cfg.exo_views,
+        cfg.validity.name(),
         args.out.display(),
         t0.elapsed().as_secs_f64()
     );

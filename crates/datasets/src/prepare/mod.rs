@@ -27,8 +27,8 @@ pub mod json;
 
 use crate::error::{DatasetError, Result};
 use crate::format::{
-    Alignment, EgoCamera, EpisodeEntry, EpisodeMeta, ExoCamera, Instruction, make_manifest, write_episode,
-    write_manifest,
+    Alignment, EgoCamera, EpisodeArrays, EpisodeEntry, EpisodeMeta, ExoCamera, Instruction, make_manifest,
+    projected_visibility, write_episode, write_manifest,
 };
 use frames::{FrameSrc, write_frames};
 use hands::{Intrinsics, NUM_JOINTS, Pose, Rigid, Validity};
@@ -507,7 +507,15 @@ fn write_one(out: &Path, fps: f64, d: &Draft) -> Result<(EpisodeRecord, bool)> {
             exo,
             instructions: d.instructions.clone(),
         };
-        write_episode(&staged, &meta, &d.poses, &d.valid, &d.extrinsics)?;
+        let ego_visible: Vec<Validity> =
+            d.poses.iter().zip(&d.valid).map(|(p, v)| projected_visibility(p, v, &d.intrinsics)).collect();
+        let arrays = EpisodeArrays {
+            poses: &d.poses,
+            valid: &d.valid,
+            ego_visible: Some(&ego_visible),
+            ego_extrinsics: &d.extrinsics,
+        };
+        write_episode(&staged, &meta, arrays)?;
         // The written episode must read back (the same checks `train` and `eval` make).
         crate::format::read_episode(&staged).map_err(|e| {
             let file = e.file.strip_prefix(&staged).map(|rel| target.join(rel)).unwrap_or(e.file.clone());

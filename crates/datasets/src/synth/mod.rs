@@ -24,8 +24,8 @@ pub mod script;
 
 use crate::error::{DatasetError, Result};
 use crate::format::{
-    Alignment, EgoCamera, EpisodeEntry, EpisodeMeta, ExoCamera, Instruction, Manifest, frame_path,
-    make_manifest, write_episode, write_manifest,
+    Alignment, EgoCamera, EpisodeArrays, EpisodeEntry, EpisodeMeta, ExoCamera, Instruction, Manifest,
+    frame_path, make_manifest, write_episode, write_manifest,
 };
 use crate::image::{RgbImage, write_png};
 use hand::{HandShape, joints};
@@ -53,11 +53,53 @@ pub struct SynthConfig {
     pub exo_views: usize,
     /// Horizontal field of view of the ego camera, degrees.
     pub ego_fov_deg: f64,
+    /// Which joints are annotated valid ([`ValidityRule`]).
+    pub validity: ValidityRule,
+}
+
+/// The annotation rule of a generated benchmark (`synth --validity`; docs/synthetic.md).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum ValidityRule {
+    /// A joint is valid where the ego image shows it (AssemblyHands' per-image validity).
+    #[default]
+    Ego,
+    /// A joint is valid where any view (ego or exo) shows it (Ego-Exo4D's multi-view ground
+    /// truth): joints the head camera misses keep their true coordinates.
+    MultiView,
+}
+
+impl ValidityRule {
+    /// The flag value: `ego` or `multi-view`.
+    pub fn name(self) -> &'static str {
+        match self {
+            ValidityRule::Ego => "ego",
+            ValidityRule::MultiView => "multi-view",
+        }
+    }
+}
+
+impl std::str::FromStr for ValidityRule {
+    type Err = String;
+    fn from_str(s: &str) -> std::result::Result<Self, String> {
+        match s {
+            "ego" => Ok(ValidityRule::Ego),
+            "multi-view" => Ok(ValidityRule::MultiView),
+            _ => Err(format!("unknown validity rule `{s}` (ego, multi-view)")),
+        }
+    }
 }
 
 impl Default for SynthConfig {
     fn default() -> Self {
-        SynthConfig { episodes: 48, seed: 0, image_size: 96, fps: 15.0, exo_views: 1, ego_fov_deg: 50.0 }
+        SynthConfig {
+            episodes: 48,
+            seed: 0,
+            image_size: 96,
+            fps: 15.0,
+            exo_views: 1,
+            ego_fov_deg: 50.0,
+            validity: ValidityRule::Ego,
+        }
     }
 }
 
@@ -76,12 +118,15 @@ pub struct Summary {
     pub target_out_ego: f64,
     /// The same for the (first) exo view.
     pub target_out_exo: f64,
-    /// Share of frames with the right hand absent from the ego annotation.
+    /// Share of frames in which the ego camera sees no joint of the right hand.
     pub right_absent: f64,
-    /// Share of frames with the left hand absent.
+    /// The same for the left hand.
     pub left_absent: f64,
-    /// Share of invalid joints over all frames.
+    /// Share of invalid joints over all frames (the annotation rule's).
     pub invalid_joints: f64,
+    /// Share of joints over all frames that are valid but not seen by the ego camera (0 under
+    /// the `ego` rule).
+    pub valid_unseen_joints: f64,
 }
 
 impl std::fmt::Display for Summary {
@@ -106,7 +151,8 @@ impl std::fmt::Display for Summary {
         )?;
         writeln!(f, "  right hand absent from the ego view   {}", pct(self.right_absent))?;
         writeln!(f, "  left hand absent from the ego view    {}", pct(self.left_absent))?;
-        write!(f, "  invalid joints (ego annotation)       {}", pct(self.invalid_joints))
+        writeln!(f, "  invalid joints (annotation)           {}", pct(self.invalid_joints))?;
+        write!(f, "  valid joints the ego camera misses    {}", pct(self.valid_unseen_joints))
     }
 }
 
@@ -122,6 +168,7 @@ struct Counts {
     right_absent: usize,
     left_absent: usize,
     invalid: usize,
+    valid_unseen: usize,
 }
 
 impl Counts {
@@ -136,6 +183,7 @@ impl Counts {
         self.right_absent += o.right_absent;
         self.left_absent += o.left_absent;
         self.invalid += o.invalid;
+        self.valid_unseen += o.valid_unseen;
     }
 }
 
@@ -143,19 +191,24 @@ impl Counts {
 pub const JOINT_RGB: [[u8; 3]; 2] = [[255, 64, 32], [32, 128, 255]];
 const BONE_RGB: [[u8; 3]; 2] = [[232, 182, 150], [208, 168, 140]];
 
-/// The static exo cameras: world→camera poses (they see the whole table and both hands).
+/// The static exo cameras: world→camera poses, framed on the hands' workspace (the table's area
+/// the objects and hands use) so that a hand covers about 12–16 px of a 64 px frame: the first
+/// faces the person across the table, the second looks from their left.
 pub fn exo_poses(n: usize) -> Vec<Rigid> {
     let up = [0.0, 0.0, 1.0];
     let all = [
-        Rigid::look_at([60.0, 640.0, 680.0], [0.0, -40.0, 40.0], up),
-        Rigid::look_at([-800.0, 120.0, 620.0], [0.0, -40.0, 40.0], up),
+        Rigid::look_at([0.0, 600.0, 560.0], [0.0, -40.0, 60.0], up),
+        Rigid::look_at([-700.0, 20.0, 560.0], [0.0, -40.0, 60.0], up),
     ];
     all.into_iter().take(n).collect()
 }
 
+/// Horizontal field of view of the exo cameras, degrees.
+pub const EXO_FOV_DEG: f64 = 58.0;
+
 /// The exo intrinsics for an image size.
 pub fn exo_intrinsics(size: u32) -> Intrinsics {
-    Intrinsics::from_fov(size, size, 72.0)
+    Intrinsics::from_fov(size, size, EXO_FOV_DEG)
 }
 
 /// Draws the scene at time `t` into a canvas: table, objects, and (optionally) both hands.
@@ -250,6 +303,7 @@ struct Generated {
     meta: EpisodeMeta,
     poses: Vec<Pose>,
     valid: Vec<Validity>,
+    ego_visible: Vec<Validity>,
     extrinsics: Vec<Rigid>,
     ego_frames: Vec<RgbImage>,
     exo_frames: Vec<Vec<RgbImage>>,
@@ -358,33 +412,41 @@ impl Rig {
         Rigid { r: mat_mul(&s, &look.r), t: mat_vec(&s, look.t) }
     }
 
-    /// The ego annotation of frame `f` under the validity rule of the module docs: each joint in
-    /// the ego camera, valid iff in front of it, inside the image and not behind the table or an
-    /// object (`scene_depth`, 15 mm margin); a hand with fewer than 4 valid joints, or inside an
-    /// annotation gap, is absent; invalid joints are stored as zeros.
+    /// The annotation of frame `f` under the validity rule of the module docs: each joint in the
+    /// ego camera; ego-visible iff in front of it, inside the image and not behind the table or
+    /// an object (`scene_depth`, 15 mm margin); valid iff ego-visible (`ValidityRule::Ego`) or
+    /// visible the same way in the ego view or any exo view (`views`: each exo camera with its
+    /// object-only depth; `ValidityRule::MultiView`); a hand with fewer than 4 valid joints, or
+    /// inside an annotation gap, is absent; invalid joints are stored as zeros.
+    #[allow(clippy::too_many_arguments)]
     fn annotate(
         &self,
         f: usize,
+        rule: ValidityRule,
         ego: &Rigid,
         ego_k: &Intrinsics,
         hands_world: &[[Vec3; 21]; 2],
         scene_depth: &[f32],
-    ) -> (Pose, Validity) {
+        views: &[(Rigid, Intrinsics, Vec<f32>)],
+    ) -> (Pose, Validity, Validity) {
         let mut pose: Pose = [[0.0; 3]; NUM_JOINTS];
         let mut valid: Validity = [false; NUM_JOINTS];
+        let mut ego_visible: Validity = [false; NUM_JOINTS];
         for h in 0..2 {
             let mut count = 0;
             for (j, world) in hands_world[h].iter().enumerate() {
                 let q = ego.apply(*world);
                 let k = h * 21 + j;
                 pose[k] = q.map(|x| x as f32);
-                let visible = q[2] > NEAR && ego_k.sees(q) && {
-                    let [u, v] = ego_k.project(q).unwrap_or([-1.0, -1.0]);
-                    let i = (v.floor() as u32 * ego_k.width + u.floor() as u32) as usize;
-                    scene_depth[i] as f64 > q[2] - 15.0
+                ego_visible[k] = visible_in(q, ego_k, scene_depth);
+                valid[k] = match rule {
+                    ValidityRule::Ego => ego_visible[k],
+                    ValidityRule::MultiView => {
+                        ego_visible[k]
+                            || views.iter().any(|(cam, k, depth)| visible_in(cam.apply(*world), k, depth))
+                    }
                 };
-                valid[k] = visible;
-                count += visible as usize;
+                count += valid[k] as usize;
             }
             let gap = self.gaps.iter().any(|&(gh, s, l)| gh == h && f >= s && f < s + l);
             if count < 4 || gap {
@@ -396,7 +458,17 @@ impl Rig {
                 pose[k] = [0.0; 3];
             }
         }
-        (pose, valid)
+        (pose, valid, ego_visible)
+    }
+}
+
+/// Whether a point `q` in a camera's frame is seen by it: in front, inside the image and not
+/// hidden behind the table or an object (the object-only `depth` of that view, 15 mm margin).
+fn visible_in(q: Vec3, k: &Intrinsics, depth: &[f32]) -> bool {
+    q[2] > NEAR && k.sees(q) && {
+        let [u, v] = k.project(q).unwrap_or([-1.0, -1.0]);
+        let i = (v.floor() as u32 * k.width + u.floor() as u32) as usize;
+        depth[i] as f64 > q[2] - 15.0
     }
 }
 
@@ -456,6 +528,7 @@ impl Counts {
         f: usize,
         t: f64,
         valid: &Validity,
+        visible: &Validity,
         seg_frames: &[(usize, usize, usize)],
         script: &Script,
         ego: &Rigid,
@@ -465,9 +538,10 @@ impl Counts {
     ) {
         let c = self;
         c.frames += 1;
-        c.right_absent += valid[..21].iter().all(|v| !v) as usize;
-        c.left_absent += valid[21..].iter().all(|v| !v) as usize;
+        c.right_absent += visible[..21].iter().all(|v| !v) as usize;
+        c.left_absent += visible[21..].iter().all(|v| !v) as usize;
         c.invalid += valid.iter().filter(|v| !**v).count();
+        c.valid_unseen += valid.iter().zip(visible).filter(|(v, s)| **v && !**s).count();
         if let Some(&(start, _, target)) = seg_frames.iter().rev().find(|(s, e, _)| *s <= f && f <= *e) {
             let centre = script.objects[target].track.at(t).pos;
             let out_ego = !ego_k.sees(ego.apply(centre));
@@ -503,6 +577,7 @@ fn generate_episode(cfg: &SynthConfig, index: usize) -> Generated {
         meta: EpisodeMeta { instructions, ..episode_meta(cfg, id, n, ego_k, exo_k, &exo) },
         poses: Vec::with_capacity(n),
         valid: Vec::with_capacity(n),
+        ego_visible: Vec::with_capacity(n),
         extrinsics: Vec::with_capacity(n),
         ego_frames: Vec::with_capacity(n),
         exo_frames: vec![Vec::with_capacity(n); exo.len()],
@@ -515,17 +590,21 @@ fn generate_episode(cfg: &SynthConfig, index: usize) -> Generated {
 
         let mut canvas = Canvas::new(ego_k, ego);
         let scene_depth = draw_scene(&mut canvas, &script, t, &hands_world);
-        let (pose, valid) = rig.annotate(f, &ego, &ego_k, &hands_world, &scene_depth);
-        g.counts.count_frame(f, t, &valid, &seg_frames, &script, &ego, &ego_k, &exo, &exo_k);
+        let mut views = Vec::with_capacity(exo.len());
+        for (v, pose) in exo.iter().enumerate() {
+            let mut exo_canvas = Canvas::new(exo_k, *pose);
+            let depth = draw_scene(&mut exo_canvas, &script, t, &hands_world);
+            g.exo_frames[v].push(exo_canvas.image);
+            views.push((*pose, exo_k, depth));
+        }
+        let (pose, valid, visible) =
+            rig.annotate(f, cfg.validity, &ego, &ego_k, &hands_world, &scene_depth, &views);
+        g.counts.count_frame(f, t, &valid, &visible, &seg_frames, &script, &ego, &ego_k, &exo, &exo_k);
         g.poses.push(pose);
         g.valid.push(valid);
+        g.ego_visible.push(visible);
         g.extrinsics.push(ego);
         g.ego_frames.push(canvas.image);
-        for (v, pose) in exo.iter().enumerate() {
-            let mut canvas = Canvas::new(exo_k, *pose);
-            draw_scene(&mut canvas, &script, t, &hands_world);
-            g.exo_frames[v].push(canvas.image);
-        }
     }
     g
 }
@@ -542,7 +621,13 @@ fn write_generated(dir: &Path, g: &Generated) -> Result<()> {
             write_png(&frame_path(dir, &name, t, "png"), img)?;
         }
     }
-    write_episode(dir, &g.meta, &g.poses, &g.valid, &g.extrinsics)
+    let arrays = EpisodeArrays {
+        poses: &g.poses,
+        valid: &g.valid,
+        ego_visible: Some(&g.ego_visible),
+        ego_extrinsics: &g.extrinsics,
+    };
+    write_episode(dir, &g.meta, arrays)
 }
 
 /// One generated episode: its index, its number of frames and its counts.
@@ -596,12 +681,13 @@ fn build_benchmark(
         .collect();
     let source = serde_json::json!({
         "generator": "exo2egopose synth",
-        "generator_version": 1,
+        "generator_version": 2,
         "seed": cfg.seed,
         "episodes": cfg.episodes,
         "image_size": cfg.image_size,
         "exo_views": cfg.exo_views,
         "ego_fov_deg": cfg.ego_fov_deg,
+        "validity": cfg.validity.name(),
     });
     let manifest = make_manifest("synthetic", cfg.fps, entries, source);
     write_manifest(dir, &manifest)?;
@@ -657,5 +743,6 @@ pub fn generate(out: &Path, cfg: &SynthConfig, progress: &(dyn Fn(usize, usize) 
         right_absent: ratio(total.right_absent, total.frames),
         left_absent: ratio(total.left_absent, total.frames),
         invalid_joints: ratio(total.invalid, total.frames * NUM_JOINTS),
+        valid_unseen_joints: ratio(total.valid_unseen, total.frames * NUM_JOINTS),
     })
 }

@@ -161,6 +161,19 @@ pub struct FeatureDims {
     pub ego_grid: usize,
     /// Ego-frame patch size, pixels.
     pub ego_patch: usize,
+    /// What the Exo targets are made of.
+    pub exo_target: crate::ExoTarget,
+}
+
+impl FeatureDims {
+    /// Width of one Exo target: `vision_dim` for the CLS, `(mae_tokens − 1)·vision_dim` for the
+    /// patch tokens.
+    pub fn exo_dim(&self) -> usize {
+        match self.exo_target {
+            crate::ExoTarget::Cls => self.vision_dim,
+            crate::ExoTarget::Patches => (self.mae_tokens - 1) * self.vision_dim,
+        }
+    }
 }
 
 /// What the data loader must provide for a method.

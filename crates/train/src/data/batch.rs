@@ -76,17 +76,18 @@ impl SplitData {
                     }
                 }
                 // Exo targets from the first exo view.
-                if let Some(cls) = &e.exo_cls {
+                if let Some(exo) = &e.exo_target {
+                    let ce = d.exo_dim();
                     let hi = (f + h).min(n - 1);
-                    let mut acc = vec![0f32; cv];
+                    let mut acc = vec![0f32; ce];
                     for g in w.start..=hi {
                         let te = ep.exo_time(0, g);
-                        for (a, v) in acc.iter_mut().zip(&cls[te * cv..(te + 1) * cv]) {
+                        for (a, v) in acc.iter_mut().zip(&exo[te * ce..(te + 1) * ce]) {
                             *a += v;
                         }
                     }
                     let cnt = (hi + 1 - w.start) as f32;
-                    for (o, a) in x.exo_video[bl * cv..(bl + 1) * cv].iter_mut().zip(&acc) {
+                    for (o, a) in x.exo_video[bl * ce..(bl + 1) * ce].iter_mut().zip(&acc) {
                         *o = a / cnt;
                     }
                     x.exo_video_mask[bl] = 1.0;
@@ -95,8 +96,8 @@ impl SplitData {
                         if g < n {
                             let te = ep.exo_time(0, g);
                             let blk = bl * h + k;
-                            x.exo_frames[blk * cv..(blk + 1) * cv]
-                                .copy_from_slice(&cls[te * cv..(te + 1) * cv]);
+                            x.exo_frames[blk * ce..(blk + 1) * ce]
+                                .copy_from_slice(&exo[te * ce..(te + 1) * ce]);
                             x.exo_frames_mask[blk] = 1.0;
                         }
                     }
@@ -174,9 +175,9 @@ impl HostBatch {
             future_pose: z(b * l * h * JOINTS * 3),
             future_valid: z(b * l * h * JOINTS),
             future_mask: z(b * l * h),
-            exo_video: z(b * l * cv),
+            exo_video: z(b * l * d.exo_dim()),
             exo_video_mask: z(b * l),
-            exo_frames: z(b * l * h * cv),
+            exo_frames: z(b * l * h * d.exo_dim()),
             exo_frames_mask: z(b * l * h),
             ego_patches: z(b * l * d.ego_grid * d.ego_grid * patch_values(&d)),
         }
@@ -242,7 +243,7 @@ impl HostBatch {
         let (b, l, h, cv) = (self.batch, self.dims.spec.len, self.dims.spec.horizon, d.vision_dim);
         let t = |v: &Vec<f32>, shape: Vec<usize>| TensorData::new(v.clone(), shape);
         let np = d.ego_grid * d.ego_grid;
-        Batch {
+        let mut batch = Batch {
             inputs: Inputs {
                 text: Tensor::from_data(t(&self.text, vec![b, l, d.text_dim]), device),
                 mae: Tensor::from_data(t(&self.mae, vec![b, l, d.mae_tokens, cv]), device),
@@ -251,21 +252,25 @@ impl HostBatch {
                 episodes: self.episodes.clone(),
                 pose_valid: Tensor::from_data(t(&self.pose_valid, vec![b, l, JOINTS]), device),
                 step_mask: Tensor::from_data(t(&self.step_mask, vec![b, l]), device),
+                privileged: None,
             },
             targets: Targets {
                 future_pose: Tensor::from_data(t(&self.future_pose, vec![b, l, h, JOINTS, 3]), device),
                 future_valid: Tensor::from_data(t(&self.future_valid, vec![b, l, h, JOINTS]), device),
                 future_mask: Tensor::from_data(t(&self.future_mask, vec![b, l, h]), device),
-                exo_video: Tensor::from_data(t(&self.exo_video, vec![b, l, cv]), device),
+                exo_video: Tensor::from_data(t(&self.exo_video, vec![b, l, d.exo_dim()]), device),
                 exo_video_mask: Tensor::from_data(t(&self.exo_video_mask, vec![b, l]), device),
-                exo_frames: Tensor::from_data(t(&self.exo_frames, vec![b, l, h, cv]), device),
+                exo_frames: Tensor::from_data(t(&self.exo_frames, vec![b, l, h, d.exo_dim()]), device),
                 exo_frames_mask: Tensor::from_data(t(&self.exo_frames_mask, vec![b, l, h]), device),
                 ego_patches: Tensor::from_data(
                     t(&self.ego_patches, vec![b, l, np, patch_values(&d)]),
                     device,
                 ),
             },
-        }
+        };
+        // The Exo upper bound reads the Exo targets as inputs (tensor clones share storage).
+        batch.inputs.privileged = Some(models::Privileged::of(&batch.targets));
+        batch
     }
 }
 

@@ -181,12 +181,12 @@ fn check_features(
             dims.text_dim
         ));
     }
-    if let (Some(x), Some(v)) = (f.exo_mae_cls.first(), ep.meta.exo.first())
-        && x.shape != [v.num_frames, dims.vision_dim]
+    if let (Some(x), Some(v)) = (f.exo_mae.first(), ep.meta.exo.first())
+        && x.shape != [v.num_frames, dims.mae_tokens, dims.vision_dim]
     {
         return bad(format!(
-            "exo.0.mae_cls has shape {:?}, expected [{}, {}]",
-            x.shape, v.num_frames, dims.vision_dim
+            "exo.0.mae has shape {:?}, expected [{}, {}, {}]",
+            x.shape, v.num_frames, dims.mae_tokens, dims.vision_dim
         ));
     }
     Ok(())

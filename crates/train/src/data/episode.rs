@@ -21,8 +21,11 @@ pub struct EpisodeData {
     pub(crate) mae: Vec<f32>,
     /// DINOv2 tokens `[T, 1 + Pd, Cv]`.
     pub(crate) dino: Vec<f32>,
-    /// MAE CLS of the first exo view `[T_exo, Cv]`, if there is one.
+    /// MAE CLS of the first exo view `[T_exo, Cv]`, if there is one (the retrieval bank's values).
     pub(crate) exo_cls: Option<Vec<f32>>,
+    /// The Exo target of each frame of the first exo view `[T_exo, FeatureDims::exo_dim]`: its
+    /// MAE CLS or its MAE patch tokens (`FeatureDims::exo_target`).
+    pub(crate) exo_target: Option<Vec<f32>>,
     /// CLIP text embedding per instruction `[I, Dt]`.
     pub(crate) text: Vec<f32>,
     /// Ego frames resized to the decoder input, RGB8 `[T, side, side, 3]`.
@@ -80,6 +83,16 @@ pub(crate) fn resize_rgb(img: &datasets::image::RgbImage, side: usize) -> Vec<u8
     out
 }
 
+/// The Exo target rows `[T_exo, exo_dim]` of an exo view's MAE tokens `[T_exo, 1 + Nm, Cv]`.
+fn exo_target(tokens: &encoders::FeatureArray, fd: &FeatureDims) -> Vec<f32> {
+    let (t, row, cv) = (tokens.shape[0], tokens.shape[1] * tokens.shape[2], tokens.shape[2]);
+    let (from, len) = match fd.exo_target {
+        models::ExoTarget::Cls => (0, cv),
+        models::ExoTarget::Patches => (cv, row - cv),
+    };
+    (0..t).flat_map(|i| tokens.data[i * row + from..i * row + from + len].iter().copied()).collect()
+}
+
 fn load_episode_data(
     ep: Episode,
     features: &Features,
@@ -89,6 +102,7 @@ fn load_episode_data(
         mae: vec![],
         dino: vec![],
         exo_cls: None,
+        exo_target: None,
         text: vec![],
         ego_pixels: vec![],
         episode: ep,
@@ -102,9 +116,10 @@ fn load_episode_data(
             let img = datasets::image::read_image(&ep.ego_frame_path(t))?;
             ego_pixels.extend(resize_rgb(&img, side));
         }
+        data.exo_cls = feats.exo_cls(0).map(|a| a.data);
+        data.exo_target = feats.exo_mae.first().map(|a| exo_target(a, fd));
         data.mae = feats.ego_mae.data;
         data.dino = feats.ego_dinov2.data;
-        data.exo_cls = feats.exo_mae_cls.into_iter().next().map(|a| a.data);
         data.text = feats.text.data;
         data.ego_pixels = ego_pixels;
     }
