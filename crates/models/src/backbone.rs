@@ -12,10 +12,10 @@ use burn::nn::Linear;
 use burn::tensor::Tensor;
 use nn::l2_normalise;
 
+use crate::anchor::Anchors;
 use crate::error::{ModelError, check_shape};
 use crate::exo2egopose::Exo2EgoPose;
 use crate::perceiver::Perceiver;
-use crate::anchor::Anchors;
 use crate::{AuxOutput, ForecastOutput, Inputs, JOINTS};
 
 /// The decoded queries of [`Exo2EgoPose::split_queries`].

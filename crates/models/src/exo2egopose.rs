@@ -368,9 +368,8 @@ impl Exo2EgoPoseConfig {
                 .then(|| Param::from_tensor(Tensor::zeros([JOINTS, 3], device))),
             exo_input_video: self.exo_input.then(|| linear_default(self.exo_dim(), c, true, device)),
             exo_input_frames: self.exo_input.then(|| linear_default(self.exo_dim(), c, true, device)),
-            validity_copy: (self.validity_output == ValidityOutput::Anchored).then(|| {
-                Param::from_tensor(Tensor::full([self.horizon], VALIDITY_COPY_LOGIT, device))
-            }),
+            validity_copy: (self.validity_output == ValidityOutput::Anchored)
+                .then(|| Param::from_tensor(Tensor::full([self.horizon], VALIDITY_COPY_LOGIT, device))),
             config: self.clone(),
         })
     }

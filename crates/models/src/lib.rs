@@ -38,7 +38,8 @@ pub mod transformer;
 
 pub use error::ModelError;
 pub use exo2egopose::{
-    Exo2EgoPose, Exo2EgoPoseConfig, ExoTarget, GlmmKind, ParamCounts, PoseOutput, VALIDITY_COPY_LOGIT, ValidityOutput,
+    Exo2EgoPose, Exo2EgoPoseConfig, ExoTarget, GlmmKind, ParamCounts, PoseOutput, VALIDITY_COPY_LOGIT,
+    ValidityOutput,
 };
 pub use forecaster::{AuxOutput, Batch, ForecastOutput, Forecaster, Inputs, Privileged, Targets};
 pub use losses::{LossReport, LossValues};

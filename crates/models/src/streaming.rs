@@ -162,9 +162,8 @@ impl<'m> Stream<'m> {
         let q = m.without_ego_queries(m.query_tokens());
         let nq = q.dims()[0];
         let q = m.backbone.read_latest(q.reshape([1, nq, c]), &self.kv).reshape([1, 1, nq, c]);
-        let anchor = m
-            .anchor_of(&LastValid::from_host(&flat_pose, &flat_valid, 1, h), &self.device)
-            .narrow(h - 1, 1);
+        let anchor =
+            m.anchor_of(&LastValid::from_host(&flat_pose, &flat_valid, 1, h), &self.device).narrow(h - 1, 1);
         Ok((m.heads(q, false, anchor), kind))
     }
 }

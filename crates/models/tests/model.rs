@@ -526,7 +526,8 @@ fn the_exo_upper_bound_reads_the_exo_targets_and_nothing_else_does() {
     assert!(cfg.exo_input);
     let model = tiny_model(&cfg, &dev);
     let batch = Batch::random(&cfg, 2, &dev);
-    let features = |x: &Inputs, m: &Exo2EgoPose| m.forward(x, true).expect("forward").aux.pose_features.unwrap();
+    let features =
+        |x: &Inputs, m: &Exo2EgoPose| m.forward(x, true).expect("forward").aux.pose_features.unwrap();
     let base = features(&batch.inputs, &model);
     let mut other = batch.inputs.clone();
     let p = other.privileged.as_mut().expect("random batches carry the privileged inputs");

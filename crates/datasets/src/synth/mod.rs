@@ -197,14 +197,14 @@ const BONE_RGB: [[u8; 3]; 2] = [[232, 182, 150], [208, 168, 140]];
 pub fn exo_poses(n: usize) -> Vec<Rigid> {
     let up = [0.0, 0.0, 1.0];
     let all = [
-        Rigid::look_at([0.0, 600.0, 560.0], [0.0, -40.0, 60.0], up),
-        Rigid::look_at([-700.0, 20.0, 560.0], [0.0, -40.0, 60.0], up),
+        Rigid::look_at([0.0, 420.0, 680.0], [0.0, -110.0, 50.0], up),
+        Rigid::look_at([-620.0, -60.0, 600.0], [0.0, -80.0, 50.0], up),
     ];
     all.into_iter().take(n).collect()
 }
 
 /// Horizontal field of view of the exo cameras, degrees.
-pub const EXO_FOV_DEG: f64 = 58.0;
+pub const EXO_FOV_DEG: f64 = 56.0;
 
 /// The exo intrinsics for an image size.
 pub fn exo_intrinsics(size: u32) -> Intrinsics {

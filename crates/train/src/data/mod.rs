@@ -99,16 +99,15 @@ pub struct Dims {
 }
 
 /// The feature sizes of a batch of a method that reads none: one zero per entry.
-const NO_FEATURES: FeatureDims =
-    FeatureDims {
-        text_dim: 1,
-        vision_dim: 1,
-        mae_tokens: 1,
-        dino_tokens: 1,
-        ego_grid: 1,
-        ego_patch: 1,
-        exo_target: models::ExoTarget::Cls,
-    };
+const NO_FEATURES: FeatureDims = FeatureDims {
+    text_dim: 1,
+    vision_dim: 1,
+    mae_tokens: 1,
+    dino_tokens: 1,
+    ego_grid: 1,
+    ego_patch: 1,
+    exo_target: models::ExoTarget::Cls,
+};
 
 impl Dims {
     /// The sizes a method needs.
