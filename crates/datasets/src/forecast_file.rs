@@ -8,7 +8,9 @@
 //!  "samples": [{"episode": "ep_0003", "t": 17,
 //!               "pred": [T̄][42][3], "pred_valid": [T̄][42] (optional, probabilities),
 //!               "gt": [T̄][42][3], "gt_valid": [T̄][42],
-//!               "last_obs": [42][3], "last_obs_valid": [42]}, ...]}
+//!               "last_obs": [42][3], "last_obs_valid": [42],
+//!               "ego_extrinsics": [T̄+1][3][4] (optional, world→ego camera of t, t+1..t+T̄),
+//!               "last_obs_ego_visible": [42] (optional)}, ...]}
 //! ```
 //!
 //! The reader validates everything at the `serde_json::Value` level so that every error names the
@@ -19,7 +21,7 @@
 //! rename). `docs/forecast-format.md` is the user-facing description.
 
 use hands::metrics::{ForecastSample, MetricsError};
-use hands::{NUM_JOINTS, Pose, Validity};
+use hands::{NUM_JOINTS, Pose, Rigid, Validity};
 use serde::ser::{SerializeMap, SerializeSeq};
 use serde::{Serialize, Serializer};
 use serde_json::{Map, Value};
@@ -34,8 +36,22 @@ pub const VERSION: u64 = 1;
 /// The only unit allowed in the `units` field.
 pub const UNITS: &str = "mm";
 
-const SAMPLE_FIELDS: [&str; 8] =
-    ["episode", "t", "pred", "pred_valid", "gt", "gt_valid", "last_obs", "last_obs_valid"];
+const SAMPLE_FIELDS: [&str; 10] = [
+    "episode",
+    "t",
+    "pred",
+    "pred_valid",
+    "gt",
+    "gt_valid",
+    "last_obs",
+    "last_obs_valid",
+    "ego_extrinsics",
+    "last_obs_ego_visible",
+];
+
+/// The largest deviation of an `ego_extrinsics` rotation from orthonormality (`RᵀR` from the
+/// identity, `det R` from 1) the reader accepts, as the episode reader does.
+pub const ROTATION_TOLERANCE: f64 = 1e-4;
 const TOP_FIELDS: [&str; 6] = ["format", "version", "units", "horizon", "meta", "samples"];
 
 /// A parsed and validated forecast file.
@@ -264,6 +280,14 @@ fn parse_sample(v: &Value, horizon: usize) -> Result<ForecastSample, SampleErr> 
     };
     let last_obs = pose(get("last_obs")?, "last_obs").map_err(with_ep)?;
     let last_obs_valid = validity(get("last_obs_valid")?, "last_obs_valid").map_err(with_ep)?;
+    let ego_extrinsics = match obj.get("ego_extrinsics") {
+        None | Some(Value::Null) => None,
+        Some(v) => Some(extrinsics(v, horizon).map_err(with_ep)?),
+    };
+    let last_obs_ego_visible = match obj.get("last_obs_ego_visible") {
+        None | Some(Value::Null) => None,
+        Some(v) => Some(validity(v, "last_obs_ego_visible").map_err(with_ep)?),
+    };
     Ok(ForecastSample {
         episode: episode_s,
         t: t as usize,
@@ -273,6 +297,8 @@ fn parse_sample(v: &Value, horizon: usize) -> Result<ForecastSample, SampleErr> 
         gt_valid,
         last_obs,
         last_obs_valid,
+        ego_extrinsics,
+        last_obs_ego_visible,
     })
 }
 
@@ -372,6 +398,44 @@ fn probabilities(v: &Value, horizon: usize) -> Result<Vec<[f32; NUM_JOINTS]>, Fi
     Ok(out)
 }
 
+/// `ego_extrinsics`: `horizon + 1` world→camera matrices `[R | t]` (3 rows of 4 finite numbers,
+/// kept as f64), each rotation orthonormal within [`ROTATION_TOLERANCE`].
+fn extrinsics(v: &Value, horizon: usize) -> Result<Vec<Rigid>, FieldErr> {
+    let field = "ego_extrinsics";
+    let frames = array(v, field, horizon + 1, "transforms (frame t, then one per horizon step)")?;
+    let mut out = Vec::with_capacity(frames.len());
+    for (k, m) in frames.iter().enumerate() {
+        let f = format!("{field}[{k}]");
+        let rows = array(m, &f, 3, "rows of [R | t]")?;
+        let mut rt = [[0f64; 4]; 3];
+        for (i, row) in rows.iter().enumerate() {
+            let fi = format!("{f}[{i}]");
+            let cols = array(row, &fi, 4, "numbers (3 of R, 1 of t)")?;
+            for (c, x) in cols.iter().enumerate() {
+                rt[i][c] = number64(x, &format!("{fi}[{c}]"))?;
+            }
+        }
+        let rigid = Rigid::from_3x4(&rt);
+        let e = rigid.orthonormality_error();
+        if e >= ROTATION_TOLERANCE {
+            return Err((f, format!("its 3×3 part is not a rotation (RᵀR or det R off by {e:.3e})")));
+        }
+        out.push(rigid);
+    }
+    Ok(out)
+}
+
+fn number64(v: &Value, field: &str) -> Result<f64, FieldErr> {
+    match v {
+        // serde_json refuses a number beyond the f64 range while parsing.
+        Value::Number(n) => n.as_f64().ok_or_else(|| (field.to_string(), format!("{n} is not a number"))),
+        Value::String(s) if ["NaN", "Infinity", "-Infinity"].contains(&s.as_str()) => {
+            Err((field.to_string(), format!("{s} is not allowed (values must be finite)")))
+        }
+        v => Err((field.to_string(), format!("expected a number, found {}", short(v)))),
+    }
+}
+
 fn kind(v: &Value) -> &'static str {
     match v {
         Value::Null => "null",
@@ -426,14 +490,38 @@ impl Serialize for SampleSer<'_> {
         m.serialize_entry("gt_valid", &x.gt_valid.iter().map(ValiditySer).collect::<Vec<_>>())?;
         m.serialize_entry("last_obs", &PoseSer(&x.last_obs))?;
         m.serialize_entry("last_obs_valid", &ValiditySer(&x.last_obs_valid))?;
+        if let Some(e) = &x.ego_extrinsics {
+            m.serialize_entry("ego_extrinsics", &e.iter().map(Rigid::to_3x4).collect::<Vec<_>>())?;
+        }
+        if let Some(v) = &x.last_obs_ego_visible {
+            m.serialize_entry("last_obs_ego_visible", &ValiditySer(v))?;
+        }
         m.end()
     }
 }
 
 /// Checks that every sample has `horizon` steps in `pred`, `gt`, `gt_valid` (and `pred_valid`),
-/// and that all coordinates are finite (JSON cannot hold NaN/inf).
+/// `horizon + 1` transforms in `ego_extrinsics` (when present), and that all coordinates and
+/// transforms are finite (JSON cannot hold NaN/inf).
 pub fn check_samples(horizon: usize, samples: &[ForecastSample]) -> Result<(), ForecastFileError> {
     for (index, s) in samples.iter().enumerate() {
+        if let Some(e) = &s.ego_extrinsics {
+            if e.len() != horizon + 1 {
+                return Err(ForecastFileError::Shape {
+                    index,
+                    source: MetricsError::Extrinsics { got: e.len(), expected: horizon + 1 },
+                });
+            }
+            if e.iter().flat_map(Rigid::to_3x4).flatten().any(|x| !x.is_finite()) {
+                return Err(ForecastFileError::Sample {
+                    source_name: "(writer)".into(),
+                    index,
+                    episode: Some(s.episode.clone()),
+                    field: "ego_extrinsics".into(),
+                    message: "a non-finite number cannot be written (values must be finite)".into(),
+                });
+            }
+        }
         let lens = [
             ("pred", s.pred.len()),
             ("gt", s.gt.len()),

@@ -13,18 +13,23 @@
 //! - **Absolute MPJPE**: no alignment, every joint with `gt_valid_k[j]`.
 //! - **Final-step MPJPE**: root-aligned, k = T̄ only; **per-horizon**: root-aligned, one per k.
 //!
-//! The breakdowns (wrist ADE/FDE, in view / out of view, validity precision/recall, by frames out
-//! of view) are in [`breakdown`]; they use the same per-hand error definitions.
+//! The camera-stabilised figures (the same three with every future pose moved into the ego camera
+//! of frame t) are in [`stabilised`]; the breakdowns (wrist ADE/FDE, in view / out of view, ego
+//! visibility groups, validity precision/recall/F1 against repeating the last validity, by frames
+//! out of view) in [`breakdown`]; both use the same per-hand error definitions.
 
+use crate::camera::Rigid;
 use crate::joints::{Hand, NUM_JOINTS, Pose, Validity};
 use serde::{Deserialize, Serialize};
 
 pub mod breakdown;
+pub mod stabilised;
 
 pub use breakdown::{
-    Breakdown, BreakdownAccumulator, Confusion, GroupScores, HistoryAccumulator, HistoryBucket,
-    OUT_OF_VIEW_BUCKETS,
+    Breakdown, BreakdownAccumulator, Confusion, GroupScores, HistoryAccumulator, HistoryBucket, JointGroup,
+    OUT_OF_VIEW_BUCKETS, VisibilityGroups,
 };
+pub use stabilised::{StabilisedAccumulator, StabilisedScores};
 
 /// One forecast with its ground truth, with the fields of a forecast-file sample (docs/design.md §3).
 /// (The file reader/writer is `datasets::forecast_file`; it validates every field.)
@@ -47,6 +52,13 @@ pub struct ForecastSample {
     pub last_obs: Pose,
     /// Validity of the last observed pose.
     pub last_obs_valid: Validity,
+    /// World→ego-camera transforms `[R | t]` (mm) of frame t, then of frames t+1..t+T̄
+    /// (`[horizon + 1]`; optional). The camera-stabilised figures ([`stabilised`]) need them.
+    pub ego_extrinsics: Option<Vec<Rigid>>,
+    /// Which joints the ego camera sees at frame t (optional). Under the `ego` validity rule it
+    /// equals `last_obs_valid`; under a multi-view rule a joint outside the ego view can be valid.
+    /// The ego-visibility groups of [`Breakdown`] read it, `last_obs_valid` when absent.
+    pub last_obs_ego_visible: Option<Validity>,
 }
 
 /// Final scores of a set of forecasts. A figure with no counted entry is `None`.
@@ -79,6 +91,26 @@ pub enum MetricsError {
         /// The horizon.
         expected: usize,
     },
+    /// `ego_extrinsics` does not hold one transform for frame t and one per future step.
+    #[error(
+        "field `ego_extrinsics` has {got} transforms, expected {expected} (frame t and the horizon's steps)"
+    )]
+    Extrinsics {
+        /// Its length.
+        got: usize,
+        /// The horizon + 1.
+        expected: usize,
+    },
+}
+
+impl MetricsError {
+    /// The sample field at fault.
+    pub fn field(&self) -> &'static str {
+        match self {
+            MetricsError::Horizon { field, .. } => field,
+            MetricsError::Extrinsics { .. } => "ego_extrinsics",
+        }
+    }
 }
 
 #[derive(Debug, Clone, Copy, Default)]
@@ -113,8 +145,28 @@ fn minus(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
     [a[0] - b[0], a[1] - b[1], a[2] - b[2]]
 }
 
+/// A pose in f64 (the camera-stabilised poses of [`stabilised`]).
+type Pose64 = [[f64; 3]; NUM_JOINTS];
+
+/// Joint coordinates as f64, from a stored pose (f32) or a transformed one (f64).
+trait Joints {
+    fn joint(&self, j: usize) -> [f64; 3];
+}
+
+impl Joints for Pose {
+    fn joint(&self, j: usize) -> [f64; 3] {
+        p64(&self[j])
+    }
+}
+
+impl Joints for Pose64 {
+    fn joint(&self, j: usize) -> [f64; 3] {
+        self[j]
+    }
+}
+
 /// One step of a forecast: (pred, gt, gt validity).
-type Step<'a> = (&'a Pose, &'a Pose, &'a Validity);
+type Step<'a, P = Pose> = (&'a P, &'a P, &'a Validity);
 
 /// The arrays of one forecast, checked against the horizon.
 #[derive(Clone, Copy)]
@@ -158,33 +210,42 @@ impl<'a> Forecast<'a> {
     }
 }
 
-/// Root-aligned errors of `hand` at one step: `f` gets the error of every counted joint (the wrist
-/// included, with 0); nothing when the GT wrist is invalid.
-fn aligned_errors(hand: Hand, (p, g, v): Step<'_>, mut f: impl FnMut(f64)) {
+/// Root-aligned errors of `hand` at one step: `f` gets the joint and the error of every counted
+/// joint (the wrist included, with 0); nothing when the GT wrist is invalid.
+fn aligned_errors<P: Joints>(hand: Hand, (p, g, v): Step<'_, P>, mut f: impl FnMut(usize, f64)) {
     let w = hand.wrist();
     if !v[w] {
         return;
     }
-    let (pw, gw) = (p64(&p[w]), p64(&g[w]));
+    let (pw, gw) = (p.joint(w), g.joint(w));
     for j in hand.joints() {
         if v[j] {
-            f(dist(minus(p64(&p[j]), pw), minus(p64(&g[j]), gw)));
+            f(j, dist(minus(p.joint(j), pw), minus(g.joint(j), gw)));
+        }
+    }
+}
+
+/// Unaligned errors at one step: `f` gets the error of every joint valid at this step.
+fn absolute_errors<P: Joints>((p, g, v): Step<'_, P>, mut f: impl FnMut(f64)) {
+    for j in 0..NUM_JOINTS {
+        if v[j] {
+            f(dist(p.joint(j), g.joint(j)));
         }
     }
 }
 
 /// Velocity errors of `joints` at one step: `f` gets the error of every joint valid at this step
 /// and at the previous one.
-fn velocity_errors(
+fn velocity_errors<P: Joints>(
     joints: std::ops::Range<usize>,
-    (p, g, v): Step<'_>,
-    (pp, gp, vp): Step<'_>,
+    (p, g, v): Step<'_, P>,
+    (pp, gp, vp): Step<'_, P>,
     mut f: impl FnMut(f64),
 ) {
     for j in joints {
         if v[j] && vp[j] {
-            let dp = minus(p64(&p[j]), p64(&pp[j]));
-            let dg = minus(p64(&g[j]), p64(&gp[j]));
+            let dp = minus(p.joint(j), pp.joint(j));
+            let dg = minus(g.joint(j), gp.joint(j));
             f(dist(dp, dg));
         }
     }
@@ -238,17 +299,12 @@ impl MetricsAccumulator {
         for k in 0..f.horizon() {
             let step = f.step(k);
             for hand in Hand::BOTH {
-                aligned_errors(hand, step, |e| {
+                aligned_errors(hand, step, |_, e| {
                     self.mpjpe.push(e);
                     self.per_horizon[k].push(e);
                 });
             }
-            let (p, g, v) = step;
-            for j in 0..NUM_JOINTS {
-                if v[j] {
-                    self.abs.push(dist(p64(&p[j]), p64(&g[j])));
-                }
-            }
+            absolute_errors(step, |e| self.abs.push(e));
             velocity_errors(0..NUM_JOINTS, step, f.previous(k), |e| self.mpjve.push(e));
         }
         Ok(())

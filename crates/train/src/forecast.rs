@@ -7,10 +7,12 @@
 //! window of the last min(t+1, L) frames (right-padded) and its forecast at the window position of
 //! t is read for frames t+1..t+T̄ (`datasets::window::eval_samples`). The forecasts come back as
 //! `hands::metrics::ForecastSample`s in millimetres (each pose in the ego camera of its own frame),
-//! the samples of the forecast file. Scoring them is the `eval` crate's job (and
+//! the samples of the forecast file, with the ego camera's extrinsics of frames t..t+T̄ and its
+//! visibility mask at t ([`forecast_sample`]). Scoring them is the `eval` crate's job (and
 //! `hands::metrics`' for the validation of a training run).
 
 use burn::tensor::Device;
+use datasets::format::Episode;
 use datasets::image::RgbImage;
 use datasets::window::{EvalSample, Window, eval_samples};
 use hands::metrics::ForecastSample;
@@ -125,20 +127,40 @@ pub fn forecast_split(
                 pred.push(pk);
                 pred_valid.push(std::array::from_fn(|jj| prob[base + jj]));
             }
-            out.push(ForecastSample {
-                episode: ep.id().to_string(),
-                t: s.t,
-                pred,
-                pred_valid: Some(pred_valid),
-                gt: (1..=h).map(|k| ep.poses[s.t + k]).collect(),
-                gt_valid: (1..=h).map(|k| ep.valid[s.t + k]).collect(),
-                last_obs: ep.poses[s.t],
-                last_obs_valid: ep.valid[s.t],
-            });
+            out.push(forecast_sample(ep, s.t, pred, Some(pred_valid)));
         }
         Ok(())
     })?;
     Ok(out)
+}
+
+/// The forecast-file sample of a forecast of episode `ep` at frame `t` (`pred`, `pred_valid` for
+/// frames t+1..t+T̄, T̄ = `pred.len()`): the ground truth of those frames, the last observation,
+/// the ego camera's world→camera extrinsics of frames t..t+T̄ and its visibility mask at t.
+///
+/// # Panics
+/// If frame t + T̄ is past the episode's end (callers forecast only evaluation samples, with
+/// t + T̄ < N).
+pub fn forecast_sample(
+    ep: &Episode,
+    t: usize,
+    pred: Vec<Pose>,
+    pred_valid: Option<Vec<[f32; NUM_JOINTS]>>,
+) -> ForecastSample {
+    let h = pred.len();
+    assert!(t + h < ep.num_frames(), "sample t = {t} + horizon {h} is past the episode {}", ep.id());
+    ForecastSample {
+        episode: ep.id().to_string(),
+        t,
+        pred,
+        pred_valid,
+        gt: (1..=h).map(|k| ep.poses[t + k]).collect(),
+        gt_valid: (1..=h).map(|k| ep.valid[t + k]).collect(),
+        last_obs: ep.poses[t],
+        last_obs_valid: ep.valid[t],
+        ego_extrinsics: Some(ep.ego_extrinsics[t..=t + h].to_vec()),
+        last_obs_ego_visible: Some(ep.ego_visible[t]),
+    }
 }
 
 /// The forecast of one episode at one time.

@@ -1,13 +1,14 @@
 //! `exo2egopose eval --run RUN [--split val|test] [--json]`: the fixed protocol of docs/design.md §3 on
 //! a trained run; writes `RUN/eval/<split>.json` (the scores: the keys of `score --json`, then
-//! `by_frames_out_of_view`) and `RUN/eval/<split>.forecast.json` (the forecast file), prints the
-//! paper's table and the breakdowns.
+//! `by_frames_out_of_view`) and `RUN/eval/<split>.forecast.json` (the forecast file, with the ego
+//! camera's extrinsics and visibility mask), prints the paper's table, the camera-stabilised
+//! MPJVE, the validity F1 per step against repeating the last validity, and the breakdowns.
 
 use std::path::PathBuf;
 
 use anyhow::Context;
 use eval::protocol::{Evaluation, evaluate, write_eval_files};
-use eval::table::{format_breakdown, format_comparison};
+use eval::table::{format_breakdown, format_report_comparison};
 use models::MethodConfig;
 use train::data::{Dims, FeatureSource, SplitData, open_benchmark};
 use train::trainer::{Which, load_run_model, run_method};
@@ -117,7 +118,7 @@ fn run_with<C: MethodConfig>(args: Args) -> anyhow::Result<()> {
         rm.step
     );
     println!();
-    print!("{}", format_comparison(&[(label.to_string(), scores.clone())]));
+    print!("{}", format_report_comparison(&[(label.to_string(), report.clone())]));
     println!();
     print!("{}", format_breakdown(&report));
     println!();

@@ -141,16 +141,8 @@ fn run_with<C: MethodConfig>(args: Args) -> anyhow::Result<()> {
             f.pred.len(),
             f.t
         );
-        let sample = hands::metrics::ForecastSample {
-            episode: f.episode.clone(),
-            t: f.t,
-            pred: f.pred.clone(),
-            pred_valid: Some(f.pred_valid.clone()),
-            gt: f.gt.iter().map(|(p, _)| *p).collect(),
-            gt_valid: f.gt.iter().map(|(_, v)| *v).collect(),
-            last_obs: f.last_obs.0,
-            last_obs_valid: f.last_obs.1,
-        };
+        let ep = &data.episodes[0].episode;
+        let sample = train::forecast::forecast_sample(ep, f.t, f.pred.clone(), Some(f.pred_valid.clone()));
         let meta = serde_json::json!({"method": models::methods::label(C::NAME), "run": args.run.display().to_string()});
         datasets::forecast_file::write_forecast_file(out, f.pred.len(), Some(&meta), &[sample])?;
         eprintln!("wrote {}", out.display());

@@ -1,9 +1,13 @@
 //! `exo2egopose score FILE [--json]`: scores a forecast file (docs/design.md §3) without a model.
 //!
 //! Prints the paper's table (MPJPE, MPJVE in mm) with absolute MPJPE, the final-step error, the
-//! per-horizon row and the breakdowns, or with `--json` exactly `{"samples", "mpjpe_mm", "mpjve_mm",
-//! "mpjpe_abs_mm", "final_mm", "per_horizon_mm", "wrist_ade_mm", "wrist_fde_mm", "in_view",
-//! "out_of_view", "validity_precision", "validity_recall", "validity_f1"}` in that order
+//! per-horizon rows (MPJPE, validity F1, the F1 of repeating the last validity), the
+//! camera-stabilised MPJVE and the breakdowns, or with `--json` exactly `{"samples", "mpjpe_mm",
+//! "mpjve_mm", "mpjpe_abs_mm", "final_mm", "per_horizon_mm", "wrist_ade_mm", "wrist_fde_mm",
+//! "in_view", "out_of_view", "validity_precision", "validity_recall", "validity_f1",
+//! "validity_f1_per_step", "repeat_last_validity_precision", "repeat_last_validity_recall",
+//! "repeat_last_validity_f1", "repeat_last_validity_f1_per_step", "by_ego_visibility",
+//! "stabilised_mpjpe_mm", "stabilised_mpjpe_abs_mm", "stabilised_mpjve_mm"}` in that order
 //! (docs/forecast-format.md). A malformed file, or one without samples, is an error naming it.
 
 use datasets::forecast_file::read_forecast_file;

@@ -72,6 +72,66 @@ fn write_then_read_round_trips_exactly() {
     assert_eq!(parse_forecast_str(&text, "mem").expect("parse"), back);
 }
 
+/// Rotation by 90° about z, then a translation: a world→camera `[R | t]`.
+fn turned(t: [f64; 3]) -> Value {
+    json!([[0.0, -1.0, 0.0, t[0]], [1.0, 0.0, 0.0, t[1]], [0.0, 0.0, 1.0, t[2]]])
+}
+
+/// Sample A with the ego camera's extrinsics of frames t..t+2 and its visibility mask at t
+/// (the left hand outside the ego view, though valid: a multi-view rule).
+fn sample_a_with_camera() -> Value {
+    let mut a = sample_a();
+    a["ego_extrinsics"] =
+        json!([turned([0.1, -2.5, 1e-3]), turned([100.0, 0.0, 0.0]), turned([1.0 / 3.0, 0.0, 7.0])]);
+    let mut seen = ones();
+    seen[21..].fill(0);
+    a["last_obs_ego_visible"] = json!(seen);
+    a
+}
+
+#[test]
+fn extrinsics_and_ego_visibility_round_trip_exactly() {
+    let f = parse(&file(vec![sample_a_with_camera(), sample_b()])).expect("valid");
+    let e = f.samples[0].ego_extrinsics.as_ref().expect("extrinsics");
+    assert_eq!(e.len(), H + 1);
+    assert_eq!(e[2].t, [1.0 / 3.0, 0.0, 7.0]);
+    assert_eq!(e[0].r[0], [0.0, -1.0, 0.0]);
+    let seen = f.samples[0].last_obs_ego_visible.expect("mask");
+    assert!(seen[20] && !seen[21] && !seen[41]);
+    assert_eq!((f.samples[1].ego_extrinsics.as_ref(), f.samples[1].last_obs_ego_visible), (None, None));
+    let dir = tempfile::tempdir().expect("tempdir");
+    let path = dir.path().join("f.json");
+    write_forecast_file(&path, H, None, &f.samples).expect("write");
+    assert_eq!(read_forecast_file(&path).expect("read").samples, f.samples);
+    // Booleans are accepted for the mask, as for every validity.
+    let mut a = sample_a_with_camera();
+    a["last_obs_ego_visible"] = json!(vec![true; NUM_JOINTS]);
+    assert_eq!(
+        parse(&file(vec![a])).expect("valid").samples[0].last_obs_ego_visible,
+        Some([true; NUM_JOINTS])
+    );
+}
+
+#[test]
+fn a_sample_without_the_new_fields_writes_the_same_bytes_as_before() {
+    // The writer's line for sample A: exactly the fields of version 1 before `ego_extrinsics` and
+    // `last_obs_ego_visible`, in their order.
+    let f = parse(&file(vec![sample_a()])).expect("valid");
+    let dir = tempfile::tempdir().expect("tempdir");
+    let path = dir.path().join("f.json");
+    write_forecast_file(&path, H, None, &f.samples).expect("write");
+    let text = std::fs::read_to_string(&path).expect("read");
+    let line = text.lines().nth(1).expect("the sample's line");
+    let keys: Vec<String> =
+        serde_json::from_str::<serde_json::Map<String, Value>>(line).expect("json").keys().cloned().collect();
+    let mut old =
+        ["episode", "t", "pred", "gt", "gt_valid", "last_obs", "last_obs_valid"].map(String::from).to_vec();
+    old.sort();
+    assert_eq!(keys, old);
+    assert!(line.starts_with(r#"{"episode":"ep_a","t":3,"pred":[[[0.0,0.0,0.0],"#), "{line}");
+    assert!(line.ends_with(r#"],"last_obs_valid":[1,1,1,1,1,1,1,1,1,1,1,1,1,1,1,1,1,1,1,1,1,1,1,1,1,1,1,1,1,1,1,1,1,1,1,1,1,1,1,1,1,1]}"#), "{line}");
+}
+
 #[test]
 fn writer_refuses_wrong_horizon_and_non_finite_values() {
     let f = parse(&file(vec![sample_a()])).expect("valid");
@@ -82,6 +142,21 @@ fn writer_refuses_wrong_horizon_and_non_finite_values() {
     let mut s = f.samples.clone();
     s[0].gt[1][2][0] = f32::INFINITY;
     assert!(write_forecast_file(&path, H, None, &s).is_err());
+    let f = parse(&file(vec![sample_a_with_camera()])).expect("valid");
+    let mut s = f.samples.clone();
+    s[0].ego_extrinsics.as_mut().expect("extrinsics").pop();
+    let e = write_forecast_file(&path, H, None, &s).expect_err("extrinsics");
+    assert!(
+        matches!(
+            e,
+            ForecastFileError::Shape { index: 0, source: MetricsError::Extrinsics { got: 2, expected: 3 } }
+        ),
+        "{e}"
+    );
+    let mut s = f.samples.clone();
+    s[0].ego_extrinsics.as_mut().expect("extrinsics")[1].t[2] = f64::NAN;
+    let e = write_forecast_file(&path, H, None, &s).expect_err("NaN");
+    assert!(e.to_string().contains("field ego_extrinsics"), "{e}");
     assert!(!path.exists());
 }
 
@@ -260,6 +335,87 @@ fn pred_valid_probability_outside_unit_interval() {
     assert_eq!(sample_error(&f).1, "pred_valid[0][0]");
     let f = with_b(|b| b["pred_valid"] = json!([vec![0.5f32; NUM_JOINTS]]));
     assert_eq!(sample_error(&f).1, "pred_valid");
+}
+
+fn with_camera(edit: impl FnOnce(&mut Value)) -> Value {
+    let mut a = sample_a_with_camera();
+    edit(&mut a);
+    file(vec![sample_b(), a])
+}
+
+#[test]
+fn ego_extrinsics_of_the_wrong_length_or_shape() {
+    // One transform per future step is not enough: frame t's comes first.
+    let f = with_camera(|a| {
+        a["ego_extrinsics"].as_array_mut().expect("array").pop();
+    });
+    let e = parse(&f).expect_err("length");
+    assert_eq!(
+        e.to_string(),
+        "test.json: sample 1 (episode \"ep_a\"), field ego_extrinsics: has length 2, expected 3 transforms (frame t, then one per horizon step)"
+    );
+    let f = with_camera(|a| {
+        a["ego_extrinsics"][1].as_array_mut().expect("array").pop();
+    });
+    assert_eq!(sample_error(&f).1, "ego_extrinsics[1]");
+    let f = with_camera(|a| {
+        a["ego_extrinsics"][2][0].as_array_mut().expect("array").pop();
+    });
+    assert_eq!(sample_error(&f).1, "ego_extrinsics[2][0]");
+    let f = with_camera(|a| a["ego_extrinsics"] = json!({}));
+    assert_eq!(
+        sample_error(&f),
+        (
+            1,
+            "ego_extrinsics".to_string(),
+            "expected an array of 3 transforms (frame t, then one per horizon step), found an object"
+                .to_string()
+        )
+    );
+}
+
+#[test]
+fn ego_extrinsics_with_a_bad_number_or_not_a_rotation() {
+    let f = with_camera(|a| a["ego_extrinsics"][1][2][3] = json!("7"));
+    let (i, field, msg) = sample_error(&f);
+    assert_eq!((i, field.as_str()), (1, "ego_extrinsics[1][2][3]"));
+    assert!(msg.contains("expected a number"), "{msg}");
+    // A bare NaN token is reported at its element.
+    let mut v = with_camera(|a| a["ego_extrinsics"][0][1][1] = json!("__NAN__"));
+    let text = v.to_string().replace("\"__NAN__\"", "NaN");
+    match parse_forecast_str(&text, "py.json") {
+        Err(ForecastFileError::Sample { index: 1, field, message, .. }) => {
+            assert_eq!(field, "ego_extrinsics[0][1][1]");
+            assert!(message.contains("NaN"), "{message}");
+        }
+        other => panic!("{other:?}"),
+    }
+    // A scaled rotation (2·R) is not a rotation; neither is a reflection (det −1).
+    v = with_camera(|a| {
+        a["ego_extrinsics"][2] = json!([[0.0, -2.0, 0.0, 0.0], [2.0, 0.0, 0.0, 0.0], [0.0, 0.0, 2.0, 0.0]])
+    });
+    // RᵀR = 4·I is off by 3, det = 8 by 7.
+    let (_, field, msg) = sample_error(&v);
+    assert_eq!(field, "ego_extrinsics[2]");
+    assert_eq!(msg, "its 3×3 part is not a rotation (RᵀR or det R off by 7.000e0)");
+    let f = with_camera(|a| a["ego_extrinsics"][0][2][2] = json!(-1.0));
+    assert_eq!(sample_error(&f).1, "ego_extrinsics[0]");
+}
+
+#[test]
+fn ego_visibility_of_the_wrong_length_or_value() {
+    let f = with_camera(|a| {
+        a["last_obs_ego_visible"].as_array_mut().expect("array").pop();
+    });
+    let (i, field, msg) = sample_error(&f);
+    assert_eq!((i, field.as_str()), (1, "last_obs_ego_visible"));
+    assert!(msg.contains("length 41, expected 42"), "{msg}");
+    let f = with_camera(|a| a["last_obs_ego_visible"][9] = json!(2));
+    let e = parse(&f).expect_err("value");
+    assert_eq!(
+        e.to_string(),
+        "test.json: sample 1 (episode \"ep_a\"), field last_obs_ego_visible[9]: expected 0/1 or a boolean, found 2"
+    );
 }
 
 #[test]

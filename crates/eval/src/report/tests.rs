@@ -3,7 +3,7 @@
 //! (The samples are those of the forecast file's own tests in `datasets`.)
 
 use super::*;
-use crate::table::{format_breakdown, format_scores_table};
+use crate::table::{format_breakdown, format_report_comparison, format_scores_table};
 use datasets::forecast_file::{
     FORMAT, ForecastFile, ForecastFileError, parse_forecast_str, read_forecast_file, write_forecast_file,
 };
@@ -93,6 +93,15 @@ fn sample_a_scores_by_hand() {
     assert_eq!((b.out_of_view.mpjpe_mm, b.out_of_view.mpjve_mm), (None, None));
     // No pred_valid in the file.
     assert_eq!((b.validity_precision, b.validity_recall, b.validity_f1), (None, None, None));
+    assert_eq!(b.validity_f1_per_step, vec![None, None]);
+    // Everything valid at t and at both steps: repeating the last validity is exact.
+    close(b.repeat_last_validity_f1, 1.0);
+    assert_eq!(b.repeat_last_validity_f1_per_step, vec![Some(1.0), Some(1.0)]);
+    // No mask: the ego camera sees what is valid at t, every joint.
+    assert_eq!(b.by_ego_visibility.visible.entries, 84);
+    close(b.by_ego_visibility.visible.mpjpe_mm, 5.0 / 84.0);
+    // No extrinsics: no camera-stabilised figure.
+    assert_eq!(score(&f).stabilised.stabilised_mpjve_mm, None);
 }
 
 #[test]
@@ -120,6 +129,56 @@ fn sample_b_invalid_joints_wrist_and_last_observation_by_hand() {
     assert_eq!((b.in_view.hands, b.out_of_view.hands), (2, 0));
     close(b.in_view.mpjpe_mm, 12.0 / 62.0);
     close(b.in_view.mpjve_mm, (20.0 * 1000.0 + k2) / (38.0 + 40.0));
+    // Repeating the last validity (all but joints 1, 2): at k=1 against GT all but 0, 41: TP 38,
+    // FP 2 (0, 41), FN 2 (1, 2); at k=2 against all valid: TP 40, FN 2.
+    close(b.repeat_last_validity_f1_per_step[0], 76.0 / 80.0);
+    close(b.repeat_last_validity_f1_per_step[1], 80.0 / 82.0);
+    close(b.repeat_last_validity_precision, 78.0 / 80.0);
+    close(b.repeat_last_validity_recall, 78.0 / 82.0);
+    close(b.repeat_last_validity_f1, 156.0 / 162.0);
+}
+
+/// Sample A with the ego camera: E_t = E_{t+1} = identity, E_{t+2} a quarter turn about x
+/// ((x, y, z) ↦ (x, −z, y)); the left hand outside the ego view at t though valid.
+fn sample_a_with_camera() -> Value {
+    let id = json!([[1.0, 0.0, 0.0, 0.0], [0.0, 1.0, 0.0, 0.0], [0.0, 0.0, 1.0, 0.0]]);
+    let rx90 = json!([[1.0, 0.0, 0.0, 0.0], [0.0, 0.0, -1.0, 0.0], [0.0, 1.0, 0.0, 0.0]]);
+    let mut a = sample_a();
+    a["ego_extrinsics"] = json!([id, id, rx90]);
+    let mut seen = ones();
+    seen[21..].fill(0);
+    a["last_obs_ego_visible"] = json!(seen);
+    a
+}
+
+#[test]
+fn camera_stabilised_figures_and_ego_visibility_from_a_file_by_hand() {
+    let f = parse(&file(vec![sample_a_with_camera()])).expect("valid");
+    let r = score(&f);
+    // Step 2 in the camera of t: GT still at the origin, the forecast (0, 0, 12) turned to
+    // (0, 12, 0). Velocity: k=1 as per frame (joint 5: 5); k=2 the forecast moves from step 1's
+    // pose to (0, 12, 0): joint 5 by (−3, 8, 0) → √73, the other 41 by 12.
+    close(r.stabilised.stabilised_mpjve_mm, (5.0 + 73f64.sqrt() + 41.0 * 12.0) / 84.0);
+    close(r.scores.mpjve_mm, (5.0 + 13.0 + 41.0 * 12.0) / 84.0);
+    // One rigid move per step: the MPJPEs are the per-frame ones.
+    close(r.stabilised.stabilised_mpjpe_mm, 5.0 / 84.0);
+    close(r.stabilised.stabilised_mpjpe_abs_mm, (5.0 + 42.0 * 12.0) / 84.0);
+    // The right hand is seen at t (its 42 entries hold joint 5's 5 mm), the left hand is not.
+    let g = &r.breakdown.by_ego_visibility;
+    assert_eq!((g.visible.entries, g.hidden_hand_in_view.entries, g.hand_out_of_view.entries), (42, 0, 42));
+    close(g.visible.mpjpe_mm, 5.0 / 42.0);
+    close(g.hand_out_of_view.mpjpe_mm, 0.0);
+    assert_eq!(g.hidden_hand_in_view.mpjpe_mm, None);
+    // A second sample without extrinsics: the stabilised figures are null, not a partial mean.
+    let r = score(&parse(&file(vec![sample_a_with_camera(), sample_b()])).expect("valid"));
+    assert_eq!(r.stabilised.stabilised_mpjve_mm, None);
+    let line = r.json_line();
+    assert!(
+        line.ends_with(
+            r#""stabilised_mpjpe_mm": null, "stabilised_mpjpe_abs_mm": null, "stabilised_mpjve_mm": null}"#
+        ),
+        "{line}"
+    );
 }
 
 /// Sample C: the left hand out of view in the last observation (wrist 41 invalid there), joint 30
@@ -210,8 +269,9 @@ fn keys_in_order(line: &str) -> Vec<String> {
     serde_json::from_str::<Keys>(line).expect("a JSON object").0
 }
 
-/// The documented `score --json` keys: the original six, then the breakdowns.
-const SCORE_KEYS: [&str; 13] = [
+/// The documented `score --json` keys: the original six, then the breakdowns, then the
+/// camera-stabilised figures.
+const SCORE_KEYS: [&str; 22] = [
     "samples",
     "mpjpe_mm",
     "mpjve_mm",
@@ -225,6 +285,15 @@ const SCORE_KEYS: [&str; 13] = [
     "validity_precision",
     "validity_recall",
     "validity_f1",
+    "validity_f1_per_step",
+    "repeat_last_validity_precision",
+    "repeat_last_validity_recall",
+    "repeat_last_validity_f1",
+    "repeat_last_validity_f1_per_step",
+    "by_ego_visibility",
+    "stabilised_mpjpe_mm",
+    "stabilised_mpjpe_abs_mm",
+    "stabilised_mpjve_mm",
 ];
 
 #[test]
@@ -238,10 +307,28 @@ fn score_json_line_keeps_the_key_order_with_the_breakdowns_appended() {
     assert!(line.contains(r#", "hands": 3}, "out_of_view": {"mpjpe_mm": "#), "{line}");
     assert_eq!(v["out_of_view"]["hands"], 1);
     assert_eq!(v["validity_f1"].as_f64(), s.breakdown.validity_f1);
-    // Without pred_valid the validity figures are null, not 0.
+    // Inside the groups, the keys in their documented order (a `Value` would sort them).
+    let groups = &line[line.find(r#""by_ego_visibility": "#).expect("the groups")..];
+    let groups = &groups
+        [r#""by_ego_visibility": "#.len()..groups.find(r#", "stabilised_mpjpe_mm""#).expect("next key")];
+    assert_eq!(keys_in_order(groups), ["visible", "hidden_hand_in_view", "hand_out_of_view"]);
+    // A's 84 entries and C's 83 are seen, but C's left wrist, invalid at t (so not seen), while
+    // the rest of its hand is: hidden, hand in view, at both steps.
+    assert!(groups.starts_with(r#"{"visible": {"mpjpe_mm": "#), "{groups}");
+    assert!(groups.contains(r#", "entries": 165}, "hidden_hand_in_view": {"mpjpe_mm": 0.0, "entries": 2}, "hand_out_of_view": {"mpjpe_mm": null, "entries": 0}}"#), "{groups}");
+    assert_eq!(v["validity_f1_per_step"].as_array().map(Vec::len), Some(H));
+    // Without pred_valid the validity figures are null, not 0; repeating the last validity is
+    // always there.
     let line = score(&parse(&file(vec![sample_a()])).expect("valid")).json_line();
     assert!(
-        line.ends_with(r#""validity_precision": null, "validity_recall": null, "validity_f1": null}"#),
+        line.contains(r#""validity_precision": null, "validity_recall": null, "validity_f1": null, "validity_f1_per_step": [null, null], "repeat_last_validity_precision": 1.0, "#),
+        "{line}"
+    );
+    assert!(line.contains(r#""repeat_last_validity_f1_per_step": [1.0, 1.0], "by_ego_visibility": {"visible": {"mpjpe_mm": "#), "{line}");
+    assert!(
+        line.contains(
+            r#""hand_out_of_view": {"mpjpe_mm": null, "entries": 0}}, "stabilised_mpjpe_mm": null"#
+        ),
         "{line}"
     );
 }
@@ -268,7 +355,69 @@ fn two_samples_pool_entries() {
     // Both samples have both wrists valid in the last observation: four hands in view.
     assert!(table.contains("| all | "), "{table}");
     assert!(table.contains(" | 4 | — | — | 0 |"), "{table}");
-    assert!(table.contains("precision —, recall —, F1 —"), "{table}");
+    assert!(
+        table.contains(
+            "precision —, recall —, F1 — (repeat last validity: precision 0.988, recall 0.976, F1 0.982)"
+        ),
+        "{table}"
+    );
+    // The per-step rows: sample A is exact, sample B as in its own test.
+    assert!(table.contains("| validity F1 | — | — |\n"), "{table}");
+    assert!(
+        table.contains(&format!(
+            "| F1, repeat last validity | {:.3} | {:.3} |\n",
+            160.0 / 164.0,
+            164.0 / 166.0
+        )),
+        "{table}"
+    );
+    assert!(table.contains("Camera-stabilised MPJVE (every step in the ego camera of frame t): — (needs every sample's ego_extrinsics), per frame "), "{table}");
+    assert!(
+        table.contains(
+            "| Joints by ego view at t | root-aligned MPJPE (mm) | entries |\n|---|---:|---:|\n| visible | "
+        ),
+        "{table}"
+    );
+    assert!(table.contains("| hand out of view | — | 0 |"), "{table}");
+}
+
+#[test]
+fn the_comparison_shows_stabilised_mpjve_and_validity_f1_per_step_with_one_repeat_row() {
+    let with_camera = score(&parse(&file(vec![sample_a_with_camera()])).expect("valid"));
+    let mut c = parse(&file(vec![sample_c()])).expect("valid");
+    c.samples[0].ego_extrinsics = Some(vec![hands::Rigid::IDENTITY; H + 1]);
+    let c = score(&c);
+    let rows = vec![("A".to_string(), with_camera.clone()), ("C".to_string(), c.clone())];
+    let t = format_report_comparison(&rows);
+    // The paper's table first, unchanged.
+    assert!(
+        t.starts_with(
+            "| Method | MPJPE ↓ (mm) | MPJVE ↓ (mm) | abs. MPJPE (mm) | final-step MPJPE (mm) | samples |\n"
+        ),
+        "{t}"
+    );
+    assert!(
+        t.contains("| Method | stabilised MPJVE ↓ (mm) | per-frame MPJVE (mm) |\n|---|---:|---:|\n"),
+        "{t}"
+    );
+    let (stab, per_frame) = ((5.0 + 73f64.sqrt() + 492.0) / 84.0, (5.0 + 13.0 + 492.0) / 84.0);
+    assert!(t.contains(&format!("| A | {stab:.2} | {per_frame:.2} |\n")), "{t}");
+    // Sample C: identity cameras change nothing.
+    let mpjve_c = c.scores.mpjve_mm.expect("mpjve");
+    assert!(t.contains(&format!("| C | {mpjve_c:.2} | {mpjve_c:.2} |\n")), "{t}");
+    assert!(t.contains("| Method | all | 1 | 2 |\n|---|---:|---:|---:|\n| A | — | — | — |\n"), "{t}");
+    // C's forecast: step 1 TP 41, FN 1 (joint 3) → 82/83; step 2 TP 41, FP 1 (joint 7) → 82/83.
+    let f = format!("{:.3}", 82.0 / 83.0);
+    assert!(t.contains(&format!("| C | {:.3} | {f} | {f} |\n", 164.0 / 166.0)), "{t}");
+    // The two files' repeat-last figures differ (C's joint 7 turns invalid at step 2; its left
+    // wrist is invalid at t): one row each.
+    assert!(t.contains("| Repeat last validity (A) | 1.000 | 1.000 | 1.000 |\n"), "{t}");
+    assert_eq!(t.matches("| Repeat last validity").count(), 2, "{t}");
+    // The same report twice: one shared row.
+    let t =
+        format_report_comparison(&[("A".to_string(), with_camera.clone()), ("B".to_string(), with_camera)]);
+    assert!(t.ends_with("| Repeat last validity | 1.000 | 1.000 | 1.000 |\n"), "{t}");
+    assert_eq!(t.matches("| Repeat last validity").count(), 1, "{t}");
 }
 
 #[test]

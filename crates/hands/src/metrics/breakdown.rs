@@ -8,7 +8,14 @@
 //!   observation; the root-aligned MPJPE and the MPJVE (the definitions of [`crate::metrics`])
 //!   restricted to that hand's joints, pooled per group.
 //! - **Validity precision / recall / F1**: over every (sample, step, joint) of the samples that
-//!   carry `pred_valid`; positive = GT valid, predicted positive = `pred_valid ≥ 0.5`.
+//!   carry `pred_valid`; positive = GT valid, predicted positive = `pred_valid ≥ 0.5`; F1 also per
+//!   horizon step. **Repeat last validity**, the trivial baseline of the validity head: the same
+//!   figures over every sample with each joint predicted valid at every step iff it is valid in
+//!   the last observation.
+//! - **Ego visibility groups**: the root-aligned MPJPE entries (sample, step, joint) split by what
+//!   the ego camera sees of the joint at t (`last_obs_ego_visible`, else `last_obs_valid`): the
+//!   joint visible; the joint hidden but its hand seen (some of its joints visible); the hand out
+//!   of the ego view (none of its joints visible).
 //! - **By frames out of view** (needs the observed window, so only `eval` has it): the in-view /
 //!   out-of-view split again within buckets of the number of observed frames in which the hand's
 //!   wrist was invalid ([`OUT_OF_VIEW_BUCKETS`]).
@@ -83,6 +90,48 @@ impl Confusion {
         let tp2 = 2 * self.true_pos;
         Some(tp2 as f64 / (tp2 + self.false_pos + self.false_neg) as f64)
     }
+
+    /// The counts of several steps together.
+    pub fn total(steps: &[Confusion]) -> Confusion {
+        let mut c = Confusion::default();
+        for s in steps {
+            c.merge(s);
+        }
+        c
+    }
+}
+
+/// Root-aligned MPJPE of one group of (sample, step, joint) entries.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct JointGroup {
+    /// Root-aligned MPJPE over the group's entries, mm.
+    pub mpjpe_mm: Option<f64>,
+    /// Number of (sample, step, joint) entries counted.
+    pub entries: u64,
+}
+
+/// The root-aligned MPJPE entries split by the ego visibility of the joint at frame t (see
+/// [`ego_visibility_group`]); the three groups partition the entries of the overall MPJPE.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct VisibilityGroups {
+    /// The joint is visible in the ego view at t.
+    pub visible: JointGroup,
+    /// The joint is hidden at t, but its hand has a visible joint.
+    pub hidden_hand_in_view: JointGroup,
+    /// No joint of the hand is visible at t.
+    pub hand_out_of_view: JointGroup,
+}
+
+/// The ego-visibility group of joint `j` given what the ego camera sees at t: 0 = visible,
+/// 1 = hidden with its hand in view (some joint of the hand visible), 2 = hand out of view.
+pub fn ego_visibility_group(j: usize, visible: &Validity) -> usize {
+    if visible[j] {
+        0
+    } else if Hand::of_joint(j).joints().any(|i| visible[i]) {
+        1
+    } else {
+        2
+    }
 }
 
 /// The breakdowns of a set of forecasts, computed from the forecast file alone. The field order is
@@ -103,6 +152,18 @@ pub struct Breakdown {
     pub validity_recall: Option<f64>,
     /// Validity F1; `None` when the precision or the recall is.
     pub validity_f1: Option<f64>,
+    /// Validity F1 per horizon step k = 1..T̄ (each `None` as [`Breakdown::validity_f1`]).
+    pub validity_f1_per_step: Vec<Option<f64>>,
+    /// Validity precision of repeating the last validity (every sample, `pred_valid` or not).
+    pub repeat_last_validity_precision: Option<f64>,
+    /// Validity recall of repeating the last validity.
+    pub repeat_last_validity_recall: Option<f64>,
+    /// Validity F1 of repeating the last validity.
+    pub repeat_last_validity_f1: Option<f64>,
+    /// Validity F1 of repeating the last validity per horizon step k = 1..T̄.
+    pub repeat_last_validity_f1_per_step: Vec<Option<f64>>,
+    /// Root-aligned MPJPE by the ego visibility of the joint at t.
+    pub by_ego_visibility: VisibilityGroups,
 }
 
 /// Pooled MPJPE / MPJVE sums of a group of (sample, hand) pairs.
@@ -118,7 +179,7 @@ impl HandGroup {
         self.hands += 1;
         for k in 0..f.horizon() {
             let step = f.step(k);
-            aligned_errors(hand, step, |e| self.mpjpe.push(e));
+            aligned_errors(hand, step, |_, e| self.mpjpe.push(e));
             velocity_errors(hand.joints(), step, f.previous(k), |e| self.mpjve.push(e));
         }
     }
@@ -160,8 +221,12 @@ pub struct BreakdownAccumulator {
     wrist_ade: Mean,
     wrist_fde: Mean,
     view: ViewSplit,
-    /// `None` until a sample with `pred_valid` is added.
-    validity: Option<Confusion>,
+    /// Per step; `None` until a sample with `pred_valid` is added.
+    validity: Option<Vec<Confusion>>,
+    /// Per step: the last observation's validity repeated, over every sample.
+    repeat_last: Vec<Confusion>,
+    /// Per [`ego_visibility_group`]: the root-aligned errors.
+    visibility: [Mean; 3],
 }
 
 impl BreakdownAccumulator {
@@ -173,16 +238,21 @@ impl BreakdownAccumulator {
             wrist_fde: Mean::default(),
             view: ViewSplit::default(),
             validity: None,
+            repeat_last: vec![Confusion::default(); horizon],
+            visibility: [Mean::default(); 3],
         }
     }
 
-    /// Adds one stored forecast sample.
+    /// Adds one stored forecast sample; its ego visibility at t is `last_obs_ego_visible`, else
+    /// `last_obs_valid`.
     pub fn add_sample(&mut self, s: &ForecastSample) -> Result<(), MetricsError> {
-        self.add(&s.pred, s.pred_valid.as_deref(), &s.gt, &s.gt_valid, &s.last_obs, &s.last_obs_valid)
+        let f = Forecast::new(self.horizon, &s.pred, &s.gt, &s.gt_valid, &s.last_obs, &s.last_obs_valid)?;
+        let ego_visible = s.last_obs_ego_visible.as_ref().unwrap_or(&s.last_obs_valid);
+        self.add_forecast(&f, s.pred_valid.as_deref(), ego_visible)
     }
 
     /// Adds one forecast: `pred`, `pred_valid` (when given), `gt`, `gt_valid` have one entry per
-    /// future step.
+    /// future step; the ego camera sees at t what is valid at t (`last_obs_valid`).
     pub fn add(
         &mut self,
         pred: &[Pose],
@@ -193,6 +263,17 @@ impl BreakdownAccumulator {
         last_obs_valid: &Validity,
     ) -> Result<(), MetricsError> {
         let f = Forecast::new(self.horizon, pred, gt, gt_valid, last_obs, last_obs_valid)?;
+        self.add_forecast(&f, pred_valid, last_obs_valid)
+    }
+
+    /// Adds a checked forecast with its `pred_valid` and `ego_visible`, the joints the ego camera
+    /// sees at t.
+    fn add_forecast(
+        &mut self,
+        f: &Forecast<'_>,
+        pred_valid: Option<&[[f32; NUM_JOINTS]]>,
+        ego_visible: &Validity,
+    ) -> Result<(), MetricsError> {
         if let Some(pv) = pred_valid
             && pv.len() != self.horizon
         {
@@ -212,14 +293,25 @@ impl BreakdownAccumulator {
             }
         }
         for hand in Hand::BOTH {
-            self.view.add(hand, &f);
+            self.view.add(hand, f);
+        }
+        let group: [usize; NUM_JOINTS] = std::array::from_fn(|j| ego_visibility_group(j, ego_visible));
+        for k in 0..f.horizon() {
+            for hand in Hand::BOTH {
+                aligned_errors(hand, f.step(k), |j, e| self.visibility[group[j]].push(e));
+            }
         }
         if let Some(pv) = pred_valid {
-            let c = self.validity.get_or_insert_with(Confusion::default);
-            for (probs, valid) in pv.iter().zip(gt_valid) {
+            let steps = self.validity.get_or_insert_with(|| vec![Confusion::default(); self.horizon]);
+            for ((c, probs), valid) in steps.iter_mut().zip(pv).zip(f.gt_valid) {
                 for (&p, &v) in probs.iter().zip(valid) {
                     c.push(v, p >= VALIDITY_THRESHOLD);
                 }
+            }
+        }
+        for (c, valid) in self.repeat_last.iter_mut().zip(f.gt_valid) {
+            for (&last, &v) in f.last_obs_valid.iter().zip(valid) {
+                c.push(v, last);
             }
         }
         Ok(())
@@ -235,18 +327,41 @@ impl BreakdownAccumulator {
         self.wrist_fde.merge(&other.wrist_fde);
         self.view.merge(&other.view);
         if let Some(o) = &other.validity {
-            self.validity.get_or_insert_with(Confusion::default).merge(o);
+            let steps = self.validity.get_or_insert_with(|| vec![Confusion::default(); self.horizon]);
+            for (a, b) in steps.iter_mut().zip(o) {
+                a.merge(b);
+            }
+        }
+        for (a, b) in self.repeat_last.iter_mut().zip(&other.repeat_last) {
+            a.merge(b);
+        }
+        for (a, b) in self.visibility.iter_mut().zip(&other.visibility) {
+            a.merge(b);
         }
     }
 
-    /// The validity confusion counts; `None` when no sample carried `pred_valid`.
+    /// The validity confusion counts over every step; `None` when no sample carried `pred_valid`.
     pub fn validity(&self) -> Option<Confusion> {
-        self.validity
+        self.validity.as_deref().map(Confusion::total)
+    }
+
+    /// The confusion counts of repeating the last validity, over every step.
+    pub fn repeat_last_validity(&self) -> Confusion {
+        Confusion::total(&self.repeat_last)
     }
 
     /// The pooled figures.
     pub fn finish(&self) -> Breakdown {
-        let c = self.validity.as_ref();
+        let c = self.validity();
+        let c = c.as_ref();
+        let r = self.repeat_last_validity();
+        let f1_per_step = |steps: Option<&[Confusion]>| -> Vec<Option<f64>> {
+            match steps {
+                Some(steps) => steps.iter().map(Confusion::f1).collect(),
+                None => vec![None; self.horizon],
+            }
+        };
+        let joints = |m: &Mean| JointGroup { mpjpe_mm: m.get(), entries: m.count };
         Breakdown {
             wrist_ade_mm: self.wrist_ade.get(),
             wrist_fde_mm: self.wrist_fde.get(),
@@ -255,6 +370,16 @@ impl BreakdownAccumulator {
             validity_precision: c.and_then(Confusion::precision),
             validity_recall: c.and_then(Confusion::recall),
             validity_f1: c.and_then(Confusion::f1),
+            validity_f1_per_step: f1_per_step(self.validity.as_deref()),
+            repeat_last_validity_precision: r.precision(),
+            repeat_last_validity_recall: r.recall(),
+            repeat_last_validity_f1: r.f1(),
+            repeat_last_validity_f1_per_step: f1_per_step(Some(&self.repeat_last)),
+            by_ego_visibility: VisibilityGroups {
+                visible: joints(&self.visibility[0]),
+                hidden_hand_in_view: joints(&self.visibility[1]),
+                hand_out_of_view: joints(&self.visibility[2]),
+            },
         }
     }
 }

@@ -238,3 +238,104 @@ fn history_split_puts_each_hand_in_its_bucket_and_view() {
     assert_eq!(b.iter().map(|x| x.out_of_view.hands).sum::<usize>(), w.out_of_view.hands);
     close(w.in_view.mpjpe_mm, 5.0 / 63.0);
 }
+
+fn sample(pred: Pose, last_obs_valid: Validity, ego_visible: Option<Validity>) -> ForecastSample {
+    ForecastSample {
+        episode: "ep".into(),
+        t: 0,
+        pred: vec![pred],
+        pred_valid: None,
+        gt: vec![ZERO],
+        gt_valid: vec![ALL],
+        last_obs: ZERO,
+        last_obs_valid,
+        ego_extrinsics: None,
+        last_obs_ego_visible: ego_visible,
+    }
+}
+
+#[test]
+fn ego_visibility_groups_split_the_root_aligned_entries_three_ways() {
+    // Horizon 1, every joint valid (a multi-view rule), GT at the origin. The ego camera sees
+    // right joints 0..10 at t; right joints 10..=20 (the wrist too) are hidden, but their hand is
+    // in view; no left joint is seen: the left hand is out of view. One error per group: joint 3
+    // (visible) 5 mm, joint 12 (hidden) 2 mm, joint 30 (hand out of view) 10 mm.
+    let mut pred = ZERO;
+    pred[3] = [3.0, 4.0, 0.0];
+    pred[12] = [0.0, 0.0, 2.0];
+    pred[30] = [0.0, 6.0, 8.0];
+    let mut seen = [false; NUM_JOINTS];
+    seen[..10].fill(true);
+    assert_eq!([3, 12, 20, 30, 41].map(|j| ego_visibility_group(j, &seen)), [0, 1, 1, 2, 2]);
+    let mut acc = BreakdownAccumulator::new(1);
+    acc.add_sample(&sample(pred, ALL, Some(seen))).expect("horizon");
+    let g = acc.finish().by_ego_visibility;
+    assert_eq!((g.visible.entries, g.hidden_hand_in_view.entries, g.hand_out_of_view.entries), (10, 11, 21));
+    close(g.visible.mpjpe_mm, 5.0 / 10.0);
+    close(g.hidden_hand_in_view.mpjpe_mm, 2.0 / 11.0);
+    close(g.hand_out_of_view.mpjpe_mm, 10.0 / 21.0);
+    // The groups pool back to the overall MPJPE: 17 mm over 42 entries.
+    let mut all = MetricsAccumulator::new(1);
+    all.add(&[pred], &[ZERO], &[ALL], &ZERO, &ALL).expect("horizon");
+    close(all.finish().mpjpe_mm, 17.0 / 42.0);
+
+    // Without a mask the ego camera sees what is valid at t: every joint here, one group.
+    let mut acc = BreakdownAccumulator::new(1);
+    acc.add_sample(&sample(pred, ALL, None)).expect("horizon");
+    let g = acc.finish().by_ego_visibility;
+    assert_eq!(g.visible, JointGroup { mpjpe_mm: Some(17.0 / 42.0), entries: 42 });
+    assert_eq!(g.hand_out_of_view, JointGroup { mpjpe_mm: None, entries: 0 });
+    // Under the ego rule (mask = validity), an invalid left hand at t is out of view; GT-invalid
+    // entries and hands with an invalid GT wrist are not scored in any group.
+    let mut left_out = ALL;
+    left_out[21..].fill(false);
+    let mut acc = BreakdownAccumulator::new(1);
+    let mut gv = ALL;
+    gv[3] = false;
+    acc.add(&[pred], None, &[ZERO], &[gv], &ZERO, &left_out).expect("horizon");
+    let g = acc.finish().by_ego_visibility;
+    assert_eq!((g.visible.entries, g.hidden_hand_in_view.entries, g.hand_out_of_view.entries), (20, 0, 21));
+    close(g.visible.mpjpe_mm, 2.0 / 20.0);
+}
+
+#[test]
+fn validity_f1_per_step_against_repeating_the_last_validity() {
+    // Horizon 2. Valid at t: joints 0..30. GT valid at step 1: 0..30; at step 2: 0..20 and 30..34.
+    // Repeating the last validity predicts 0..30 at both steps: step 1 TP 30, TN 12 (F1 1); step 2
+    // TP 20, FP 10 (20..30), FN 4 (30..34), TN 8 (F1 40/54). Together TP 50, FP 10, FN 4.
+    // The forecast predicts every joint valid at step 1 (TP 30, FP 12: F1 60/72) and exactly the
+    // GT at step 2 (F1 1). Together TP 54, FP 12, FN 0.
+    let mut last_valid = ALL;
+    last_valid[30..].fill(false);
+    let mut v2 = [false; NUM_JOINTS];
+    v2[..20].fill(true);
+    v2[30..34].fill(true);
+    let probs2: [f32; NUM_JOINTS] = std::array::from_fn(|j| if v2[j] { 0.9 } else { 0.1 });
+    let mut acc = BreakdownAccumulator::new(2);
+    let pv = [[0.9; NUM_JOINTS], probs2];
+    acc.add(&[ZERO; 2], Some(&pv), &[ZERO; 2], &[last_valid, v2], &ZERO, &last_valid).expect("horizon");
+    assert_eq!(
+        acc.repeat_last_validity(),
+        Confusion { true_pos: 50, false_pos: 10, false_neg: 4, true_neg: 20 }
+    );
+    let b = acc.finish();
+    assert_eq!(b.repeat_last_validity_f1_per_step.len(), 2);
+    close(b.repeat_last_validity_f1_per_step[0], 1.0);
+    close(b.repeat_last_validity_f1_per_step[1], 40.0 / 54.0);
+    close(b.repeat_last_validity_precision, 50.0 / 60.0);
+    close(b.repeat_last_validity_recall, 50.0 / 54.0);
+    close(b.repeat_last_validity_f1, 100.0 / 114.0);
+    close(b.validity_f1_per_step[0], 60.0 / 72.0);
+    close(b.validity_f1_per_step[1], 1.0);
+    close(b.validity_precision, 54.0 / 66.0);
+    close(b.validity_recall, 1.0);
+    close(b.validity_f1, 108.0 / 120.0);
+
+    // Without pred_valid the baseline is still there; the forecast's figures are null per step.
+    let mut acc = BreakdownAccumulator::new(2);
+    acc.add(&[ZERO; 2], None, &[ZERO; 2], &[last_valid, v2], &ZERO, &last_valid).expect("horizon");
+    let c = acc.finish();
+    assert_eq!(c.validity_f1_per_step, vec![None, None]);
+    assert_eq!(c.repeat_last_validity_f1, b.repeat_last_validity_f1);
+    assert_eq!(c.repeat_last_validity_f1_per_step, b.repeat_last_validity_f1_per_step);
+}
