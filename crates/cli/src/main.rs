@@ -55,6 +55,8 @@ enum Command {
     Stream(commands::stream::Args),
     /// Fig. 5: t-SNE of the pose queries through GLMM with the Exo guidance of a trained run.
     Tsne(commands::tsne::Args),
+    /// Linear probes: what each cached token family carries about the wrist positions.
+    ProbeFeatures(commands::probe_features::Args),
 }
 
 /// Runs the command; an error prints once, as its chain of causes on one line
@@ -87,6 +89,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Table2(a) => commands::tables::run(commands::tables::Table::Two, a),
         Command::Sweep(a) => commands::tables::sweep(a),
         Command::Tsne(a) => commands::tsne::run(a),
+        Command::ProbeFeatures(a) => commands::probe_features::run(a),
         Command::Bench(a) => commands::bench::run(a),
         Command::Stream(a) => commands::stream::run(a),
     }

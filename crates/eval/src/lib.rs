@@ -16,6 +16,8 @@
 //! - [`baseline`] — the constant-pose comparison of `eval`;
 //! - [`plot`] — the per-horizon error curve;
 //! - [`tsne`] — exact t-SNE for the maps of Fig. 5;
+//! - [`probe`] — linear (ridge) probes of the cached features against the wrist positions
+//!   (`exo2egopose probe-features`);
 //! - [`error`] — [`error::EvalError`].
 //!
 //! The crate sits above `train` (it needs the run's data and the forecasting on evaluation
@@ -25,6 +27,7 @@
 pub mod baseline;
 pub mod error;
 pub mod plot;
+pub mod probe;
 pub mod protocol;
 pub mod report;
 pub mod table;

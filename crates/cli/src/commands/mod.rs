@@ -10,6 +10,7 @@ pub mod model_info;
 pub mod plots;
 pub mod prepare;
 pub mod pretrain;
+pub mod probe_features;
 pub mod score;
 pub mod stream;
 pub mod synth;
