@@ -227,10 +227,8 @@ fn aligned_errors<P: Joints>(hand: Hand, (p, g, v): Step<'_, P>, mut f: impl FnM
 
 /// Unaligned errors at one step: `f` gets the error of every joint valid at this step.
 fn absolute_errors<P: Joints>((p, g, v): Step<'_, P>, mut f: impl FnMut(f64)) {
-    for j in 0..NUM_JOINTS {
-        if v[j] {
-            f(dist(p.joint(j), g.joint(j)));
-        }
+    for j in (0..NUM_JOINTS).filter(|&j| v[j]) {
+        f(dist(p.joint(j), g.joint(j)));
     }
 }
 
