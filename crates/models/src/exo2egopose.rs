@@ -26,7 +26,7 @@ use crate::derm::{EgoDecoder, EgoDecoderConfig};
 use crate::error::ModelError;
 pub use crate::glmm::GlmmKind;
 use crate::glmm::{Glmm, GlmmConfig};
-use crate::layers::linear_default;
+use crate::layers::{linear_default, linear_zero};
 use crate::losses::{LossReport, LossWeights};
 use crate::perceiver::{Perceiver, PerceiverConfig};
 use crate::pose_encoder::{PoseEncoder, PoseEncoderConfig};
@@ -164,7 +164,8 @@ pub struct Exo2EgoPoseConfig {
     pub validity_output: ValidityOutput,
     /// The Exo upper bound (a diagnostic, not a method of the paper): the Exo targets v_exo and
     /// f_exo of each window position are also given as inputs, at training and at test time,
-    /// added to the pose queries through two Linear maps (`exo_input_video`, `exo_input_frames`).
+    /// added to the pose queries through two zero-initialised Linear maps (`exo_input_video`,
+    /// `exo_input_frames`).
     /// It bounds what Exo supervision can transfer (docs/model.md).
     #[config(default = false)]
     pub exo_input: bool,
@@ -366,8 +367,9 @@ impl Exo2EgoPoseConfig {
                 .then(|| Param::from_tensor(Tensor::zeros([JOINTS, 3], device))),
             anchor_absolute: (self.pose_output == PoseOutput::Anchored)
                 .then(|| Param::from_tensor(Tensor::zeros([JOINTS, 3], device))),
-            exo_input_video: self.exo_input.then(|| linear_default(self.exo_dim(), c, true, device)),
-            exo_input_frames: self.exo_input.then(|| linear_default(self.exo_dim(), c, true, device)),
+            // Zero-initialised: the upper bound starts as the full model and learns what to read.
+            exo_input_video: self.exo_input.then(|| linear_zero(self.exo_dim(), c, device)),
+            exo_input_frames: self.exo_input.then(|| linear_zero(self.exo_dim(), c, device)),
             validity_copy: (self.validity_output == ValidityOutput::Anchored)
                 .then(|| Param::from_tensor(Tensor::full([self.horizon], VALIDITY_COPY_LOGIT, device))),
             config: self.clone(),
@@ -579,6 +581,30 @@ impl crate::Method for Exo2EgoPose {
     type Config = Exo2EgoPoseConfig;
     fn config(&self) -> &Exo2EgoPoseConfig {
         &self.config
+    }
+
+    /// Calibrates the anchored validity's copy on the training split: `a_k` starts at the
+    /// log-odds of "the validity at t + k equals that at t" (`TrainStats::validity_kept`, clamped
+    /// to [0.5, 0.999]), so training starts at the repeat-last-validity forecast with the
+    /// confidence that forecast deserves k steps ahead, and learns only where to change it.
+    fn fit(mut self, stats: &crate::TrainStats) -> Self {
+        let h = self.config.horizon;
+        if let Some(copy) = &self.validity_copy
+            && stats.validity_kept.len() == h
+        {
+            let device = copy.val().device();
+            let logits: Vec<f32> = stats
+                .validity_kept
+                .iter()
+                .map(|&p| {
+                    let p = p.clamp(0.5, 0.999);
+                    (p / (1.0 - p)).ln() as f32
+                })
+                .collect();
+            let t = Tensor::<1>::from_data(burn::tensor::TensorData::new(logits, [h]), &device);
+            self.validity_copy = Some(copy.clone().map(|_| t));
+        }
+        self
     }
 }
 

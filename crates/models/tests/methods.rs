@@ -67,6 +67,7 @@ fn random(seed: u64) -> RandomUniform {
         joints_max_m: [1.0, 0.1, 0.6],
         valid_joints: 2,
         exo_bank: None,
+        validity_kept: vec![],
     };
     cfg.init(&Device::flex()).expect("init").fit(&stats)
 }

@@ -532,7 +532,13 @@ fn the_exo_upper_bound_reads_the_exo_targets_and_nothing_else_does() {
     let mut other = batch.inputs.clone();
     let p = other.privileged.as_mut().expect("random batches carry the privileged inputs");
     p.exo_frames = p.exo_frames.random_like(Distribution::Normal(0.0, 1.0));
-    assert!(max_diff(&base, &features(&other, &model)) > 1e-5, "the upper bound reads f_exo");
+    // Its input maps start at zero (training starts at the full model) ...
+    assert!(max_diff(&base, &features(&other, &model)) < 1e-7, "zero-initialised input maps");
+    // ... and once they are not, the upper bound reads f_exo.
+    let mut trained = model.clone();
+    trained.exo_input_frames = Some(burn::nn::LinearConfig::new(cfg.exo_dim(), cfg.hidden).init(&dev));
+    let base = features(&batch.inputs, &trained);
+    assert!(max_diff(&base, &features(&other, &trained)) > 1e-5, "the upper bound reads f_exo");
     let none = Inputs { privileged: None, ..batch.inputs.clone() };
     let err = model.forward(&none, false).expect_err("the upper bound needs its inputs");
     assert!(err.to_string().contains("privileged"), "{err}");
@@ -540,4 +546,44 @@ fn the_exo_upper_bound_reads_the_exo_targets_and_nothing_else_does() {
     let full = tiny_model(&Exo2EgoPoseConfig::tiny(), &dev);
     assert!(max_diff(&features(&batch.inputs, &full), &features(&other, &full)) < 1e-7);
     assert!(full.forward(&none, false).is_ok());
+}
+
+#[test]
+fn fitting_calibrates_the_validity_copy_on_how_often_validity_persists() {
+    use models::{Method, TrainStats};
+    // Two joints over 4 frames: joint 0 always valid, joint 1 valid at frames 0 and 1 only; the
+    // other 40 joints always invalid. k = 1: 3 pairs × 42 joints, 1 change (joint 1, 1 → 2).
+    let mut valid = vec![[false; 42]; 4];
+    for (t, v) in valid.iter_mut().enumerate() {
+        v[0] = true;
+        v[1] = t < 2;
+    }
+    let kept = TrainStats::validity_kept([valid.as_slice()], 2);
+    assert!((kept[0] - (1.0 - 1.0 / 126.0)).abs() < 1e-12, "{kept:?}");
+    assert!((kept[1] - (1.0 - 2.0 / 84.0)).abs() < 1e-12, "{kept:?}");
+    let dev = device(24);
+    let cfg = Exo2EgoPoseConfig::tiny();
+    let h = cfg.horizon;
+    let stats = TrainStats {
+        validity_kept: (0..h).map(|k| 0.95 - 0.04 * k as f64).collect(),
+        ..TrainStats::default()
+    };
+    let model = tiny_model(&cfg, &dev).fit(&stats);
+    let a = model
+        .validity_copy
+        .as_ref()
+        .unwrap()
+        .val()
+        .into_data()
+        .convert::<f32>()
+        .try_into_vec::<f32>()
+        .unwrap();
+    for (k, &ak) in a.iter().enumerate() {
+        let p = 0.95 - 0.04 * k as f64;
+        assert!((f64::from(ak) - (p / (1.0 - p)).ln()).abs() < 1e-5, "k {k}: {ak}");
+    }
+    // Without statistics the copy keeps its default confidence.
+    let unfitted = tiny_model(&cfg, &dev).fit(&TrainStats::default());
+    let a = unfitted.validity_copy.unwrap().val().into_data().convert::<f32>().try_into_vec::<f32>().unwrap();
+    assert!(a.iter().all(|&x| x == models::VALIDITY_COPY_LOGIT));
 }

@@ -167,6 +167,7 @@ impl crate::Method for ArVrm {
     /// Fills the bank from the training split (its first `bank_size` entries; an empty bank when
     /// the split has no exo view, so the memory holds only the slot embeddings).
     fn fit(mut self, stats: &TrainStats) -> Self {
+        self.backbone = crate::Method::fit(self.backbone, stats);
         let Some(bank) = &stats.exo_bank else { return self };
         let b = &self.config.backbone;
         let (cv, dt, h, n) = (b.vision_dim, b.text_dim, b.horizon, self.config.bank_size);

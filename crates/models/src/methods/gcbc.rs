@@ -75,6 +75,11 @@ impl crate::Method for Gcbc {
     fn config(&self) -> &GcbcConfig {
         &self.config
     }
+    /// Fits the shared backbone (the anchored validity's copy confidence).
+    fn fit(mut self, stats: &crate::TrainStats) -> Self {
+        self.backbone = crate::Method::fit(self.backbone, stats);
+        self
+    }
 }
 
 impl Forecaster for Gcbc {

@@ -55,6 +55,11 @@ impl crate::Method for Gr1 {
     fn config(&self) -> &Gr1Config {
         &self.config
     }
+    /// Fits the shared backbone (the anchored validity's copy confidence).
+    fn fit(mut self, stats: &crate::TrainStats) -> Self {
+        self.backbone = crate::Method::fit(self.backbone, stats);
+        self
+    }
 }
 
 impl Forecaster for Gr1 {

@@ -179,6 +179,11 @@ impl crate::Method for Hulc {
     fn config(&self) -> &HulcConfig {
         &self.config
     }
+    /// Fits the shared backbone (the anchored validity's copy confidence).
+    fn fit(mut self, stats: &crate::TrainStats) -> Self {
+        self.backbone = crate::Method::fit(self.backbone, stats);
+        self
+    }
 }
 
 impl Hulc {

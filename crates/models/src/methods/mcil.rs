@@ -171,6 +171,11 @@ impl crate::Method for Mcil {
     fn config(&self) -> &McilConfig {
         &self.config
     }
+    /// Fits the shared backbone (the anchored validity's copy confidence).
+    fn fit(mut self, stats: &crate::TrainStats) -> Self {
+        self.backbone = crate::Method::fit(self.backbone, stats);
+        self
+    }
 }
 
 /// A diagonal Gaussian `(mean, std)`.

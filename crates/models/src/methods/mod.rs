@@ -202,6 +202,11 @@ pub struct TrainStats {
     pub valid_joints: u64,
     /// The retrieval bank, when the method asks for one ([`DataNeeds::exo_bank`]).
     pub exo_bank: Option<ExoBank>,
+    /// For k = 1..=T̄: the share of the split's (frame t, joint) pairs with a frame t + k in the
+    /// episode whose validity at t + k equals that at t (what "each joint keeps its last observed
+    /// validity" gets right k steps ahead); empty when not computed. The anchored validity
+    /// output starts its copy confidence at these log-odds.
+    pub validity_kept: Vec<f64>,
 }
 
 /// A retrieval bank of the training split (AR-VRM's memory, docs/methods.md): for evenly spaced
@@ -253,7 +258,32 @@ impl TrainStats {
         if n == 0 {
             (lo, hi) = ([0.0; 3], [0.0; 3]);
         }
-        TrainStats { joints_min_m: lo, joints_max_m: hi, valid_joints: n, exo_bank: None }
+        TrainStats {
+            joints_min_m: lo,
+            joints_max_m: hi,
+            valid_joints: n,
+            exo_bank: None,
+            validity_kept: vec![],
+        }
+    }
+
+    /// [`TrainStats::validity_kept`] of episodes given by their per-frame validity, for
+    /// k = 1..=`horizon`.
+    pub fn validity_kept<'a>(
+        episodes: impl IntoIterator<Item = &'a [[bool; JOINTS]]>,
+        horizon: usize,
+    ) -> Vec<f64> {
+        let mut same = vec![0u64; horizon];
+        let mut all = vec![0u64; horizon];
+        for valid in episodes {
+            for k in 1..=horizon {
+                for t in 0..valid.len().saturating_sub(k) {
+                    all[k - 1] += JOINTS as u64;
+                    same[k - 1] += (0..JOINTS).filter(|&j| valid[t][j] == valid[t + k][j]).count() as u64;
+                }
+            }
+        }
+        same.iter().zip(&all).map(|(&s, &a)| if a == 0 { 0.5 } else { s as f64 / a as f64 }).collect()
     }
 }
 

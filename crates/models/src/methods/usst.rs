@@ -113,6 +113,11 @@ impl crate::Method for Usst {
     fn config(&self) -> &UsstConfig {
         &self.config
     }
+    /// Fits the shared backbone (the anchored validity's copy confidence).
+    fn fit(mut self, stats: &crate::TrainStats) -> Self {
+        self.backbone = crate::Method::fit(self.backbone, stats);
+        self
+    }
 }
 
 impl Usst {

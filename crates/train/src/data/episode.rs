@@ -176,6 +176,10 @@ impl SplitData {
             self.episodes.iter().flat_map(|e| e.episode.poses.iter().zip(&e.episode.valid)),
         );
         stats.exo_bank = self.dims.exo_bank.map(|n| self.exo_bank(n));
+        stats.validity_kept = TrainStats::validity_kept(
+            self.episodes.iter().map(|e| e.episode.valid.as_slice()),
+            self.dims.spec.horizon,
+        );
         stats
     }
 
