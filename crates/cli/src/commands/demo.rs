@@ -4,7 +4,8 @@
 //! 2. `extract`: tiny frozen encoders → `DIR/features`;
 //! 3. `train`: Exo2EgoPose `tiny` → `DIR/runs/exo2egopose` (resumed if it exists); with
 //!    `--ablations` also the `tiny-no-exo` row of Table 2 (no Exo supervision, no GLMM: GR-1 with
-//!    the pose head) with the same budget and seed → `DIR/runs/no-exo`; with `--seeds 0,1,2` every
+//!    the pose head) → `DIR/runs/no-exo` and the Exo upper bound `tiny-exo-input` (the Exo
+//!    targets also given as inputs) → `DIR/runs/exo-input`, with the same budget and seed; with `--seeds 0,1,2` every
 //!    run once per training seed (`DIR/runs/<name>-seed<S>`; the run of `--seed` keeps the plain
 //!    name, so an earlier demo is reused), and a mean ± std table;
 //! 4. evaluation on `test` with the fixed protocol of docs/design.md §3 → `DIR/runs/exo2egopose/eval/`,
@@ -61,7 +62,8 @@ pub struct Args {
     /// pretrained tiny MAE and DINOv2.
     #[arg(long)]
     pub random_encoders: bool,
-    /// Also train the `tiny-no-exo` preset (Table 2's last row) with the same budget and seed.
+    /// Also train the `tiny-no-exo` preset (Table 2's last row) and the Exo upper bound
+    /// `tiny-exo-input` with the same budget and seed.
     #[arg(long)]
     pub ablations: bool,
     /// Training seeds (comma-separated): every run once per seed, and a mean ± std table over
@@ -117,6 +119,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let mut presets: Vec<Preset> = vec![("tiny", "exo2egopose", "Exo2EgoPose (tiny)")];
     if args.ablations {
         presets.push(("tiny-no-exo", "no-exo", "No Exo (tiny-no-exo)"));
+        presets.push(("tiny-exo-input", "exo-input", "Exo upper bound (tiny-exo-input)"));
     }
     let trained = train_stage(&args, &data, &features, &seeds, &presets)?;
     stage("train", t);
