@@ -5,6 +5,7 @@
 use crate::error::ModelError;
 use crate::exo2egopose::{Exo2EgoPoseConfig, ExoTarget};
 use crate::glmm::GlmmKind;
+use crate::losses::LossWeights;
 
 /// Names of the presets [`Exo2EgoPoseConfig::preset`] accepts (a Table 2 suffix applies to both
 /// sizes, e.g. `tiny-no-gmm`).
@@ -20,6 +21,11 @@ pub const PRESETS: &[&str] = &[
     "paper-no-exo",
     "paper-exo-input",
 ];
+
+/// λ_va of the `tiny` preset (the paper's is 1): with λ_P = 3e3 the pose term is two orders of
+/// magnitude above the validity BCE, so at λ_va = 1 the shared features carry almost nothing
+/// about where joints enter or leave the annotation (docs/model.md, measured on the demo).
+pub const TINY_VALIDITY_WEIGHT: f64 = 100.0;
 
 impl Exo2EgoPoseConfig {
     /// The paper's model (Table 2 row 1: GMM, LMM, VER, CFER).
@@ -57,6 +63,7 @@ impl Exo2EgoPoseConfig {
             .with_glmm_heads(4)
             .with_head_hidden(64)
             .with_exo_target(ExoTarget::Patches)
+            .with_loss(LossWeights { validity: TINY_VALIDITY_WEIGHT, ..LossWeights::new() })
     }
 
     /// Table 2 row 2 ("T"): GMM and LMM replaced by vanilla transformer layers.

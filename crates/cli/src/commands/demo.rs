@@ -23,7 +23,6 @@ use burn::tensor::Device;
 use eval::protocol::{Evaluation, write_eval_files};
 use eval::report::Report;
 use eval::table::format_report_comparison;
-use hands::metrics::Scores;
 use models::methods::{ConstantPose, ConstantVelocity, Lengths, RandomUniformConfig};
 use models::{Exo2EgoPoseConfig, Forecaster, Method, MethodConfig};
 use train::config::Layer;
@@ -250,8 +249,8 @@ struct Evaluated {
     test: SplitData,
     /// The main table: the baselines, then every trained row of the first seed.
     rows: Vec<Row>,
-    /// Every trained run: (label, training seed, scores).
-    per_seed: Vec<(String, u64, Scores)>,
+    /// Every trained run: (label, training seed, report).
+    per_seed: Vec<(String, u64, Report)>,
 }
 
 /// Stage 4: evaluates the random, constant-pose and constant-velocity baselines and every
@@ -298,7 +297,7 @@ fn eval_stage(
         rows.push((name.to_string(), evaluate(name, *m, out_dir)?));
     }
     // Every trained run; the first seed's rows go into the main table.
-    let mut per_seed: Vec<(String, u64, Scores)> = Vec::new();
+    let mut per_seed: Vec<(String, u64, Report)> = Vec::new();
     for tr in trained {
         let report = if tr.dir == *run_dir {
             evaluate(&tr.label, &rm.model, &rm.run.eval_dir())?
@@ -306,7 +305,7 @@ fn eval_stage(
             let other = load_run_model::<Exo2EgoPoseConfig>(&tr.dir, Which::Best, device)?;
             evaluate(&tr.label, &other.model, &other.run.eval_dir())?
         };
-        per_seed.push((tr.label.clone(), tr.seed, report.scores.clone()));
+        per_seed.push((tr.label.clone(), tr.seed, report.clone()));
         if tr.seed == first_seed {
             rows.push((tr.label.clone(), report));
         }
@@ -328,7 +327,9 @@ fn write_tables(
     let rows = &ev.rows;
     let mut table = format_report_comparison(rows);
     if seeds.len() > 1 {
-        table.push_str(&seed_table(&presets.iter().map(|p| p.2).collect::<Vec<_>>(), seeds, &ev.per_seed));
+        let reference = rows.iter().find(|r| r.0.starts_with("Constant pose")).map(|r| &r.1);
+        let labels: Vec<&str> = presets.iter().map(|p| p.2).collect();
+        table.push_str(&seed_table(&labels, seeds, &ev.per_seed, reference));
     }
     let header = format!(
         "Synthetic benchmark ({} episodes, {} px), test split, {} samples; trained runs: tiny recipe, training seed {}, the checkpoint with the best val MPJPE (step {} for Exo2EgoPose). Baselines: each joint's last valid value in the observed window (constant pose), the velocity of its last two valid values (constant velocity).\n\n",
@@ -384,10 +385,10 @@ fn check_margin(rows: &[Row], dir: &Path) -> anyhow::Result<()> {
     let Some(c) = rows.iter().find(|r| r.0.starts_with("Constant pose")).map(|r| &r.1.scores) else {
         return Ok(());
     };
-    for (name, m) in rows
+    for (name, m, b) in rows
         .iter()
-        .filter(|r| r.0.starts_with("Exo2EgoPose") || r.0.starts_with("No Exo"))
-        .map(|r| (&r.0, &r.1.scores))
+        .filter(|r| !r.0.starts_with("Random") && !r.0.starts_with("Constant"))
+        .map(|r| (&r.0, &r.1.scores, &r.1.breakdown))
     {
         let (Some(mm), Some(cm)) = (m.mpjpe_mm, c.mpjpe_mm) else { continue };
         let better: Vec<String> = m
@@ -405,14 +406,48 @@ fn check_margin(rows: &[Row], dir: &Path) -> anyhow::Result<()> {
             m.per_horizon_mm.len(),
             dir.join("table.md").display()
         );
+        let above: Vec<String> = b
+            .validity_f1_per_step
+            .iter()
+            .zip(&b.repeat_last_validity_f1_per_step)
+            .enumerate()
+            .filter(|(_, (a, r))| matches!((a, r), (Some(a), Some(r)) if a > r))
+            .map(|(k, _)| (k + 1).to_string())
+            .collect();
+        if let (Some(f), Some(r)) = (b.validity_f1, b.repeat_last_validity_f1) {
+            println!(
+                "[demo] {name}: validity F1 {f:.3} vs repeat last validity {r:.3}; above it at horizon steps [{}] of {}",
+                above.join(", "),
+                b.validity_f1_per_step.len()
+            );
+        }
     }
     Ok(())
 }
 
-/// Mean ± sample standard deviation over training seeds of each trained row.
-fn seed_table(labels: &[&str], seeds: &[u64], per_seed: &[(String, u64, Scores)]) -> String {
+/// Mean ± sample standard deviation over training seeds of each trained row, with the
+/// last-valid constant pose (`reference`, deterministic) on the same samples: the overall
+/// figures, the MPJPE of the joints the ego camera does not see at t (hidden joints of a hand in
+/// view; hands out of the ego view), the camera-stabilised MPJVE and the validity F1.
+fn seed_table(
+    labels: &[&str],
+    seeds: &[u64],
+    per_seed: &[(String, u64, Report)],
+    reference: Option<&Report>,
+) -> String {
     use std::fmt::Write as _;
-    let stats = |v: &[f64]| -> String {
+    type Figure = fn(&Report) -> Option<f64>;
+    let figures: [(&str, Figure); 8] = [
+        ("MPJPE ↓", |r| r.scores.mpjpe_mm),
+        ("MPJVE ↓", |r| r.scores.mpjve_mm),
+        ("step 1", |r| r.scores.per_horizon_mm.first().copied().flatten()),
+        ("step 10", |r| r.scores.per_horizon_mm.last().copied().flatten()),
+        ("hidden joints", |r| r.breakdown.by_ego_visibility.hidden_hand_in_view.mpjpe_mm),
+        ("hand out of view", |r| r.breakdown.by_ego_visibility.hand_out_of_view.mpjpe_mm),
+        ("stabilised MPJVE", |r| r.stabilised.stabilised_mpjve_mm),
+        ("validity F1", |r| r.breakdown.validity_f1),
+    ];
+    let stats = |v: &[f64], digits: usize| -> String {
         let n = v.len() as f64;
         let mean = v.iter().sum::<f64>() / n;
         let sd = if v.len() > 1 {
@@ -420,30 +455,38 @@ fn seed_table(labels: &[&str], seeds: &[u64], per_seed: &[(String, u64, Scores)]
         } else {
             0.0
         };
-        format!("{mean:.2} ± {sd:.2}")
+        format!("{mean:.digits$} ± {sd:.digits$}")
     };
+    let digits = |name: &str| if name == "validity F1" { 3 } else { 2 };
     let seeds_text: Vec<String> = seeds.iter().map(u64::to_string).collect();
     let mut s = String::new();
     let _ = writeln!(s);
-    let _ = writeln!(s, "Over training seeds {} (mean ± sample std, mm):", seeds_text.join(", "));
+    let _ = writeln!(
+        s,
+        "Over training seeds {} (mean ± sample std; mm, validity F1 without unit). Hidden joints: joints the ego camera does not see at t whose hand it sees; hand out of view: joints of a hand it does not see at all (root-aligned MPJPE of each group):",
+        seeds_text.join(", ")
+    );
     let _ = writeln!(s);
-    let _ = writeln!(s, "| Method | MPJPE ↓ | MPJVE ↓ | step 1 | step 10 | abs. MPJPE |");
-    let _ = writeln!(s, "|---|---:|---:|---:|---:|---:|");
+    let names: Vec<&str> = figures.iter().map(|f| f.0).collect();
+    let _ = writeln!(s, "| Method | {} |", names.join(" | "));
+    let _ = writeln!(s, "|---|{}", "---:|".repeat(figures.len()));
+    if let Some(r) = reference {
+        let cells: Vec<String> = figures
+            .iter()
+            .map(|(name, f)| f(r).map_or("—".into(), |x| format!("{x:.prec$}", prec = digits(name))))
+            .collect();
+        let _ = writeln!(s, "| Constant pose (last valid) | {} |", cells.join(" | "));
+    }
     for label in labels {
-        let rows: Vec<&Scores> = per_seed.iter().filter(|r| r.0 == *label).map(|r| &r.2).collect();
-        let col = |f: &dyn Fn(&Scores) -> Option<f64>| -> String {
-            let v: Vec<f64> = rows.iter().filter_map(|r| f(r)).collect();
-            if v.is_empty() { "—".into() } else { stats(&v) }
-        };
-        let _ = writeln!(
-            s,
-            "| {label} | {} | {} | {} | {} | {} |",
-            col(&|r| r.mpjpe_mm),
-            col(&|r| r.mpjve_mm),
-            col(&|r| r.per_horizon_mm.first().copied().flatten()),
-            col(&|r| r.per_horizon_mm.last().copied().flatten()),
-            col(&|r| r.mpjpe_abs_mm)
-        );
+        let rows: Vec<&Report> = per_seed.iter().filter(|r| r.0 == *label).map(|r| &r.2).collect();
+        let cells: Vec<String> = figures
+            .iter()
+            .map(|(name, f)| {
+                let v: Vec<f64> = rows.iter().filter_map(|r| f(r)).collect();
+                if v.is_empty() { "—".into() } else { stats(&v, digits(name)) }
+            })
+            .collect();
+        let _ = writeln!(s, "| {label} | {} |", cells.join(" | "));
     }
     s
 }
