@@ -602,7 +602,9 @@ impl crate::Method for Exo2EgoPose {
                 })
                 .collect();
             let t = Tensor::<1>::from_data(burn::tensor::TensorData::new(logits, [h]), &device);
-            self.validity_copy = Some(copy.clone().map(|_| t));
+            // A new trainable parameter (`Param::map` would keep the fresh tensor's inactive
+            // state, and the copy would then not train).
+            self.validity_copy = Some(Param::from_tensor(t));
         }
         self
     }

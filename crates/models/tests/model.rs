@@ -582,6 +582,14 @@ fn fitting_calibrates_the_validity_copy_on_how_often_validity_persists() {
         let p = 0.95 - 0.04 * k as f64;
         assert!((f64::from(ak) - (p / (1.0 - p)).ln()).abs() < 1e-5, "k {k}: {ak}");
     }
+    // The fitted copy still trains.
+    let ad = device(25).autodiff();
+    let model = tiny_model(&cfg, &ad).fit(&stats);
+    let batch = Batch::random(&cfg, 1, &ad);
+    let out = model.forward(&batch.inputs, true).expect("forward");
+    let grads = GradientsParams::from_grads(model.loss(&batch, &out).expect("loss").total.backward(), &model);
+    let id = model.validity_copy.as_ref().unwrap().id;
+    assert!(grads.get::<1>(id).is_some(), "the fitted validity copy gets a gradient");
     // Without statistics the copy keeps its default confidence.
     let unfitted = tiny_model(&cfg, &dev).fit(&TrainStats::default());
     let a = unfitted.validity_copy.unwrap().val().into_data().convert::<f32>().try_into_vec::<f32>().unwrap();
