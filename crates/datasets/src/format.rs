@@ -241,13 +241,7 @@ impl Episode {
 /// of the camera and projects inside the image (what `prepare` stores for the real benchmarks, whose
 /// labels carry no per-view occlusion; occlusion by objects is not modelled).
 pub fn projected_visibility(pose: &Pose, valid: &Validity, k: &Intrinsics) -> Validity {
-    std::array::from_fn(|j| {
-        let p = pose[j].map(f64::from);
-        valid[j]
-            && k.project(p).is_some_and(|[u, v]| {
-                (0.0..k.width as f64).contains(&u) && (0.0..k.height as f64).contains(&v)
-            })
-    })
+    std::array::from_fn(|j| valid[j] && k.sees(pose[j].map(f64::from)))
 }
 
 /// Path of frame `t` in `frames` under `dir`: `dir/frames/000123.ext`.

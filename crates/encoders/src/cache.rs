@@ -169,6 +169,20 @@ pub struct FeatureArray {
 }
 
 impl FeatureArray {
+    /// Values `start..start + len` of every row along the first axis (a row is one frame's
+    /// tokens, flattened): `[rows, len]`.
+    ///
+    /// # Panics
+    /// If the range is outside a row (callers take it from the layout above).
+    pub fn row_range(&self, start: usize, len: usize) -> FeatureArray {
+        let rows = self.shape.first().copied().unwrap_or(0);
+        let width = self.shape[1..].iter().product::<usize>();
+        assert!(start + len <= width, "values {start}..{} of rows of {width}", start + len);
+        let data =
+            (0..rows).flat_map(|i| self.data[i * width + start..i * width + start + len].iter().copied());
+        FeatureArray { shape: vec![rows, len], data: data.collect() }
+    }
+
     /// As a burn tensor of rank `D`.
     ///
     /// # Panics
@@ -205,10 +219,7 @@ impl EpisodeFeatures {
     /// The MAE CLS of exo view `v` per frame, `[T_v, Dm]` (`None` without that view).
     pub fn exo_cls(&self, v: usize) -> Option<FeatureArray> {
         let a = self.exo_mae.get(v)?;
-        let (t, row) = (a.shape[0], a.shape[1] * a.shape[2]);
-        let d = a.shape[2];
-        let data = (0..t).flat_map(|i| a.data[i * row..i * row + d].iter().copied()).collect();
-        Some(FeatureArray { shape: vec![t, d], data })
+        Some(a.row_range(0, a.shape[2]))
     }
 }
 

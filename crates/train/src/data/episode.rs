@@ -85,12 +85,12 @@ pub(crate) fn resize_rgb(img: &datasets::image::RgbImage, side: usize) -> Vec<u8
 
 /// The Exo target rows `[T_exo, exo_dim]` of an exo view's MAE tokens `[T_exo, 1 + Nm, Cv]`.
 fn exo_target(tokens: &encoders::FeatureArray, fd: &FeatureDims) -> Vec<f32> {
-    let (t, row, cv) = (tokens.shape[0], tokens.shape[1] * tokens.shape[2], tokens.shape[2]);
+    let (row, cv) = (tokens.shape[1] * tokens.shape[2], tokens.shape[2]);
     let (from, len) = match fd.exo_target {
         models::ExoTarget::Cls => (0, cv),
         models::ExoTarget::Patches => (cv, row - cv),
     };
-    (0..t).flat_map(|i| tokens.data[i * row + from..i * row + from + len].iter().copied()).collect()
+    tokens.row_range(from, len).data
 }
 
 fn load_episode_data(
