@@ -25,7 +25,7 @@ enum Command {
     Prepare(commands::prepare::Args),
     /// Run the frozen encoders over an episode directory and write a feature cache.
     Extract(commands::extract::Args),
-    /// Train the tiny MAE and DINOv2 self-supervised on a benchmark's frames.
+    /// Train the tiny MAE and DINOv2 self-supervised and the tiny CLIP text tower contrastively on a benchmark's frames.
     PretrainEncoders(commands::pretrain::Args),
     /// Print parameter counts per component and tokens per timestep of a model config.
     ModelInfo(commands::model_info::Args),

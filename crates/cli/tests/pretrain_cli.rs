@@ -37,7 +37,7 @@ fn pretrain_encoders_reproduces_the_committed_tiny_checkpoints() {
         bin().args(["pretrain-encoders", "--data"]).arg(&data).arg("--out").arg(&out).output().expect("run");
     assert!(run.status.success(), "{}", String::from_utf8_lossy(&run.stderr));
     let committed = Path::new(env!("CARGO_MANIFEST_DIR")).join("../encoders/weights");
-    for name in ["mae_tiny.safetensors", "dinov2_tiny.safetensors"] {
+    for name in ["mae_tiny.safetensors", "dinov2_tiny.safetensors", "clip_text_tiny.safetensors"] {
         let (a, b) = (tensors(&out.join(name)), tensors(&committed.join(name)));
         assert!(!a.is_empty());
         assert!(a == b, "{name}: the command's tensors differ from the committed ones");
@@ -54,4 +54,7 @@ fn committed_tiny_checkpoints_load_as_official_ones() {
     encoders::dinov2::Dinov2Config::tiny()
         .load(&committed.join("dinov2_tiny.safetensors"), None, &dev)
         .expect("DINOv2");
+    encoders::ClipTextConfig::tiny()
+        .load(&committed.join("clip_text_tiny.safetensors"), None, &dev)
+        .expect("CLIP text");
 }

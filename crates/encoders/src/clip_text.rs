@@ -50,7 +50,8 @@ impl ClipTextConfig {
     }
 
     /// Same architecture and tokenizer (full vocabulary, context 77), small: width 64, 2 blocks,
-    /// 4 heads, projection 64. Random weights only: an untrained stand-in.
+    /// 4 heads, projection 64. Pretrained weights: `pretrain::pretrain_clip_text`
+    /// (`crates/encoders/weights/clip_text_tiny.safetensors`); `init` gives a random stand-in.
     pub fn tiny() -> Self {
         ClipTextConfig::new()
             .with_hidden_size(64)

@@ -18,6 +18,7 @@ use burn::store::{BurnToPyTorchAdapter, ModuleSnapshot, SafetensorsStore};
 use burn::tensor::{Device, Int, Tensor, TensorData};
 use util::rng::SplitMix64;
 
+use crate::clip_text::{ClipTextConfig, ClipTextModel};
 use crate::error::{EncoderError, Result};
 use crate::mae::{MaeConfig, MaeEncoder, MaeLayer};
 use crate::preprocess::{PreprocessConfig, RgbView, preprocess};
@@ -459,14 +460,183 @@ pub fn pretrain_dinov2(
     Ok(PretrainReport { frames: num_frames, losses: steps.losses })
 }
 
+/// Settings of [`pretrain_clip_text`]: CLIP's contrastive objective (Radford et al., ICML 2021)
+/// between the tiny text tower and the features of the frozen tiny image encoder on the frames an
+/// instruction describes. Each step draws `batch` *distinct* instruction texts and one frame of
+/// each, so that every row of the batch has exactly one positive; the image side is the frozen
+/// MAE's tokens (CLS and every patch token, concatenated) through a trained linear projection (CLIP's
+/// `visual_projection`, dropped after training), the text side the tower's `text_embeds`; both
+/// L2-normalised, scaled by a learned temperature (init 1 / 0.07, at most 100, as CLIP), and the
+/// loss is the mean of the image→text and text→image cross-entropies.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ClipTextPretrainConfig {
+    /// The text tower (the `tiny` CLIP text).
+    pub encoder: ClipTextConfig,
+    /// Optimiser steps.
+    pub steps: usize,
+    /// Distinct instructions per step (fewer when the data has fewer).
+    pub batch: usize,
+    /// AdamW learning rate (linear warm-up over the first tenth of the steps).
+    pub lr: f64,
+    /// The seed of the initialisation and of the draws.
+    pub seed: u64,
+}
+
+impl Default for ClipTextPretrainConfig {
+    fn default() -> Self {
+        ClipTextPretrainConfig { encoder: ClipTextConfig::tiny(), steps: 600, batch: 32, lr: 1e-3, seed: 0 }
+    }
+}
+
+/// One instruction text and the frames (indices into the frame reader) it describes.
+#[derive(Debug, Clone, PartialEq)]
+pub struct CaptionedFrames {
+    /// The instruction.
+    pub text: String,
+    /// Frames during which it is the active instruction.
+    pub frames: Vec<usize>,
+}
+
+/// The text tower with CLIP's image-side projection and temperature.
+#[derive(Module, Debug)]
+pub struct ClipPretrainer {
+    /// The text tower being trained (with its `text_projection`).
+    pub text: ClipTextModel,
+    /// Image features (every token of the frozen encoder) → the joint space (no bias).
+    pub visual_projection: Linear,
+    /// log of the logit scale `[1]`.
+    pub logit_scale: Param<Tensor<1>>,
+}
+
+impl ClipPretrainer {
+    /// The symmetric contrastive loss of a batch whose row i of `image` and of `ids` match.
+    ///
+    /// # Shapes
+    /// - image: `[batch, image feature]`; ids: `batch` rows of token ids
+    pub fn loss(&self, image: Tensor<2>, ids: &[Vec<u32>]) -> Result<Tensor<1>> {
+        let device = image.device();
+        let b = ids.len();
+        let img = crate::clip_text::l2_normalize(self.visual_projection.forward(image)); // [b, p]
+        let txt = crate::clip_text::l2_normalize(self.text.forward(ids, &device)?.text_embeds); // [b, p]
+        let scale = self.logit_scale.val().exp().clamp_max(100.0).reshape([1, 1]);
+        let logits = img.matmul(txt.transpose()) * scale; // [b, b]
+        let eye = Tensor::<2>::eye(b, &device);
+        let i2t = (burn::tensor::activation::log_softmax(logits.clone(), 1) * eye.clone()).sum();
+        let t2i = (burn::tensor::activation::log_softmax(logits, 0) * eye).sum();
+        Ok((i2t + t2i).neg().div_scalar(2.0 * b as f64))
+    }
+}
+
+/// The image features the text tower is aligned with: every token of the frozen encoder (CLS
+/// and patches, which keep where things are), concatenated.
+///
+/// # Shapes
+/// - pixels: `[batch, 3, side, side]` → `[batch, (1 + grid²) · dim]`
+fn image_features(encoder: &MaeEncoder, pixels: Tensor<4>) -> Tensor<2> {
+    let tokens = encoder.forward(pixels); // [b, 1 + n, d]
+    let [b, n1, d] = tokens.dims();
+    tokens.reshape([b, n1 * d])
+}
+
+/// Trains the tiny CLIP text tower contrastively against the frozen `image_encoder`'s features of
+/// the frames each instruction describes, and writes the tower to `out` (safetensors, Hugging
+/// Face names, loadable as `--clip`). Deterministic for a seed on CPU (the projection draws from
+/// burn's process-wide random state, seeded here).
+pub fn pretrain_clip_text(
+    cfg: &ClipTextPretrainConfig,
+    captions: &[CaptionedFrames],
+    frame: &dyn Fn(usize) -> Result<crate::Frame>,
+    image_encoder: &MaeEncoder,
+    out: &Path,
+    progress: &mut dyn FnMut(usize, f64),
+) -> Result<PretrainReport> {
+    use crate::frozen::FrozenEncoder;
+    // One entry per distinct text, in first-seen order.
+    let mut texts: Vec<CaptionedFrames> = Vec::new();
+    for c in captions.iter().filter(|c| !c.frames.is_empty()) {
+        match texts.iter_mut().find(|t| t.text == c.text) {
+            Some(t) => t.frames.extend(&c.frames),
+            None => texts.push(c.clone()),
+        }
+    }
+    if texts.len() < 2 {
+        return Err(EncoderError::Config(format!(
+            "CLIP text pretraining needs at least two distinct instructions with frames, got {}",
+            texts.len()
+        )));
+    }
+    let frames: usize = texts.iter().map(|t| t.frames.len()).sum();
+    let device = Device::flex().autodiff();
+    device.seed(cfg.seed);
+    let plain = Device::flex();
+    let side = image_encoder.image_size;
+    let pre = PreprocessConfig::imagenet_eval(side);
+    let [_, tokens, width] = image_encoder.embeddings.position_embeddings.val().dims();
+    let feat_dim = tokens * width;
+    let mut model = ClipPretrainer {
+        text: FrozenEncoder::init(&cfg.encoder, cfg.seed, &device)?,
+        visual_projection: LinearConfig::new(feat_dim, cfg.encoder.projection_dim)
+            .with_bias(false)
+            .init(&device),
+        logit_scale: Param::from_tensor(Tensor::full([1], (1.0f64 / 0.07).ln(), &device)),
+    };
+    let tokenizer = crate::tokenizer::ClipTokenizer::new(cfg.encoder.max_position_embeddings);
+    let mut opt = AdamWConfig::new().with_weight_decay(0.2).with_beta_2(0.98).init();
+    let mut rng = SplitMix64::new(cfg.seed ^ 0x636c_6970);
+    let mut steps = Steps::new("CLIP text", cfg.lr, cfg.steps);
+    let b = cfg.batch.clamp(2, texts.len());
+    let mut order: Vec<usize> = (0..texts.len()).collect();
+    for step in 0..cfg.steps {
+        // `b` distinct texts (a partial Fisher–Yates shuffle), one random frame of each.
+        for i in 0..b {
+            let j = i + rng.below(order.len() - i);
+            order.swap(i, j);
+        }
+        let mut px = Vec::with_capacity(b * 3 * side * side);
+        let mut batch_texts = Vec::with_capacity(b);
+        for &t in &order[..b] {
+            let c = &texts[t];
+            let f = frame(c.frames[rng.below(c.frames.len())])?;
+            px.extend(preprocess(RgbView { width: f.width, height: f.height, data: &f.data }, &pre)?);
+            batch_texts.push(c.text.as_str());
+        }
+        let feats = image_features(
+            image_encoder,
+            Tensor::<4>::from_data(TensorData::new(px, [b, 3, side, side]), &plain),
+        );
+        let feats = Tensor::<2>::from_data(feats.into_data(), &device);
+        let loss = model.loss(feats, &tokenizer.encode_batch(&batch_texts))?;
+        let lr = steps.record(step, &loss, progress)?;
+        let grads = GradientsParams::from_grads(loss.backward(), &model);
+        model = opt.step(lr, model, grads);
+    }
+    save_hf(&model.text.valid(), out)?;
+    Ok(PretrainReport { frames, losses: steps.losses })
+}
+
+/// The committed `tiny` checkpoints (`crates/encoders/weights/`).
+#[derive(Debug, Clone, PartialEq)]
+pub struct TinyCheckpoints {
+    /// `mae_tiny.safetensors`.
+    pub mae: std::path::PathBuf,
+    /// `dinov2_tiny.safetensors`.
+    pub dinov2: std::path::PathBuf,
+    /// `clip_text_tiny.safetensors`.
+    pub clip_text: std::path::PathBuf,
+}
+
 /// The committed `tiny` checkpoints (`crates/encoders/weights/`), made by
 /// `exo2egopose pretrain-encoders --data <synth --episodes 48 --image-size 64 --seed 0> --out
-/// crates/encoders/weights` (defaults: seed 0, 300 + 300 steps): `(MAE, DINOv2)`. An error names
-/// the missing file.
-pub fn committed_tiny_checkpoints() -> Result<(std::path::PathBuf, std::path::PathBuf)> {
+/// crates/encoders/weights` (defaults: seed 0; MAE and DINOv2 300 steps, CLIP text 600). An error
+/// names the missing file.
+pub fn committed_tiny_checkpoints() -> Result<TinyCheckpoints> {
     let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("weights");
-    let (mae, dino) = (dir.join("mae_tiny.safetensors"), dir.join("dinov2_tiny.safetensors"));
-    for p in [&mae, &dino] {
+    let ck = TinyCheckpoints {
+        mae: dir.join("mae_tiny.safetensors"),
+        dinov2: dir.join("dinov2_tiny.safetensors"),
+        clip_text: dir.join("clip_text_tiny.safetensors"),
+    };
+    for p in [&ck.mae, &ck.dinov2, &ck.clip_text] {
         if !p.is_file() {
             return Err(EncoderError::Config(format!(
                 "{} is missing: regenerate it with `exo2egopose pretrain-encoders` (docs/encoders.md) or use --random-encoders",
@@ -474,5 +644,5 @@ pub fn committed_tiny_checkpoints() -> Result<(std::path::PathBuf, std::path::Pa
             )));
         }
     }
-    Ok((mae, dino))
+    Ok(ck)
 }

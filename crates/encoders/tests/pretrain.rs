@@ -7,7 +7,10 @@ use burn::tensor::{Device, Tensor, TensorData};
 use encoders::Frame;
 use encoders::dinov2::Dinov2Config;
 use encoders::mae::MaeConfig;
-use encoders::pretrain::{DinoPretrainConfig, MaePretrainConfig, pretrain_dinov2, pretrain_mae};
+use encoders::pretrain::{
+    CaptionedFrames, ClipTextPretrainConfig, DinoPretrainConfig, MaePretrainConfig, pretrain_clip_text,
+    pretrain_dinov2, pretrain_mae,
+};
 
 /// burn's random state is process-wide and the decoder and head layers draw from it, so the two
 /// tests (which run on parallel threads) take turns to stay reproducible.
@@ -25,6 +28,27 @@ fn frames() -> Vec<PathBuf> {
         paths.extend((0..ep.meta.exo[0].num_frames).map(|t| ep.exo_frame_path(0, t)));
     }
     paths
+}
+
+/// The ego frames of every episode and, per instruction, the frames it is active on.
+fn captioned() -> (Vec<PathBuf>, Vec<CaptionedFrames>) {
+    let dir = tempfile::tempdir().expect("tempdir").keep();
+    let cfg = datasets::synth::SynthConfig { episodes: 3, seed: 4, image_size: 64, ..Default::default() };
+    datasets::synth::generate(&dir, &cfg, &|_, _| {}).expect("synth");
+    let bench = datasets::Benchmark::open(&dir).expect("bench");
+    let (mut paths, mut captions) = (Vec::new(), Vec::new());
+    let ids: Vec<String> =
+        ["train", "val", "test"].iter().flat_map(|s| bench.split(s)).map(|id| id.to_string()).collect();
+    for id in &ids {
+        let ep = bench.load_episode(id).expect("episode");
+        let first = paths.len();
+        paths.extend((0..ep.num_frames()).map(|t| ep.ego_frame_path(t)));
+        captions.extend(ep.meta.instructions.iter().map(|ins| CaptionedFrames {
+            text: ins.text.clone(),
+            frames: (ins.start..=ins.end).map(|t| first + t).collect(),
+        }));
+    }
+    (paths, captions)
 }
 
 fn run(paths: &[PathBuf], seed: u64, out: &std::path::Path) -> Vec<f64> {
@@ -93,4 +117,65 @@ fn dino_self_distillation_loads_and_reproduces() {
     let random = cfg.init(3, &dev).expect("stand-in");
     let d = (trained.forward(x.clone()) - random.forward(x)).abs().max().into_scalar::<f32>();
     assert!(d > 1e-4, "the loaded weights are the stand-in's");
+}
+
+#[test]
+fn clip_text_contrastive_pretraining_lowers_the_loss_loads_and_reproduces() {
+    let _turn = BURN_RNG.lock().unwrap_or_else(std::sync::PoisonError::into_inner);
+    let (paths, captions) = captioned();
+    let distinct: std::collections::BTreeSet<&str> = captions.iter().map(|c| c.text.as_str()).collect();
+    assert!(distinct.len() >= 4, "the fixture needs several instructions, has {}", distinct.len());
+    let dev = Device::flex();
+    let image = MaeConfig::tiny().init(7, &dev).expect("image encoder");
+    let dir = tempfile::tempdir().expect("tempdir");
+    let read = |i: usize| Frame::read(&paths[i]);
+    let go = |seed: u64, out: &std::path::Path| {
+        let cfg = ClipTextPretrainConfig { steps: 60, batch: 4, seed, ..ClipTextPretrainConfig::default() };
+        pretrain_clip_text(&cfg, &captions, &read, &image, out, &mut |_, _| {}).expect("pretrain").losses
+    };
+    let (a, b, c) = (
+        dir.path().join("a.safetensors"),
+        dir.path().join("b.safetensors"),
+        dir.path().join("c.safetensors"),
+    );
+    let losses = go(1, &a);
+    let first: f64 = losses[..10].iter().sum::<f64>() / 10.0;
+    let last: f64 = losses[losses.len() - 10..].iter().sum::<f64>() / 10.0;
+    assert!(last < 0.8 * first, "loss did not fall: {first} → {last}");
+    go(1, &b);
+    go(2, &c);
+    assert_eq!(tensors(&a), tensors(&b));
+    assert_ne!(tensors(&a), tensors(&c));
+    // Loads like an official checkpoint, and its embeddings are not the stand-in's.
+    let cfg = encoders::ClipTextConfig::tiny();
+    let trained = cfg.load(&a, None, &dev).expect("load the pretrained checkpoint");
+    let random = cfg.init(1, &dev).expect("stand-in");
+    let tok = encoders::ClipTokenizer::new(77);
+    let ids = tok.encode_batch(&[captions[0].text.as_str()]);
+    let (ta, tr) = (trained.forward(&ids, &dev).expect("fwd"), random.forward(&ids, &dev).expect("fwd"));
+    let d = (ta.text_embeds - tr.text_embeds).abs().max().into_scalar::<f32>();
+    assert!(d > 1e-3, "the loaded weights are the stand-in's");
+}
+
+#[test]
+fn clip_text_pretraining_needs_two_distinct_instructions() {
+    let dev = Device::flex();
+    let image = MaeConfig::tiny().init(7, &dev).expect("image encoder");
+    let same = vec![
+        CaptionedFrames { text: "grasp the red cube".into(), frames: vec![0, 1] },
+        CaptionedFrames { text: "grasp the red cube".into(), frames: vec![2] },
+    ];
+    let read = |_: usize| -> encoders::Result<Frame> { unreachable!("no step runs") };
+    let out = tempfile::tempdir().expect("tempdir");
+    let err = pretrain_clip_text(
+        &ClipTextPretrainConfig::default(),
+        &same,
+        &read,
+        &image,
+        &out.path().join("x.safetensors"),
+        &mut |_, _| {},
+    )
+    .expect_err("one distinct text");
+    assert!(err.to_string().contains("two distinct instructions"), "{err}");
+    assert!(!out.path().join("x.safetensors").exists());
 }

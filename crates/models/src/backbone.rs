@@ -187,16 +187,21 @@ impl Exo2EgoPose {
         let (exo_video, exo_frames, guide) = self.guidance(qv, qf, b * l);
         let feats = refine(self.glmm.forward(qp.reshape([b * l, h, c]), &guide).reshape([b, l, h, c]));
         let (pose, validity_logits) = self.pose_head.forward(feats.clone());
-        let pose = match anchor.pose {
+        let pose = match anchor.pose.clone() {
             Some(a) => pose + a.unsqueeze_dim::<5>(2), // [b, l, h, 42, 3] + [b, l, 1, 42, 3]
             None => pose,
         };
         // Anchored validity: a_k·(2v_t − 1) + Δ_k.
-        let validity_logits = match (&self.validity_copy, anchor.validity) {
+        let validity_logits = match (&self.validity_copy, anchor.validity.clone()) {
             (Some(a), Some(v)) => {
                 let sign = v.mul_scalar(2.0).sub_scalar(1.0).unsqueeze_dim::<4>(2); // [b, l, 1, 42]
                 validity_logits + sign * a.val().reshape([1, 1, h, 1])
             }
+            _ => validity_logits,
+        };
+        // Projected validity: + g(forecast joint in its camera, the joint at t, v_t, k).
+        let validity_logits = match (&self.validity_geometry, anchor.pose, anchor.validity) {
+            (Some(g), Some(a), Some(v)) => validity_logits + g.forward(pose.clone(), a, v),
             _ => validity_logits,
         };
         let ego_frames = match (&self.ego_decoder, qe, aux) {

@@ -159,7 +159,10 @@ pub struct Exo2EgoPoseConfig {
     /// Validity output: `anchored` (default) = logits `a_k·(2v_t − 1) + Δ_k` around each joint's
     /// validity at t, with a learned per-step confidence a_k starting at
     /// [`VALIDITY_COPY_LOGIT`] and the head's validity Linear zero-initialised, so training
-    /// starts at "each joint keeps its last observed validity"; `free` = the head's logits alone.
+    /// starts at "each joint keeps its last observed validity"; `projected` = the same plus
+    /// `g(forecast joint in its camera, the joint at t, v_t, k)`, a zero-initialised MLP on where
+    /// each forecast joint falls in the image (`validity.rs`; needs `pose_output = "anchored"`);
+    /// `free` = the head's logits alone.
     #[config(default = "ValidityOutput::Anchored")]
     pub validity_output: ValidityOutput,
     /// The Exo upper bound (a diagnostic, not a method of the paper): the Exo targets v_exo and
@@ -178,6 +181,9 @@ pub struct Exo2EgoPoseConfig {
 /// (σ(4) ≈ 0.98: a confident copy).
 pub const VALIDITY_COPY_LOGIT: f32 = 4.0;
 
+/// Hidden units of the projective validity refinement (`validity_output = "projected"`).
+pub const VALIDITY_GEOMETRY_HIDDEN: usize = 32;
+
 /// What the Exo targets are made of (`exo_target`).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 #[serde(rename_all = "lowercase")]
@@ -194,8 +200,17 @@ pub enum ExoTarget {
 pub enum ValidityOutput {
     /// A learned change from each joint's validity at t.
     Anchored,
+    /// `Anchored` plus the projective refinement of the forecast joints (`validity.rs`).
+    Projected,
     /// The head's logits alone.
     Free,
+}
+
+impl ValidityOutput {
+    /// Whether the logits are anchored on the validity at t (`anchored`, `projected`).
+    pub fn is_anchored(self) -> bool {
+        self != ValidityOutput::Free
+    }
 }
 
 /// What the pose head outputs (`pose_output`).
@@ -267,6 +282,12 @@ impl Exo2EgoPoseConfig {
         }
         if !(0.0..1.0).contains(&self.dropout) {
             return err(format!("dropout {} not in [0, 1)", self.dropout));
+        }
+        if self.validity_output == ValidityOutput::Projected && self.pose_output != PoseOutput::Anchored {
+            return err(
+                "validity_output = \"projected\" needs pose_output = \"anchored\" (it reads the joints at t)"
+                    .into(),
+            );
         }
         match self.glmm {
             GlmmKind::Modulation => {
@@ -361,7 +382,7 @@ impl Exo2EgoPoseConfig {
                 .with_d_input(c)
                 .with_hidden(self.head_hidden)
                 .with_zero_init_pose(self.pose_output == PoseOutput::Anchored)
-                .with_zero_init_valid(self.validity_output == ValidityOutput::Anchored)
+                .with_zero_init_valid(self.validity_output.is_anchored())
                 .init(device),
             anchor_relative: (self.pose_output == PoseOutput::Anchored)
                 .then(|| Param::from_tensor(Tensor::zeros([JOINTS, 3], device))),
@@ -370,8 +391,12 @@ impl Exo2EgoPoseConfig {
             // Zero-initialised: the upper bound starts as the full model and learns what to read.
             exo_input_video: self.exo_input.then(|| linear_zero(self.exo_dim(), c, device)),
             exo_input_frames: self.exo_input.then(|| linear_zero(self.exo_dim(), c, device)),
-            validity_copy: (self.validity_output == ValidityOutput::Anchored)
+            validity_copy: self
+                .validity_output
+                .is_anchored()
                 .then(|| Param::from_tensor(Tensor::full([self.horizon], VALIDITY_COPY_LOGIT, device))),
+            validity_geometry: (self.validity_output == ValidityOutput::Projected)
+                .then(|| crate::validity::ProjectiveValidity::new(VALIDITY_GEOMETRY_HIDDEN, device)),
             config: self.clone(),
         })
     }
@@ -436,6 +461,8 @@ pub struct Exo2EgoPose {
     /// Anchored validity: the confidence `[T̄]` (logit) with which step k copies each joint's
     /// validity at t (init [`VALIDITY_COPY_LOGIT`]).
     pub validity_copy: Option<Param<Tensor<1>>>,
+    /// Projected validity: the refinement of each forecast joint's logit (`validity.rs`).
+    pub validity_geometry: Option<crate::validity::ProjectiveValidity>,
     /// The config the model was built from.
     #[module(skip)]
     pub config: Exo2EgoPoseConfig,
@@ -446,7 +473,8 @@ pub struct Exo2EgoPose {
 /// visual token Linears; `backbone` = GPT-2 + timestep embedding; `queries` = all query
 /// embeddings; `gmm`/`lmm` = the modules (in the transformer variant, its global / local layer);
 /// `ver`/`cfer` = the projection layers only (Table 4; their query embeddings are in `queries`);
-/// `ego_decoder`; `heads` = the pose head (and the anchored output's two fallback templates).
+/// `ego_decoder`; `heads` = the pose head (and the anchored output's two fallback templates, the
+/// validity copy and the projective validity refinement).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 pub struct ParamCounts {
     /// Language token projection.
@@ -510,7 +538,8 @@ impl Exo2EgoPose {
             heads: self.pose_head.num_params()
                 + opt(&self.anchor_relative)
                 + opt(&self.anchor_absolute)
-                + self.validity_copy.as_ref().map_or(0, |p| p.num_params()),
+                + self.validity_copy.as_ref().map_or(0, |p| p.num_params())
+                + self.validity_geometry.num_params(),
             total_trainable: 0,
         };
         c.total_trainable = c.text_proj

@@ -8,7 +8,7 @@
 //!   tokens, queries, heads), [`pose_encoder`] (E_P, HandFormer, eq. 5), [`perceiver`] (PR,
 //!   eqs. 7–8), [`transformer`] (𝒯, GR-1's GPT-2, eq. 9), [`derm`] (VER, CFER and the ego
 //!   decoder, §3.3), [`amu`] and [`glmm`] (GMM + LMM, §3.4), [`pose_head`], [`anchor`] (the
-//!   anchored output), [`losses`] (eqs. 13–15, 23).
+//!   anchored output), [`validity`] (the projective validity refinement), [`losses`] (eqs. 13–15, 23).
 //! - [`methods`]: every comparison method of Table 1, one file each, and the method registry.
 //! - [`checkpoint`]: safetensors save/load with PyTorch-style names.
 //!
@@ -35,11 +35,12 @@ pub mod presets;
 pub mod sharded;
 pub mod streaming;
 pub mod transformer;
+pub mod validity;
 
 pub use error::ModelError;
 pub use exo2egopose::{
     Exo2EgoPose, Exo2EgoPoseConfig, ExoTarget, GlmmKind, ParamCounts, PoseOutput, VALIDITY_COPY_LOGIT,
-    ValidityOutput,
+    VALIDITY_GEOMETRY_HIDDEN, ValidityOutput,
 };
 pub use forecaster::{AuxOutput, Batch, ForecastOutput, Forecaster, Inputs, Privileged, Targets};
 pub use losses::{LossReport, LossValues};

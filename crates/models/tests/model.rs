@@ -595,3 +595,38 @@ fn fitting_calibrates_the_validity_copy_on_how_often_validity_persists() {
     let a = unfitted.validity_copy.unwrap().val().into_data().convert::<f32>().try_into_vec::<f32>().unwrap();
     assert!(a.iter().all(|&x| x == models::VALIDITY_COPY_LOGIT));
 }
+
+#[test]
+fn the_projected_validity_reads_where_the_forecast_falls_without_moving_the_pose() {
+    let dev = device(26).autodiff();
+    let cfg = Exo2EgoPoseConfig::tiny().with_validity_output(models::ValidityOutput::Projected);
+    let mut model = tiny_model(&cfg, &dev);
+    // Untrained, the refinement adds exactly zero: the projected output starts at the copy.
+    let batch = with_gaps(Batch::random(&cfg, 2, &dev));
+    let untrained = model.forward(&batch.inputs, false).expect("forward");
+    let copy = tiny_model(&Exo2EgoPoseConfig::tiny(), &dev).forward(&batch.inputs, false).expect("forward");
+    assert_eq!(max_diff(&untrained.validity_logits, &copy.validity_logits), 0.0);
+    // The pose head's coordinates and the refinement's output, no longer zero.
+    model.pose_head.pose = burn::nn::LinearConfig::new(cfg.head_hidden, 42 * 3).init(&dev);
+    let g = model.validity_geometry.as_mut().expect("the projected output has the refinement");
+    g.fc2 = burn::nn::LinearConfig::new(models::VALIDITY_GEOMETRY_HIDDEN, 1).init(&dev);
+    let out = model.forward(&batch.inputs, false).expect("forward");
+    let anchored = Exo2EgoPoseConfig::tiny();
+    assert_eq!(anchored.validity_output, models::ValidityOutput::Anchored, "the default");
+    let mut plain = tiny_model(&anchored, &dev);
+    plain.pose_head.pose = model.pose_head.pose.clone();
+    let base = plain.forward(&batch.inputs, false).expect("forward");
+    assert!(
+        max_diff(&out.validity_logits, &base.validity_logits) > 1e-4,
+        "the refinement changes the logits"
+    );
+    // The validity logits do not send a gradient into the forecast coordinates.
+    let grads = GradientsParams::from_grads(out.validity_logits.sum().backward(), &model);
+    assert!(grads.get::<2>(model.pose_head.pose.weight.id).is_none(), "the forecast enters detached");
+    let g = model.validity_geometry.as_ref().unwrap();
+    assert!(grads.get::<2>(g.fc1.weight.id).is_some(), "the refinement trains");
+    // It needs the anchored pose output.
+    let bad = cfg.with_pose_output(models::PoseOutput::Absolute);
+    let err = bad.validate().expect_err("projected validity without anchored poses");
+    assert!(err.to_string().contains("projected"), "{err}");
+}

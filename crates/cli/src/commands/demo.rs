@@ -58,7 +58,7 @@ pub struct Args {
     #[arg(long, default_value_t = 3)]
     pub overlays: usize,
     /// Extract with the tiny encoders' seeded random stand-ins instead of the committed
-    /// pretrained tiny MAE and DINOv2.
+    /// pretrained tiny MAE, DINOv2 and CLIP text.
     #[arg(long)]
     pub random_encoders: bool,
     /// Also train the `tiny-no-exo` preset (Table 2's last row) and the Exo upper bound

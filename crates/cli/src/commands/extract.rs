@@ -20,13 +20,13 @@ pub struct Args {
     /// Cache directory (created; an existing cache of the same spec is resumed).
     #[arg(long)]
     pub out: PathBuf,
-    /// Encoder sizes: `paper` (CLIP B/32, MAE B/16, DINOv2 B/14) or `tiny` (MAE and DINOv2
-    /// pretrained on the synthetic benchmark, `crates/encoders/weights/`; CLIP text a random
-    /// stand-in). Default: `paper` when a checkpoint is given, else `tiny`.
+    /// Encoder sizes: `paper` (CLIP B/32, MAE B/16, DINOv2 B/14) or `tiny` (MAE, DINOv2 and CLIP
+    /// text pretrained on the synthetic benchmark, `crates/encoders/weights/`). Default: `paper`
+    /// when a checkpoint is given, else `tiny`.
     #[arg(long)]
     pub preset: Option<String>,
     /// With `--preset tiny`: seeded random stand-ins instead of the committed pretrained tiny
-    /// MAE and DINOv2.
+    /// MAE, DINOv2 and CLIP text.
     #[arg(long)]
     pub random_encoders: bool,
     /// MAE checkpoint: HF safetensors (facebook/vit-mae-base) or `mae_pretrain_vit_base.pth`.
@@ -58,7 +58,7 @@ pub struct Args {
 
 impl Args {
     /// The tiny encoders over every episode of `data` into `out` (the demo's and the tables'
-    /// cache): the committed pretrained tiny MAE and DINOv2, or their seeded random stand-ins.
+    /// cache): the committed pretrained tiny MAE, DINOv2 and CLIP text, or their seeded random stand-ins.
     pub fn tiny(data: PathBuf, out: PathBuf, random_encoders: bool) -> Self {
         Args {
             data,
@@ -98,20 +98,15 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     if ids.is_empty() {
         anyhow::bail!("{}: no episodes to extract", args.data.display());
     }
-    // The tiny preset's MAE and DINOv2 default to the committed self-supervised checkpoints.
-    let (mut mae, mut dinov2) = (args.mae.clone(), args.dinov2.clone());
-    if preset == Preset::Tiny && !args.random_encoders && mae.is_none() && dinov2.is_none() {
-        let (m, d) = encoders::pretrain::committed_tiny_checkpoints()?;
-        (mae, dinov2) = (Some(m), Some(d));
+    // The tiny preset's encoders default to the committed pretrained checkpoints.
+    let (mut mae, mut dinov2, mut clip) = (args.mae.clone(), args.dinov2.clone(), args.clip.clone());
+    if preset == Preset::Tiny && !args.random_encoders && mae.is_none() && dinov2.is_none() && clip.is_none()
+    {
+        let ck = encoders::pretrain::committed_tiny_checkpoints()?;
+        (mae, dinov2, clip) = (Some(ck.mae), Some(ck.dinov2), Some(ck.clip_text));
     }
-    let settings = EncoderSettings {
-        preset,
-        mae,
-        dinov2,
-        clip: args.clip.clone(),
-        seed: args.seed,
-        dinov2_input: args.dinov2_size,
-    };
+    let settings =
+        EncoderSettings { preset, mae, dinov2, clip, seed: args.seed, dinov2_input: args.dinov2_size };
     let device = Device::flex();
     let t_load = std::time::Instant::now();
     let set = settings.load(&device).context("loading the encoders")?;

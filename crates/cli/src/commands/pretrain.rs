@@ -1,15 +1,20 @@
 //! `exo2egopose pretrain-encoders --data DIR --out DIR`: trains the `tiny` MAE (masked-patch
 //! reconstruction) and the `tiny` DINOv2 (DINO self-distillation) on the ego and exo frames of
-//! a benchmark's training split (`encoders::pretrain`, `docs/encoders.md`) and writes
-//! `DIR/mae_tiny.safetensors`, `DIR/dinov2_tiny.safetensors` (loadable as `extract --mae/--dinov2`)
-//! and `DIR/pretrain.json` (settings and loss curves). The same data and seed give the same
-//! weights.
+//! a benchmark's training split, then the `tiny` CLIP text tower (CLIP's contrastive loss against
+//! the frozen new MAE's features of the ego frames each instruction describes;
+//! `encoders::pretrain`, `docs/encoders.md`), and writes `DIR/mae_tiny.safetensors`,
+//! `DIR/dinov2_tiny.safetensors`, `DIR/clip_text_tiny.safetensors` (loadable as
+//! `extract --mae/--dinov2/--clip`) and `DIR/pretrain.json` (settings and loss curves). The same
+//! data and seed give the same weights.
 
 use std::path::PathBuf;
 
 use anyhow::Context;
 use encoders::Frame;
-use encoders::pretrain::{DinoPretrainConfig, MaePretrainConfig, pretrain_dinov2, pretrain_mae};
+use encoders::pretrain::{
+    CaptionedFrames, ClipTextPretrainConfig, DinoPretrainConfig, MaePretrainConfig, pretrain_clip_text,
+    pretrain_dinov2, pretrain_mae,
+};
 
 /// Arguments of `pretrain-encoders`.
 #[derive(clap::Args, Debug)]
@@ -32,6 +37,9 @@ pub struct Args {
     /// DINOv2 optimiser steps.
     #[arg(long, default_value_t = DinoPretrainConfig::default().steps)]
     pub dino_steps: usize,
+    /// CLIP text optimiser steps.
+    #[arg(long, default_value_t = ClipTextPretrainConfig::default().steps)]
+    pub clip_steps: usize,
 }
 
 /// Runs `pretrain-encoders`.
@@ -39,9 +47,16 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let bench = datasets::Benchmark::open(&args.data)
         .with_context(|| format!("opening benchmark {}", args.data.display()))?;
     let mut paths = Vec::new();
+    // Each instruction with the ego frames it is active on (indices into `paths`).
+    let mut captions = Vec::new();
     for id in bench.split(&args.split) {
         let ep = bench.load_episode(id)?;
+        let first = paths.len();
         paths.extend((0..ep.num_frames()).map(|t| ep.ego_frame_path(t)));
+        captions.extend(ep.meta.instructions.iter().map(|ins| CaptionedFrames {
+            text: ins.text.clone(),
+            frames: (ins.start..=ins.end.min(ep.num_frames().saturating_sub(1))).map(|t| first + t).collect(),
+        }));
         for (v, exo) in ep.meta.exo.iter().enumerate() {
             paths.extend((0..exo.num_frames).map(|t| ep.exo_frame_path(v, t)));
         }
@@ -68,6 +83,21 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             println!("DINO step {}/{}: loss {l:.4}", s + 1, dino.steps);
         }
     })?;
+    let t_dino = t0.elapsed().as_secs_f64();
+    let clip = ClipTextPretrainConfig {
+        steps: args.clip_steps,
+        seed: args.seed,
+        ..ClipTextPretrainConfig::default()
+    };
+    let clip_path = args.out.join("clip_text_tiny.safetensors");
+    let image_encoder = mae.encoder.load(&mae_path, None, &encoders::Device::flex())?;
+    let every = (clip.steps / 10).max(1);
+    let clip_report =
+        pretrain_clip_text(&clip, &captions, &read, &image_encoder, &clip_path, &mut |s, l| {
+            if (s + 1) % every == 0 {
+                println!("CLIP text step {}/{}: loss {l:.4}", s + 1, clip.steps);
+            }
+        })?;
     let t_all = t0.elapsed().as_secs_f64();
     let report = serde_json::json!({
         "data": args.data.display().to_string(), "split": args.split, "frames": paths.len(), "seed": args.seed,
@@ -76,15 +106,21 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         "dinov2": {"steps": dino.steps, "batch": dino.batch, "lr": dino.lr, "prototypes": dino.prototypes,
                    "teacher_temp": dino.teacher_temp, "student_temp": dino.student_temp,
                    "momentum": dino.momentum, "loss": dino_report.losses},
+        "clip_text": {"steps": clip.steps, "batch": clip.batch, "lr": clip.lr, "captions": captions.len(),
+                      "frames": clip_report.frames, "image_features": "frozen tiny MAE, CLS and every patch token",
+                      "loss": clip_report.losses},
     });
     let json_path = args.out.join("pretrain.json");
     util::fsio::write_atomic(&json_path, format!("{}\n", serde_json::to_string_pretty(&report)?).as_bytes())
         .with_context(|| format!("writing {}", json_path.display()))?;
     println!(
-        "pretrained on {} frames in {t_all:.1} s (MAE {t_mae:.1} s): {}, {}",
+        "pretrained on {} frames in {t_all:.1} s (MAE {t_mae:.1} s, DINO {:.1} s, CLIP text {:.1} s): {}, {}, {}",
         paths.len(),
+        t_dino - t_mae,
+        t_all - t_dino,
         mae_path.display(),
-        dino_path.display()
+        dino_path.display(),
+        clip_path.display()
     );
     Ok(())
 }
