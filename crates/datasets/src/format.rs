@@ -633,27 +633,46 @@ fn decode_extrinsics(arr_path: &Path, id: &str, n: usize, ext_bytes: &[u8]) -> R
 /// Every frame file of the episode is there: the ego frames, then each exo view's.
 fn check_frame_files(ep: &Episode) -> Result<()> {
     let id = &ep.meta.id;
+    let ego = &ep.meta.ego.intrinsics;
     for t in 0..ep.meta.num_frames {
-        let p = ep.ego_frame_path(t);
-        if !p.is_file() {
-            return Err(DatasetError::new(&p, "ego frame file is missing")
-                .episode(id)
-                .frame(t)
-                .field("ego.frames"));
-        }
+        check_frame(&ep.ego_frame_path(t), id, t, "ego", "ego.frames", (ego.width, ego.height))?;
     }
     for (v, x) in ep.meta.exo.iter().enumerate() {
+        // An exo view without intrinsics (EgoMe) has no stated size: its first frame sets it.
+        let mut size = x.intrinsics.as_ref().map(|k| (k.width, k.height));
         for t in 0..x.num_frames {
             let p = ep.exo_frame_path(v, t);
-            if !p.is_file() {
-                return Err(DatasetError::new(&p, "exo frame file is missing")
-                    .episode(id)
-                    .frame(t)
-                    .field(format!("exo[{v}].frames")));
-            }
+            let field = format!("exo[{v}].frames");
+            let got = check_frame(&p, id, t, "exo", &field, size.unwrap_or((0, 0)))?;
+            size.get_or_insert(got);
         }
     }
     Ok(())
+}
+
+/// Checks that frame file `p` (frame `t` of `kind` of episode `id`) exists and that its image
+/// header gives `want` = (width, height) pixels; `(0, 0)` accepts any size. Returns the size
+/// read. Only the header is decoded.
+fn check_frame(
+    p: &Path,
+    id: &str,
+    t: usize,
+    kind: &str,
+    field: &str,
+    want: (u32, u32),
+) -> Result<(u32, u32)> {
+    let err = |msg: String| DatasetError::new(p, msg).episode(id).frame(t).field(field);
+    if !p.is_file() {
+        return Err(err(format!("{kind} frame file is missing")));
+    }
+    let got = ::image::image_dimensions(p).map_err(|e| err(format!("not a readable {kind} image: {e}")))?;
+    if want != (0, 0) && got != want {
+        return Err(err(format!(
+            "{kind} frame is {}×{} px, the camera's intrinsics say {}×{}",
+            got.0, got.1, want.0, want.1
+        )));
+    }
+    Ok(got)
 }
 
 struct Owned {

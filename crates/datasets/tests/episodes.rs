@@ -170,6 +170,29 @@ fn missing_frame_file_names_the_file_and_frame() {
 }
 
 #[test]
+fn a_frame_of_another_size_names_the_file_the_frame_and_both_sizes() {
+    let (d, ep) = corrupt_case("frame-size");
+    // A valid PNG of another size in place of ego frame 4.
+    let small = image::RgbImage::from_pixel(10, 7, image::Rgb([1, 2, 3]));
+    small.save(ep.join("ego").join("000004.png")).expect("write png");
+    let msg = expect_err(read_episode(&ep)).to_string();
+    for part in ["000004.png", "ep0000", "frame 4", "`ego.frames`", "10×7", "32×32"] {
+        assert!(msg.contains(part), "`{part}` missing from: {msg}");
+    }
+    // A file that is not an image at all.
+    std::fs::write(ep.join("ego").join("000004.png"), b"not an image").expect("write");
+    let msg = expect_err(read_episode(&ep)).to_string();
+    assert!(msg.contains("000004.png") && msg.contains("not a readable ego image"), "{msg}");
+    std::fs::remove_dir_all(&d).ok();
+    // An exo frame of another size.
+    let (d, ep) = corrupt_case("exo-frame-size");
+    small.save(ep.join("exo0").join("000002.png")).expect("write png");
+    let msg = expect_err(read_episode(&ep)).to_string();
+    assert!(msg.contains("000002.png") && msg.contains("`exo[0].frames`") && msg.contains("10×7"), "{msg}");
+    std::fs::remove_dir_all(&d).ok();
+}
+
+#[test]
 fn wrong_array_shape_names_the_array() {
     let (d, ep) = corrupt_case("shape");
     rewrite_arrays(&ep, |name, shape, data| {

@@ -167,6 +167,37 @@ fn section_7_3_processed_gt_matches_the_raw_labels() {
     assert_eq!(a.extrinsics, b.extrinsics);
 }
 
+#[test]
+fn a_boxes_only_file_as_processed_gt_says_what_it_is_and_what_was_expected() {
+    let (_d, ego, exo) = example_frames("processed-boxes");
+    let dir = tempfile::tempdir().expect("tempdir");
+    // The layout of the public test file: 2D boxes and metadata, no 3D.
+    let boxes = r#"{"0df55687-74be-4dbf-aebe-fe0951b17ecf": {"3468": {
+        "right_hand_bbox": [198.64, 214.07, 276.33, 327.79], "left_hand_bbox": [],
+        "metadata": {"take_uid": "0df55687-74be-4dbf-aebe-fe0951b17ecf", "take_name": "x", "frame_number": 3468}}}}"#;
+    std::fs::write(dir.path().join("ego_pose_gt_anno_train_public.json"), boxes).expect("write");
+    std::fs::write(dir.path().join("ego_pose_gt_anno_val_public.json"), "{}").expect("write");
+    let opts = Options { processed: Some(dir.path().to_path_buf()), ..example_options(&ego, &exo) };
+    let msg = read(&example_root(), &opts).err().expect("a boxes-only file is refused").to_string();
+    for part in [
+        "ego_pose_gt_anno_train_public.json",
+        "0df55687-74be-4dbf-aebe-fe0951b17ecf.3468.right_hand_3d",
+        "2D hand boxes only",
+        "ego_pose_gt_anno_test_public.json",
+        "{right,left}_hand_3d",
+    ] {
+        assert!(msg.contains(part), "`{part}` missing from: {msg}");
+    }
+    // A file of neither kind.
+    std::fs::write(
+        dir.path().join("ego_pose_gt_anno_train_public.json"),
+        r#"{"0df55687-74be-4dbf-aebe-fe0951b17ecf": {"3468": {"annotation3D": {}}}}"#,
+    )
+    .expect("write");
+    let msg = read(&example_root(), &opts).err().expect("refused").to_string();
+    assert!(msg.contains("not a processed Ego-Exo4D hand file") && msg.contains("right_hand_3d"), "{msg}");
+}
+
 // ---------------------------------------------------------------------------------------------
 // Generated takes with dense automatic labels.
 

@@ -301,12 +301,58 @@ struct AriaPose {
     camera_extrinsics: BTreeMap<String, [[f64; 4]; 3]>,
 }
 
+/// One frame of a processed file. The 3D fields are optional only so that a file of another
+/// kind (the boxes-only public test file) is recognised and named instead of failing on a key.
 #[derive(Deserialize)]
 struct ProcessedFrame {
-    right_hand_3d: Vec<[Option<f64>; 3]>,
-    right_hand_valid_3d: Vec<LooseBool>,
-    left_hand_3d: Vec<[Option<f64>; 3]>,
-    left_hand_valid_3d: Vec<LooseBool>,
+    right_hand_3d: Option<Vec<[Option<f64>; 3]>>,
+    right_hand_valid_3d: Option<Vec<LooseBool>>,
+    left_hand_3d: Option<Vec<[Option<f64>; 3]>>,
+    left_hand_valid_3d: Option<Vec<LooseBool>>,
+    right_hand_bbox: Option<serde::de::IgnoredAny>,
+    left_hand_bbox: Option<serde::de::IgnoredAny>,
+}
+
+/// The 3D fields of `fr` (frame `field` of the processed file `path`), or an error that says
+/// what kind of file it is when they are missing.
+fn processed_hands<'a>(
+    path: &Path,
+    field: &str,
+    fr: &'a ProcessedFrame,
+) -> Result<[(&'static str, &'a [[Option<f64>; 3]], &'a [LooseBool]); 2]> {
+    let boxes = fr.right_hand_bbox.is_some() || fr.left_hand_bbox.is_some();
+    let hand = |side: &'static str,
+                coords: &'a Option<Vec<[Option<f64>; 3]>>,
+                flags: &'a Option<Vec<LooseBool>>| {
+        match (coords, flags) {
+            (Some(c), Some(f)) => Ok((side, c.as_slice(), f.as_slice())),
+            (None, _) if boxes => Err(DatasetError::new(
+                path,
+                format!(
+                    "this file holds 2D hand boxes only (`{side}_hand_bbox`, no `{side}_hand_3d`), like the public \
+                     test file `ego_pose_gt_anno_test_public.json`, whose 3D poses are not published; \
+                     --processed needs `ego_pose_gt_anno_{{train,val}}_public.json`, which have \
+                     `{{right,left}}_hand_3d`"
+                ),
+            )
+            .field(format!("{field}.{side}_hand_3d"))),
+            (None, _) => Err(DatasetError::new(
+                path,
+                format!(
+                    "missing `{side}_hand_3d`: not a processed Ego-Exo4D hand file (take → frame → \
+                     `{{right,left}}_hand_3d`, `{{right,left}}_hand_valid_3d`); raw hand files go in \
+                     the download's `annotations/ego_pose/<split>/hand/`, without --processed"
+                ),
+            )
+            .field(format!("{field}.{side}_hand_3d"))),
+            (Some(_), None) => Err(DatasetError::new(path, format!("`{side}_hand_3d` without `{side}_hand_valid_3d`"))
+                .field(format!("{field}.{side}_hand_valid_3d"))),
+        }
+    };
+    Ok([
+        hand("right", &fr.right_hand_3d, &fr.right_hand_valid_3d)?,
+        hand("left", &fr.left_hand_3d, &fr.left_hand_valid_3d)?,
+    ])
 }
 
 // ---------------------------------------------------------------------------------------------
@@ -524,10 +570,7 @@ fn read_processed(path: &Path, opts: &Options, tally: &mut Tally) -> Result<BTre
             let f = frame_number(path, &field, &key)?;
             let mut ee: [[f64; 3]; NUM_JOINTS] = [[0.0; 3]; NUM_JOINTS];
             let mut ee_valid = [false; NUM_JOINTS];
-            let hands = [
-                ("right", &fr.right_hand_3d, &fr.right_hand_valid_3d),
-                ("left", &fr.left_hand_3d, &fr.left_hand_valid_3d),
-            ];
+            let hands = processed_hands(path, &field, &fr)?;
             for (h, (side, coords, flags)) in hands.into_iter().enumerate() {
                 if coords.is_empty() {
                     continue;
