@@ -43,7 +43,9 @@ fn prepares_episodes_with_camera_poses_instructions_exo_and_a_report() {
     assert_eq!(b.manifest.fps, 15.0);
     assert_eq!(b.split("train").len(), 1);
     assert_eq!(b.split("val").len() + b.split("test").len(), 6);
-    assert_eq!(b.split("val").len(), 3, "a seeded half of val is test");
+    // Test is a seeded half of the val *sequences*: the fixture's one val sequence goes whole.
+    assert_eq!(b.split("test").len(), 6, "no sequence has episodes in two splits");
+    assert_eq!(report.counts.get("val sequences moved to test"), Some(&1), "{:?}", report.counts);
     for split in ["train", "val", "test"] {
         b.load_split(split).expect("episodes load");
     }

@@ -664,18 +664,25 @@ fn the_exo_view_is_seeded_per_take_or_named() {
 }
 
 #[test]
-fn test_is_a_seeded_half_of_the_val_candidates() {
+fn test_is_a_seeded_half_of_the_val_takes_and_a_take_stays_whole() {
     let (_d, src, opts) = generated("half", &Fixture::new(), true);
-    let val_ids: Vec<String> = (0..4).map(|i| format!("{N3}-0-{i}")).collect();
+    let val_ids: BTreeSet<String> = (0..4).map(|i| format!("{N3}-0-{i}")).collect();
     for seed in [0u64, 1, 2] {
         let p = read(&src, &Options { seed, ..opts.clone() }).expect("reads");
-        let (val, test) = seeded_half(&val_ids, seed);
+        // The fixture's one val take: `seeded_half` gives the second half, here the whole take,
+        // to test, whatever the seed; none of its episodes stays in val.
+        let (val, test) = seeded_half(&[T3.to_string()], seed);
+        assert!(val.is_empty() && test == [T3.to_string()]);
         let got = |s: &str| -> BTreeSet<String> {
             p.drafts.iter().filter(|d| d.split == s).map(|d| d.id.clone()).collect()
         };
-        assert_eq!(got("val"), val.into_iter().collect());
-        assert_eq!(got("test"), test.into_iter().collect());
-        assert_eq!((p.report.splits["val"].expected, p.report.splits["test"].expected), (2, 2));
+        assert_eq!(got("test"), val_ids, "every episode of the take in one split");
+        assert!(got("val").is_empty());
+        // `expected` counts the test candidates under val, their source.
+        assert_eq!(p.report.splits["val"].expected, 4, "{:?}", p.report.splits);
+        assert!(p.report.splits.get("test").is_none_or(|c| c.expected == 0), "{:?}", p.report.splits);
+        assert_eq!(p.report.counts.get("takes with descriptions, test"), Some(&1), "{:?}", p.report.counts);
+        assert_eq!(p.report.counts.get("takes with descriptions, val"), None, "{:?}", p.report.counts);
     }
 }
 

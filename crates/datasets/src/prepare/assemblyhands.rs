@@ -38,7 +38,8 @@
 //! 5. **Episodes and splits.** One episode per segment: every sampled frame of the segment, its
 //!    poses and its action text as the instruction. Frames are resampled from the 60 fps
 //!    timeline to `--fps` (default 15: every 4th frame from the segment's first). Train sequences
-//!    give train episodes; val sequences give val and test, a seeded half each.
+//!    give train episodes; val sequences give val and test, a seeded half of the sequences each
+//!    (so no sequence has episodes in two splits).
 //!
 //! Ego images exist only for frames with hands ("we only compressed valid images"): a sampled
 //! frame without an image shows the nearest earlier image of the episode (the first later one at
@@ -405,14 +406,17 @@ pub fn read(src: &Path, opts: &Options) -> Result<Prepared> {
             ids.push(d.id.clone());
         }
         if split == "val" {
-            // The paper's test set: a seeded half of the val episodes (candidates counted on val).
-            let (_, test) = seeded_half(&ids, opts.seed);
+            // The paper's test set: a seeded half of the val *sequences* (candidates counted on
+            // val), so that no sequence has episodes in both val and test.
+            let seqs: BTreeSet<String> = ids.iter().map(|id| sequence_of(id).to_string()).collect();
+            let (_, test) = seeded_half(&seqs.into_iter().collect::<Vec<_>>(), opts.seed);
             let test: BTreeSet<String> = test.into_iter().collect();
             for d in &mut drafts[before..] {
-                if test.contains(&d.id) {
+                if test.contains(sequence_of(&d.id)) {
                     d.split = "test".into();
                 }
             }
+            report.count("val sequences moved to test", test.len() as u64);
         }
     }
     let source = serde_json::json!({
@@ -820,4 +824,10 @@ fn fill_nearest<T: Clone>(xs: &[Option<T>]) -> Option<Vec<T>> {
             })
             .collect(),
     )
+}
+
+/// The sequence of an episode id `{seq}_{start:06}-{end:06}_a{action}` (the sequence name may
+/// itself hold underscores; the two suffix fields do not).
+fn sequence_of(id: &str) -> &str {
+    id.rsplitn(3, '_').nth(2).unwrap_or(id)
 }

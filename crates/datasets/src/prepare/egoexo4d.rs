@@ -90,9 +90,11 @@
 //!    an identity alignment. Its intrinsics and extrinsic are left out (the exo entries of the
 //!    camera-pose files are unverified).
 //! 8. **Splits.** The take's split from `splits.json` (`train`, `val`); the public test hand labels
-//!    are private, so test is a seeded half of the val candidates ([`super::seeded_half`] over the
-//!    ids of every description of a val take, before any filter, so an episode's split does not
-//!    depend on which other candidates the filters drop).
+//!    are private, so test is a seeded half of the val *takes* ([`super::seeded_half`] over the
+//!    uids of the val takes with descriptions, before any filter, so a take's split does not
+//!    depend on which candidates the filters drop): every episode of a take is in one split, and
+//!    overlapping windows of one take never land in both val and test. The report counts the
+//!    takes per split.
 //!
 //! The report counts per split the candidates and the episodes kept, why each dropped candidate
 //! was dropped, and what the per-frame filters removed (joints seen in fewer than 3 views, null
@@ -876,9 +878,12 @@ pub fn read(src: &Path, opts: &Options) -> Result<Prepared> {
     let mut drafts = Vec::new();
     let mut takes_read = 0u64;
     for (take, split, cands) in per_take {
-        for c in &cands {
-            report.expect(&c.split);
+        // `expected` counts a test candidate under val, its source, as every reader does.
+        for _ in &cands {
+            report.expect(split);
         }
+        let goes_to = cands.first().map_or(split, |c| c.split.as_str());
+        report.count(format!("takes with descriptions, {goes_to}"), 1);
         if cands.iter().all(|c| c.rejected) {
             cands.iter().for_each(|_| report.drop("rejected annotation"));
             continue;
@@ -979,7 +984,7 @@ fn candidates<'t>(
 ) -> Result<(PerTake<'t>, u64)> {
     let mut per_take: PerTake<'t> = Vec::new();
     let mut ids = BTreeSet::new();
-    let mut val_ids = Vec::new();
+    let mut val_takes = Vec::new();
     let mut undescribed = 0u64;
     for &(take, split) in used {
         let Some((path, anns)) = atomic.get(&take.uid) else {
@@ -1013,9 +1018,6 @@ fn candidates<'t>(
                     )
                     .field(format!("[{}].take_name", take.index)));
                 }
-                if split == "val" {
-                    val_ids.push(id.clone());
-                }
                 cands.push(Candidate {
                     id,
                     split: split.into(),
@@ -1025,14 +1027,16 @@ fn candidates<'t>(
                 });
             }
         }
+        if split == "val" {
+            val_takes.push(take.uid.clone());
+        }
         per_take.push((take, split, cands));
     }
-    let test: BTreeSet<String> = seeded_half(&val_ids, seed).1.into_iter().collect();
-    for (_, _, cands) in &mut per_take {
-        for c in cands.iter_mut() {
-            if test.contains(&c.id) {
-                c.split = "test".into();
-            }
+    // Whole takes move, so that no take has windows in two splits.
+    let test: BTreeSet<String> = seeded_half(&val_takes, seed).1.into_iter().collect();
+    for (take, _, cands) in &mut per_take {
+        if test.contains(&take.uid) {
+            cands.iter_mut().for_each(|c| c.split = "test".into());
         }
     }
     Ok((per_take, undescribed))
