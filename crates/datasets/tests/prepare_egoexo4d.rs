@@ -686,10 +686,10 @@ fn test_is_a_seeded_half_of_the_val_takes_and_a_take_stays_whole() {
     }
 }
 
-#[test]
-fn manual_labels_keep_the_three_frame_grid_and_drop_joints_seen_in_few_views() {
+/// The generated takes with their labels as manual ones (every joint with `num_views_for_3d`),
+/// after `edit`, written with frame-aligned video stand-ins; options for `--annotations manual`.
+fn manual_fixture(name: &str, edit: impl FnOnce(&mut Fixture)) -> (Scratch, PathBuf, Options) {
     let mut fx = Fixture::new();
-    // The generated labels as manual ones: every frame carries num_views_for_3d.
     for v in fx.hands.values_mut() {
         for (_, objs) in v.as_object_mut().expect("frames").iter_mut() {
             for (_, j) in objs[0]["annotation3D"].as_object_mut().expect("joints").iter_mut() {
@@ -699,7 +699,8 @@ fn manual_labels_keep_the_three_frame_grid_and_drop_joints_seen_in_few_views() {
             }
         }
     }
-    let d = tmp("manual");
+    edit(&mut fx);
+    let d = tmp(name);
     let src = d.join("src");
     fx.write(&src);
     for (uid, v) in &fx.hands {
@@ -716,6 +717,12 @@ fn manual_labels_keep_the_three_frame_grid_and_drop_joints_seen_in_few_views() {
             std::fs::write(dir.join(v), b"video").expect("video");
         }
     }
+    (d, src, opts)
+}
+
+#[test]
+fn manual_labels_keep_the_three_frame_grid_and_drop_joints_seen_in_few_views() {
+    let (_d, src, opts) = manual_fixture("manual", |_| {});
     let p = read(&src, &opts).expect("reads");
     assert_eq!(p.fps, 10.0);
     // Frame 10 of each of the three takes has all 42 joints seen in 2 views only.
@@ -735,6 +742,53 @@ fn manual_labels_keep_the_three_frame_grid_and_drop_joints_seen_in_few_views() {
     assert!(matches!(&e.exo[0].frames[1], FrameSrc::Video { index: 33, .. }));
     assert!(close(e.poses[1][20], expected_cam(world("right", None, 33), 33), 1e-3));
     assert_eq!(p.drafts.len(), 9, "{kept:?}");
+}
+
+#[test]
+fn a_take_whose_label_phase_changes_keeps_every_fully_labelled_window() {
+    // T3 (val; windows 15..=60, 30..=75, 45..=90, 60..=105) labelled every third frame on phase 0
+    // up to frame 61 and on phase 2 from frame 62, plus a stray frame 81 on phase 0: the majority
+    // phase is 0 (22 frames against 20).
+    // The other takes labelled on phase 0 only, as real manual labels are.
+    let (_d, src, opts) = manual_fixture("phase", |fx| {
+        for t in [T1, T2] {
+            let frames = fx.hands.get_mut(t).expect("take").as_object_mut().expect("frames");
+            frames.retain(|k, _| k.parse::<usize>().expect("frame key") % 3 == 0);
+        }
+        let frames = fx.hands.get_mut(T3).expect("T3").as_object_mut().expect("frames");
+        frames.retain(|k, _| {
+            let f: usize = k.parse().expect("frame key");
+            if f <= 61 { f % 3 == 0 } else { f % 3 == 2 || f == 81 }
+        });
+    });
+    let p = read(&src, &opts).expect("reads");
+    let get = |i: usize| p.drafts.iter().find(|d| d.id == format!("{N3}-0-{i}"));
+    // 15..=60 on phase 0, and 60..=105 on phase 2 (the old rule, the take's majority phase
+    // alone, dropped it).
+    let first = get(0).expect("the phase-0 window");
+    assert_eq!(first.num_frames(), 16);
+    assert!(matches!(&first.ego_frames[0], FrameSrc::Video { index: 15, .. }));
+    let last = get(3).expect("the phase-2 window");
+    assert_eq!(last.num_frames(), 15, "62, 65, …, 104");
+    assert!(matches!(&last.ego_frames[0], FrameSrc::Video { index: 62, .. }));
+    assert!(close(last.poses[0][20], expected_cam(world("right", None, 62), 62), 1e-3));
+    // The windows across the change have no fully labelled phase.
+    assert!(get(1).is_none() && get(2).is_none());
+    assert!(
+        p.report.dropped["window has a frame without a valid hand annotation"] >= 2,
+        "{:?}",
+        p.report.dropped
+    );
+    // Frame 60 (phase 0) lies in the phase-2 window but the phase-0 window uses it; the stray
+    // frame 81 is the one labelled frame of a kept window that no episode uses.
+    assert_eq!(
+        p.report
+            .counts
+            .get("labelled frames inside a kept episode's window but off its 3-frame phase (not used)"),
+        Some(&1),
+        "{:?}",
+        p.report.counts
+    );
 }
 
 // ---------------------------------------------------------------------------------------------

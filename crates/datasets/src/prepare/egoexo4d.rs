@@ -80,10 +80,13 @@
 //! 6. **Annotation type and frame rate.** [`Annotations::Automatic`] (the default; the paper uses
 //!    the automatic plus manual labels, and a 1.5 s window whose every 30 fps frame is annotated
 //!    exists only in the dense automatic labels) gives 30 fps episodes with every frame of the
-//!    window required. [`Annotations::Manual`] labels every 3rd frame (10 Hz): its episodes hold
-//!    only the frames of the take's 3-frame grid (the residue of its frame numbers modulo 3 that
-//!    most of them share) inside the window, every one of them must be valid, and the benchmark
-//!    is at 10 fps. [`Options::step`] sets another grid.
+//!    window required. [`Annotations::Manual`] labels every 3rd frame (10 Hz), but the phase of
+//!    that grid (frame number modulo 3) changes inside a take (in the public test file a quarter
+//!    of the labelled frames lie off their take's most common phase): each window takes the phase
+//!    on which every one of its frames is labelled and valid, preferring the take's most common
+//!    phase, then the smallest; a window with no fully labelled phase is dropped. The benchmark is
+//!    at 10 fps. The report counts the labelled frames inside kept windows that no episode uses
+//!    (off the phase chosen). [`Options::step`] sets another grid.
 //! 7. **One exo view per take**, drawn with the seed among the take's non-ego cameras (those with a
 //!    frame-aligned video where `takes.json` lists them), or the one [`Options::exo_view`] names.
 //!    The frame-aligned videos share frame indices, so the exo view has the ego frame numbers and
@@ -98,7 +101,8 @@
 //!
 //! The report counts per split the candidates and the episodes kept, why each dropped candidate
 //! was dropped, and what the per-frame filters removed (joints seen in fewer than 3 views, null
-//! coordinates, hands without a wrist or with too few joints, labelled frames off the grid).
+//! coordinates, hands without a wrist or with too few joints, labelled frames of kept windows off
+//! their phase).
 //!
 //! Frames come from the extracted directories when given: a take without its directory is dropped
 //! with a reason (a download often covers only some takes), but a missing frame file of a kept
@@ -436,7 +440,7 @@ struct Tally {
     null_coords: u64,
     no_wrist: u64,
     few_joints: u64,
-    off_grid: u64,
+    off_phase: u64,
     several_objects: u64,
     empty_frames: u64,
 }
@@ -452,7 +456,12 @@ impl Tally {
         put("hand joints dropped: null or NaN coordinate".into(), self.null_coords);
         put("hands dropped: wrist missing".into(), self.no_wrist);
         put(format!("hands dropped: fewer than {} valid joints", opts.min_hand_joints), self.few_joints);
-        put(format!("labelled frames off the take's {step}-frame grid (ignored)"), self.off_grid);
+        put(
+            format!(
+                "labelled frames inside a kept episode's window but off its {step}-frame phase (not used)"
+            ),
+            self.off_phase,
+        );
         put("labelled frames with several annotation objects (the first used)".into(), self.several_objects);
         put("labelled frames without any 3D joint".into(), self.empty_frames);
     }
@@ -479,6 +488,27 @@ fn filter_hands(valid: &mut Validity, min_joints: usize, tally: &mut Tally) -> b
         }
     }
     any
+}
+
+/// The frames of the window `first..=last` on the label grid of `step` frames: on the phase
+/// (residue modulo `step`) whose every frame in the window is labelled, preferring the take's
+/// majority phase `residue`, then the smallest; when no phase is fully labelled, the majority
+/// phase (the caller then drops the window and says why). Manual Ego-Exo4D labels change phase
+/// inside a take (a run of frames every third frame on one phase, the next run on another), so
+/// the phase is chosen per window, not per take.
+fn window_frames(
+    first: usize,
+    last: usize,
+    step: usize,
+    residue: usize,
+    labelled: impl Fn(usize) -> bool,
+) -> Vec<usize> {
+    let on = |r: usize| -> Vec<usize> { (first..=last).filter(|f| f % step == r).collect() };
+    std::iter::once(residue)
+        .chain((0..step).filter(|&r| r != residue))
+        .map(on)
+        .find(|fr| !fr.is_empty() && fr.iter().all(|&f| labelled(f)))
+        .unwrap_or_else(|| on(residue))
 }
 
 /// The residue modulo `step` that most of `frames` share (the smallest on a tie).
@@ -546,10 +576,6 @@ fn read_hand_file(path: &Path, opts: &Options, step: usize, tally: &mut Tally) -
             }
             world[idx] = [x * 1000.0, y * 1000.0, z * 1000.0];
             valid[idx] = true;
-        }
-        if f % step != residue {
-            tally.off_grid += 1;
-            continue;
         }
         if filter_hands(&mut valid, opts.min_hand_joints, tally) {
             frames.insert(f, (world, valid));
@@ -785,6 +811,10 @@ struct TakeData {
     exo_cam: String,
     exo: std::result::Result<Source, &'static str>,
     exo_size: Option<(u32, u32)>,
+    /// Take frames of the episodes kept so far.
+    used: BTreeSet<usize>,
+    /// Labelled take frames inside the windows of the episodes kept so far.
+    covered: BTreeSet<usize>,
 }
 
 enum TakeHands {
@@ -903,6 +933,7 @@ pub fn read(src: &Path, opts: &Options) -> Result<Prepared> {
                 Err(why) => report.drop(why),
             }
         }
+        tally.off_phase += data.covered.difference(&data.used).count() as u64;
     }
     report.count("takes read", takes_read);
     if undescribed > 0 {
@@ -1167,7 +1198,16 @@ fn load_take(
             }
         }
     };
-    Ok(TakeData { hands, cams, ego, exo_cam, exo, exo_size: opts.exo_size })
+    Ok(TakeData {
+        hands,
+        cams,
+        ego,
+        exo_cam,
+        exo,
+        exo_size: opts.exo_size,
+        used: BTreeSet::new(),
+        covered: BTreeSet::new(),
+    })
 }
 
 /// Builds one candidate's draft, or says why it is dropped.
@@ -1210,9 +1250,8 @@ fn episode(
         Ok(s) => s.clone(),
         Err(why) => return Ok(Err((*why).into())),
     };
-    let residue = hands.residue(step);
     let (first, last) = (first as usize, last as usize);
-    let frames: Vec<usize> = (first..=last).filter(|f| f % step == residue).collect();
+    let frames = window_frames(first, last, step, hands.residue(step), |f| hands.has(f));
     if frames.iter().any(|f| !hands.has(*f)) {
         return Ok(Err("window has a frame without a valid hand annotation".into()));
     }
@@ -1257,6 +1296,8 @@ fn episode(
             s
         }
     };
+    data.used.extend(frames.iter().copied());
+    data.covered.extend((first..=last).filter(|&f| hands.has(f)));
     Ok(Ok(Draft {
         id: c.id.clone(),
         split: c.split.clone(),
