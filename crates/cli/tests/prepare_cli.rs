@@ -30,7 +30,8 @@ fn prepared_assemblyhands_trains_and_evaluates() {
     assert!(text.contains("0 episodes written, 7 unchanged"), "{text}");
 
     // The long val segments [310, 345] and [350, 385] have 18 frames each, enough for evaluation
-    // samples (training validates on val, so one must be there).
+    // samples; they are of one sequence, so they share a split (test: the fixture's one val
+    // sequence is the seeded half that goes to test).
     let manifest: serde_json::Value =
         serde_json::from_slice(&std::fs::read(out.join("manifest.json")).expect("manifest")).expect("json");
     let split_of = |span: &str| {
@@ -42,8 +43,8 @@ fn prepared_assemblyhands_trains_and_evaluates() {
         e.expect("the long segment")["split"].as_str().expect("split").to_string()
     };
     let splits = [split_of("_000310-000345_"), split_of("_000350-000385_")];
-    assert!(splits.iter().any(|s| s == "val"), "{splits:?}");
-    let split = "val";
+    assert!(splits.iter().all(|s| s == "test"), "{splits:?}");
+    let split = "test";
     let features = f.root.join("features");
     ok(
         bin()
@@ -64,7 +65,9 @@ fn prepared_assemblyhands_trains_and_evaluates() {
             .arg(&features)
             .arg("--out")
             .arg(&run)
+            // The fixture's one val sequence went whole to test; validate there.
             .args(["--set", "train.max_steps=2", "--set", "data.batch_size=2", "--set", "train.eval_every=0"])
+            .args(["--set", "data.val_split=test"])
             .output()
             .expect("train"),
         "train",
@@ -72,7 +75,7 @@ fn prepared_assemblyhands_trains_and_evaluates() {
     let text =
         ok(bin().args(["eval", "--run"]).arg(&run).args(["--split", split]).output().expect("eval"), "eval");
     let scores: serde_json::Value =
-        serde_json::from_slice(&std::fs::read(run.join("eval").join("val.json")).expect("scores"))
+        serde_json::from_slice(&std::fs::read(run.join("eval").join("test.json")).expect("scores"))
             .expect("json");
     assert!(scores["samples"].as_u64().expect("samples") >= 8, "{text}");
     assert!(scores["mpjpe_mm"].as_f64().expect("mpjpe").is_finite(), "{text}");
