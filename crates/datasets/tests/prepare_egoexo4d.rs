@@ -1005,6 +1005,7 @@ fn a_manual_joint_without_its_view_count_is_refused() {
     let e = err_of(read(&d, &example_options(&ego, &exo)));
     assert_eq!(e.file, path, "{e}");
     assert_eq!(e.field.as_deref(), Some("3471[0].annotation3D.right_ring_2.num_views_for_3d"), "{e}");
+    assert!(e.to_string().contains("--annotations automatic"), "says which kind of file lacks it: {e}");
 }
 
 fn copy_dir(from: &Path, to: &Path) {

@@ -558,8 +558,12 @@ fn read_hand_file(path: &Path, opts: &Options, step: usize, tally: &mut Tally) -
             })?;
             if opts.annotations == Annotations::Manual {
                 let views = j.num_views_for_3d.ok_or_else(|| {
-                    DatasetError::new(path, "a manual joint needs `num_views_for_3d`")
-                        .field(format!("{field}.num_views_for_3d"))
+                    DatasetError::new(
+                        path,
+                        "a manual joint needs `num_views_for_3d`; automatic labels have none \
+                         (is this an automatic file? they are read with --annotations automatic)",
+                    )
+                    .field(format!("{field}.num_views_for_3d"))
                 })?;
                 if views < MIN_VIEWS_FOR_3D {
                     tally.views += 1;
