@@ -178,7 +178,7 @@ fn a_boxes_only_file_as_processed_gt_says_what_it_is_and_what_was_expected() {
     std::fs::write(dir.path().join("ego_pose_gt_anno_train_public.json"), boxes).expect("write");
     std::fs::write(dir.path().join("ego_pose_gt_anno_val_public.json"), "{}").expect("write");
     let opts = Options { processed: Some(dir.path().to_path_buf()), ..example_options(&ego, &exo) };
-    let msg = read(&example_root(), &opts).err().expect("a boxes-only file is refused").to_string();
+    let msg = err_of(read(&example_root(), &opts)).to_string();
     for part in [
         "ego_pose_gt_anno_train_public.json",
         "0df55687-74be-4dbf-aebe-fe0951b17ecf.3468.right_hand_3d",
@@ -194,7 +194,7 @@ fn a_boxes_only_file_as_processed_gt_says_what_it_is_and_what_was_expected() {
         r#"{"0df55687-74be-4dbf-aebe-fe0951b17ecf": {"3468": {"annotation3D": {}}}}"#,
     )
     .expect("write");
-    let msg = read(&example_root(), &opts).err().expect("refused").to_string();
+    let msg = err_of(read(&example_root(), &opts)).to_string();
     assert!(msg.contains("not a processed Ego-Exo4D hand file") && msg.contains("right_hand_3d"), "{msg}");
 }
 
@@ -758,7 +758,7 @@ fn a_take_whose_label_phase_changes_keeps_every_fully_labelled_window() {
         let frames = fx.hands.get_mut(T3).expect("T3").as_object_mut().expect("frames");
         frames.retain(|k, _| {
             let f: usize = k.parse().expect("frame key");
-            if f <= 61 { f % 3 == 0 } else { f % 3 == 2 || f == 81 }
+            if f <= 61 { f.is_multiple_of(3) } else { f % 3 == 2 || f == 81 }
         });
     });
     let p = read(&src, &opts).expect("reads");

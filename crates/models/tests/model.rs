@@ -623,7 +623,7 @@ fn the_projected_validity_reads_where_the_forecast_falls_without_moving_the_pose
     // The validity logits do not send a gradient into the forecast coordinates.
     let grads = GradientsParams::from_grads(out.validity_logits.sum().backward(), &model);
     assert!(grads.get::<2>(model.pose_head.pose.weight.id).is_none(), "the forecast enters detached");
-    let g = model.validity_geometry.as_ref().unwrap();
+    let g = model.validity_geometry.as_ref().expect("refinement");
     assert!(grads.get::<2>(g.fc1.weight.id).is_some(), "the refinement trains");
     // It needs the anchored pose output.
     let bad = cfg.with_pose_output(models::PoseOutput::Absolute);

@@ -319,13 +319,12 @@ struct ProcessedFrame {
     left_hand_bbox: Option<serde::de::IgnoredAny>,
 }
 
+/// One hand of a processed frame: its side, coordinates and validity flags.
+type HandLabels<'a> = (&'static str, &'a [[Option<f64>; 3]], &'a [LooseBool]);
+
 /// The 3D fields of `fr` (frame `field` of the processed file `path`), or an error that says
 /// what kind of file it is when they are missing.
-fn processed_hands<'a>(
-    path: &Path,
-    field: &str,
-    fr: &'a ProcessedFrame,
-) -> Result<[(&'static str, &'a [[Option<f64>; 3]], &'a [LooseBool]); 2]> {
+fn processed_hands<'a>(path: &Path, field: &str, fr: &'a ProcessedFrame) -> Result<[HandLabels<'a>; 2]> {
     let boxes = fr.right_hand_bbox.is_some() || fr.left_hand_bbox.is_some();
     let hand = |side: &'static str,
                 coords: &'a Option<Vec<[Option<f64>; 3]>>,
