@@ -5,7 +5,7 @@ use std::fmt;
 use std::path::{Path, PathBuf};
 
 /// An error reading or writing benchmark data.
-#[derive(Debug, thiserror::Error)]
+#[derive(Debug, Clone, thiserror::Error)]
 pub struct DatasetError {
     /// The file (or directory) concerned.
     pub file: PathBuf,

@@ -402,3 +402,122 @@ fn a_missing_annotation_file_is_named() {
 fn an_fps_that_does_not_divide_60_is_refused() {
     fails("fps", |_| {}, |f| Options { fps: 25.0, ..opts(f) }, &["--fps 25 must divide the source rate 60"]);
 }
+
+/// Copies a directory tree (the fixture's images and exo frames of one sequence).
+fn copy_tree(from: &Path, to: &Path) {
+    std::fs::create_dir_all(to).expect("dirs");
+    for e in std::fs::read_dir(from).expect("read dir") {
+        let e = e.expect("entry");
+        let target = to.join(e.file_name());
+        if e.path().is_dir() {
+            copy_tree(&e.path(), &target);
+        } else {
+            std::fs::copy(e.path(), &target).expect("copy");
+        }
+    }
+}
+
+/// Adds a second val sequence `seq`, a copy of the fixture's val sequence in every file.
+fn add_val_sequence(f: &Fixture, seq: &str) {
+    edit(&ann(&f.src, "val", "joint_3d"), |v| {
+        let frames = v["annotations"][VAL_SEQ].clone();
+        v["annotations"][seq] = frames;
+    });
+    edit(&ann(&f.src, "val", "ego_calib"), |v| {
+        let cal = v["calibration"][VAL_SEQ].clone();
+        v["calibration"][seq] = cal;
+    });
+    edit(&ann(&f.src, "val", "ego_data"), |v| {
+        for what in ["images", "annotations"] {
+            let copies: Vec<Value> = v[what]
+                .as_array()
+                .expect("array")
+                .iter()
+                .map(|x| {
+                    let mut x = x.clone();
+                    x["id"] = json!(x["id"].as_u64().expect("id") + 1_000_000);
+                    if what == "images" {
+                        x["seq_name"] = json!(seq);
+                    } else {
+                        x["image_id"] = json!(x["image_id"].as_u64().expect("image id") + 1_000_000);
+                    }
+                    x
+                })
+                .collect();
+            v[what].as_array_mut().expect("array").extend(copies);
+        }
+    });
+    let csv = f.src.join("fine-grained-annotations/validation.csv");
+    let text = std::fs::read_to_string(&csv).expect("csv");
+    let rows: String = text.lines().skip(1).map(|l| l.replace(VAL_SEQ, seq) + "\n").collect();
+    std::fs::write(&csv, text + &rows).expect("csv");
+    let images = f.src.join("images/ego_images_rectified/val");
+    copy_tree(&images.join(VAL_SEQ), &images.join(seq));
+    copy_tree(&f.exo.join(VAL_SEQ), &f.exo.join(seq));
+    let videos = f.src.join("videos/exo_videos_rectified");
+    copy_tree(&videos.join(VAL_SEQ), &videos.join(seq));
+}
+
+#[test]
+fn val_sequences_go_whole_to_val_or_to_test() {
+    let f = write_fixture("two-val-seqs");
+    let other = "nusar-2021_action_both_9082-c11b_9082_user_id_2021-02-12_170000";
+    add_val_sequence(&f, other);
+    let p = read(&f.src, &opts(&f)).expect("reads");
+    let split_of = |seq: &str| -> Vec<String> {
+        let mut s: Vec<String> = p
+            .drafts
+            .iter()
+            .filter(|d| d.id.starts_with(&format!("{seq}_")))
+            .map(|d| d.split.clone())
+            .collect();
+        assert!(!s.is_empty(), "{seq} has episodes");
+        s.dedup();
+        s
+    };
+    let (a, b) = (split_of(VAL_SEQ), split_of(other));
+    assert_eq!(a.len(), 1, "one split for {VAL_SEQ}: {a:?}");
+    assert_eq!(b.len(), 1, "one split for {other}: {b:?}");
+    let mut both = [a[0].clone(), b[0].clone()];
+    both.sort();
+    assert_eq!(both, ["test".to_string(), "val".to_string()]);
+    assert_eq!(p.report.counts.get("val sequences moved to test"), Some(&1));
+    // Every candidate of both sequences is expected under val, its source.
+    let val_drafts = p.drafts.iter().filter(|d| d.split != "train").count();
+    assert!(p.report.splits["val"].expected >= val_drafts, "{:?}", p.report.splits);
+}
+
+#[test]
+fn streaming_into_the_writer_writes_the_same_benchmark_as_writing_at_once() {
+    use datasets::prepare::BenchmarkWriter;
+    use datasets::prepare::assemblyhands::read_into;
+    let f = write_fixture("streamed");
+    let whole = f.root.join("whole");
+    write(&whole, read(&f.src, &opts(&f)).expect("reads"), Shard::ALL).expect("writes");
+    let streamed = f.root.join("streamed");
+    let wo = WriteOptions { shard: Shard::ALL, workers: 1, progress: &|_, _| {} };
+    let mut w = BenchmarkWriter::new(&streamed, "assemblyhands", 15.0, &wo).expect("opens");
+    let s = read_into(&f.src, &opts(&f), &mut |d| w.put(d)).expect("reads and writes");
+    let written = w.finish(s.report, s.source).expect("finishes");
+    assert!(written.written > 0);
+    for file in ["manifest.json", "checksums.json", "prepare-report.json"] {
+        assert_eq!(
+            std::fs::read(streamed.join(file)).expect("streamed"),
+            std::fs::read(whole.join(file)).expect("whole"),
+            "{file}"
+        );
+    }
+}
+
+#[test]
+fn the_streaming_writer_refuses_a_second_episode_with_the_same_id() {
+    use datasets::prepare::BenchmarkWriter;
+    let f = write_fixture("dup-id");
+    let p = read(&f.src, &opts(&f)).expect("reads");
+    let out = f.root.join("out");
+    let wo = WriteOptions { shard: Shard::ALL, workers: 1, progress: &|_, _| {} };
+    let mut w = BenchmarkWriter::new(&out, "assemblyhands", 15.0, &wo).expect("opens");
+    w.put(p.drafts[0].clone()).expect("first");
+    let e = w.put(p.drafts[0].clone()).expect_err("the same id again");
+    assert!(e.to_string().contains("two episodes have the id"), "{e}");
+}

@@ -302,7 +302,7 @@ impl Drop for Fixture {
 }
 
 fn write(out: &Path, p: Prepared) -> datasets::Result<Written> {
-    let progress = |_: usize, _: usize| {};
+    let progress = |_: usize, _: Option<usize>| {};
     let w = WriteOptions { shard: Shard::ALL, workers: 2, progress: &progress };
     write_benchmark(out, &p.benchmark, p.fps, p.drafts, p.report, p.source, &w)
 }

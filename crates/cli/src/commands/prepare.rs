@@ -3,7 +3,7 @@
 //! shards of a `--shard K/N` run.
 
 use anyhow::Context;
-use datasets::prepare::{self, Prepared, Shard, WriteOptions};
+use datasets::prepare::{self, BenchmarkWriter, Draft, Prepared, ReadSummary, Shard, WriteOptions, Written};
 use std::io::{IsTerminal, Write};
 use std::path::PathBuf;
 
@@ -184,7 +184,9 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                 min_frames: a.common.min_frames,
             };
             let src = a.common.src.clone();
-            write(&a.common, || prepare::assemblyhands::read(&src, &opts))
+            write_streamed(&a.common, "assemblyhands", opts.fps, |sink| {
+                prepare::assemblyhands::read_into(&src, &opts, sink)
+            })
         }
         Dataset::Egoexo4d(a) => {
             use prepare::egoexo4d::{Annotations, Options};
@@ -207,7 +209,11 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                 processed: a.processed,
             };
             let src = a.common.src.clone();
-            write(&a.common, || prepare::egoexo4d::read(&src, &opts))
+            let fps = prepare::egoexo4d::output_fps(&src, &opts)
+                .with_context(|| format!("reading {}", src.display()))?;
+            write_streamed(&a.common, prepare::egoexo4d::BENCHMARK, fps, |sink| {
+                prepare::egoexo4d::read_into(&src, &opts, sink)
+            })
         }
         Dataset::Egome(a) => {
             let opts = prepare::egome::Options {
@@ -241,26 +247,64 @@ fn write(common: &Common, read: impl FnOnce() -> datasets::Result<Prepared>) -> 
     let t0 = std::time::Instant::now();
     let p = read().with_context(|| format!("reading {}", common.src.display()))?;
     let name = p.benchmark.clone();
-    let candidates = p.drafts.len();
     eprintln!(
-        "[prepare {name}] read {candidates} episodes from {} in {:.1} s",
+        "[prepare {name}] read {} episodes from {} in {:.1} s",
+        p.drafts.len(),
         common.src.display(),
         t0.elapsed().as_secs_f64()
     );
-    let tty = std::io::stderr().is_terminal();
-    let progress = move |done: usize, total: usize| {
-        if tty {
-            eprint!("\r[prepare {name}] {done}/{total} episodes");
-            let _ = std::io::stderr().flush();
-        } else if done == total || done.is_multiple_of(100) {
-            eprintln!("[prepare {name}] {done}/{total} episodes");
-        }
-    };
+    let progress = progress_line(name);
     let shard = common.shard.unwrap_or(Shard::ALL);
     let opts = WriteOptions { shard, workers: common.jobs.max(1), progress: &progress };
     let w = prepare::write_benchmark(&common.out, &p.benchmark, p.fps, p.drafts, p.report, p.source, &opts)
         .with_context(|| format!("writing {}", common.out.display()))?;
-    if tty {
+    print_written(common, shard, &w, t0)
+}
+
+/// Reads and writes at once: `read` hands each episode to the writer as soon as it is complete,
+/// so memory holds a few episodes rather than the dataset (AssemblyHands, docs/datasets.md).
+fn write_streamed(
+    common: &Common,
+    benchmark: &str,
+    fps: f64,
+    read: impl FnOnce(&mut dyn FnMut(Draft) -> datasets::Result<()>) -> datasets::Result<ReadSummary>,
+) -> anyhow::Result<()> {
+    let t0 = std::time::Instant::now();
+    let progress = progress_line(benchmark.to_string());
+    let shard = common.shard.unwrap_or(Shard::ALL);
+    let opts = WriteOptions { shard, workers: common.jobs.max(1), progress: &progress };
+    let mut writer = BenchmarkWriter::new(&common.out, benchmark, fps, &opts)
+        .with_context(|| format!("writing {}", common.out.display()))?;
+    let mut failed_write = None;
+    let read = read(&mut |d| {
+        writer.put(d).inspect_err(|e| failed_write = Some(e.to_string()))
+    });
+    let s = match (read, failed_write) {
+        (Err(e), Some(_)) => return Err(e).with_context(|| format!("writing {}", common.out.display())),
+        (r, _) => r.with_context(|| format!("reading {}", common.src.display()))?,
+    };
+    let w = writer.finish(s.report, s.source).with_context(|| format!("writing {}", common.out.display()))?;
+    print_written(common, shard, &w, t0)
+}
+
+/// The progress line of the writer: `done/total` (or `done` where the total is not known yet),
+/// redrawn on a terminal, every 100 episodes in a log.
+fn progress_line(name: String) -> impl Fn(usize, Option<usize>) + Sync {
+    let tty = std::io::stderr().is_terminal();
+    move |done: usize, total: Option<usize>| {
+        let of = total.map(|t| format!("/{t}")).unwrap_or_default();
+        if tty {
+            eprint!("\r[prepare {name}] {done}{of} episodes");
+            let _ = std::io::stderr().flush();
+        } else if Some(done) == total || done.is_multiple_of(100) {
+            eprintln!("[prepare {name}] {done}{of} episodes");
+        }
+    }
+}
+
+/// Prints the report and what was written.
+fn print_written(common: &Common, shard: Shard, w: &Written, t0: std::time::Instant) -> anyhow::Result<()> {
+    if std::io::stderr().is_terminal() {
         eprintln!();
     }
     for l in w.report.lines() {

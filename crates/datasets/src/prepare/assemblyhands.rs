@@ -48,8 +48,8 @@
 
 use super::csv::{Record, read_csv};
 use super::frames::FrameSrc;
-use super::json::{FlatNumbers, read_json};
-use super::{Draft, ExoDraft, Prepared, Report, resample, seeded_half};
+use super::json::{Elements, Entries, FlatNumbers, NoStream, stream_json};
+use super::{Draft, ExoDraft, Prepared, ReadSummary, Report, resample, seeded_half};
 use crate::error::{DatasetError, Result};
 use crate::format::{Alignment, Instruction};
 use hands::{Hand, Intrinsics, NUM_JOINTS, Pose, Rigid, Validity};
@@ -123,12 +123,6 @@ impl Default for Options {
 }
 
 #[derive(Deserialize)]
-struct EgoData {
-    images: Vec<ImageRec>,
-    annotations: Vec<AnnRec>,
-}
-
-#[derive(Deserialize)]
 struct ImageRec {
     id: u64,
     width: u32,
@@ -145,21 +139,11 @@ struct AnnRec {
 }
 
 #[derive(Deserialize)]
-struct Joint3d {
-    annotations: BTreeMap<String, BTreeMap<String, Frame3d>>,
-}
-
-#[derive(Deserialize)]
 struct Frame3d {
     /// `null` (a bare `NaN` in the file) is accepted for joints that are not valid.
     world_coord: Vec<[Option<f64>; 3]>,
     #[serde(default)]
     joint_valid: Option<FlatNumbers>,
-}
-
-#[derive(Deserialize)]
-struct Calib {
-    calibration: BTreeMap<String, SeqCalib>,
 }
 
 #[derive(Deserialize)]
@@ -343,32 +327,143 @@ fn read_exo_calib(path: &Path) -> Result<HashMap<String, ExoCalib>> {
     Ok(out)
 }
 
-/// Everything read for one annotation split.
-struct SplitData {
-    ego: EgoData,
+/// The chosen ego camera of one sequence's calibration: all the reader keeps of the sequence's
+/// `ego_calib` entry.
+struct CamCalib {
+    /// The chosen ego camera's serial's position in [`ego_serials`] (a key part of [`SplitIndex::images`]).
+    serial_idx: u8,
+    /// `<serial>_mono10bit`, the camera's key in the calibration and its image directory.
+    cam: String,
+    /// Its intrinsic matrix.
+    k: [[f64; 3]; 3],
+    /// Its world→camera `[R | t]` by annotation frame, sorted by frame (104 bytes a frame).
+    extrinsics: Vec<(usize, [[f64; 4]; 3])>,
+}
+
+/// The headset serials the chosen ego camera may have (a view's two, or the one named).
+fn ego_serials(opts: &Options) -> Vec<String> {
+    match EGO_VIEWS.iter().find(|(v, _)| *v == opts.ego_camera) {
+        Some((_, serials)) => serials.iter().map(|s| s.to_string()).collect(),
+        None => vec![opts.ego_camera.clone()],
+    }
+}
+
+/// What the reader keeps of a sequence's calibration: the chosen ego camera's intrinsics and
+/// its extrinsic of every frame (other cameras are dropped as the file is read).
+fn cam_calib(opts: &Options, calib_path: &Path, seq: &str, mut cal: SeqCalib) -> Result<CamCalib> {
+    let serial = ego_serial(opts, calib_path, seq, &cal)?;
+    let serial_idx = ego_serials(opts).iter().position(|s| *s == serial).unwrap_or(0) as u8;
+    let cam = format!("{serial}_mono10bit");
+    let k = cal.intrinsics.remove(&cam).unwrap_or_default();
+    let mut extrinsics = Vec::new();
+    for (key, mut cams) in std::mem::take(&mut cal.extrinsics) {
+        // Frames are looked up by number; a key that is not a frame number in the file's
+        // six-digit form can never be looked up, as before.
+        if let Some(m) = cams.remove(&cam)
+            && let Ok(f) = key.parse::<usize>()
+            && frame_key(f) == key
+        {
+            extrinsics.push((f, m));
+        }
+    }
+    extrinsics.sort_unstable_by_key(|(f, _)| *f);
+    extrinsics.shrink_to_fit();
+    Ok(CamCalib { serial_idx, cam, k, extrinsics })
+}
+
+/// (sequence number, serial position, frame) of an ego image.
+type ImageKey = (u32, u8, u64);
+
+/// One annotation split except its 3D poses, which [`read_into`] streams a sequence at a time:
+/// the chosen ego camera's images, their validity and its calibration, indexed as the files are
+/// read (the other cameras' entries are never kept).
+struct SplitIndex {
     ego_path: PathBuf,
-    joints: Joint3d,
     joints_path: PathBuf,
-    calib: Calib,
     calib_path: PathBuf,
+    /// Sequence name → its number in the keys of `images`.
+    seq_ids: HashMap<String, u32>,
+    /// (sequence number, serial position, frame) → (image id, (width, height)).
+    images: HashMap<ImageKey, (u64, (u32, u32))>,
+    /// Image id → the per-image `joint_valid` of `ego_data`, for the images of `images`.
+    image_valid: HashMap<u64, Validity>,
+    /// Sequence → its chosen ego camera, or the error of a sequence that lacks it (returned when
+    /// one of its segments is read).
+    calib: BTreeMap<String, std::result::Result<CamCalib, DatasetError>>,
 }
 
-fn read_split(src: &Path, split: &str) -> Result<SplitData> {
-    let ego_path = annotation_file(src, split, "ego_data");
-    let joints_path = annotation_file(src, split, "joint_3d");
-    let calib_path = annotation_file(src, split, "ego_calib");
-    Ok(SplitData {
-        ego: read_json(&ego_path)?,
-        joints: read_json(&joints_path)?,
-        calib: read_json(&calib_path)?,
-        ego_path,
-        joints_path,
-        calib_path,
-    })
+impl SplitIndex {
+    /// Streams the split's `ego_data` and `ego_calib` files into the index.
+    fn read(src: &Path, opts: &Options, split: &str) -> Result<Self> {
+        let ego_path = annotation_file(src, split, "ego_data");
+        let joints_path = annotation_file(src, split, "joint_3d");
+        let calib_path = annotation_file(src, split, "ego_calib");
+        let serials = ego_serials(opts);
+        let mut seq_ids: HashMap<String, u32> = HashMap::new();
+        let mut images = HashMap::new();
+        // Flags of every annotation as a bit mask until the images tell which are kept (the file
+        // may list annotations before images).
+        let mut bits: HashMap<u64, u64> = HashMap::new();
+        {
+            let mut ims = Elements::new("images", |i, im: ImageRec| {
+                if im.width == 0 || im.height == 0 {
+                    return Err(
+                        DatasetError::new(&ego_path, "image size is zero").field(format!("images[{i}]"))
+                    );
+                }
+                if let Some(c) = serials.iter().position(|s| *s == im.camera) {
+                    let n = seq_ids.len() as u32;
+                    let sid = *seq_ids.entry(im.seq_name).or_insert(n);
+                    images.insert((sid, c as u8, im.frame_idx), (im.id, (im.width, im.height)));
+                }
+                Ok(())
+            });
+            let mut anns = Elements::new("annotations", |i, a: AnnRec| {
+                let v = validity(&ego_path, &format!("annotations[{i}].joint_valid"), &a.joint_valid)?;
+                bits.insert(a.image_id, v.iter().enumerate().fold(0u64, |b, (j, &x)| b | ((x as u64) << j)));
+                Ok(())
+            });
+            stream_json(&ego_path, &mut ims, &mut anns)?;
+        }
+        let mut image_valid = HashMap::with_capacity(images.len());
+        for (id, _) in images.values() {
+            if let Some(b) = bits.get(id) {
+                image_valid.insert(*id, std::array::from_fn(|j| b >> j & 1 == 1));
+            }
+        }
+        drop(bits);
+        let mut calib = BTreeMap::new();
+        {
+            let mut cals = Entries::new("calibration", |seq: String, cal: SeqCalib| {
+                let c = cam_calib(opts, &calib_path, &seq, cal);
+                calib.insert(seq, c);
+                Ok(())
+            });
+            stream_json(&calib_path, &mut cals, &mut NoStream)?;
+        }
+        Ok(SplitIndex { ego_path, joints_path, calib_path, seq_ids, images, image_valid, calib })
+    }
 }
 
-/// Reads AssemblyHands + Assembly101 under `src` into draft episodes.
+/// Reads AssemblyHands + Assembly101 under `src` into draft episodes (all in memory; `prepare`
+/// streams them with [`read_into`]).
 pub fn read(src: &Path, opts: &Options) -> Result<Prepared> {
+    let mut drafts = Vec::new();
+    let s = read_into(src, opts, &mut |d| {
+        drafts.push(d);
+        Ok(())
+    })?;
+    Ok(Prepared { benchmark: s.benchmark, fps: s.fps, drafts, report: s.report, source: s.source })
+}
+
+/// Reads AssemblyHands + Assembly101 under `src`, handing each draft episode to `sink` as soon
+/// as it is complete: the 3D poses are read one sequence at a time, so memory holds one
+/// sequence's annotation, the chosen ego camera's index and calibration, and what `sink` keeps.
+pub fn read_into(
+    src: &Path,
+    opts: &Options,
+    sink: &mut dyn FnMut(Draft) -> Result<()>,
+) -> Result<ReadSummary> {
     resample(0, 0, ANNOT_FPS, opts.fps).map_err(|m| DatasetError::new(src, m).field("fps"))?;
     if opts.exo_view.as_ref().is_some_and(|v| !EXO_CAMERAS.contains(&v.as_str())) {
         return Err(DatasetError::new(
@@ -390,34 +485,16 @@ pub fn read(src: &Path, opts: &Options) -> Result<Prepared> {
     }
     let actions = opts.actions.clone().unwrap_or_else(|| src.join("fine-grained-annotations"));
     let mut report = Report::new("assemblyhands");
-    let mut drafts = Vec::new();
     let mut inputs = Vec::new();
     for (split, csv) in [("train", "train.csv"), ("val", "validation.csv")] {
-        let data = read_split(src, split)?;
+        let index = SplitIndex::read(src, opts, split)?;
         let csv_path = actions.join(csv);
         let segments = read_segments(&csv_path)?;
         inputs.extend(
-            [&data.ego_path, &data.joints_path, &data.calib_path, &csv_path].map(|p| p.display().to_string()),
+            [&index.ego_path, &index.joints_path, &index.calib_path, &csv_path]
+                .map(|p| p.display().to_string()),
         );
-        let mut ids = Vec::new();
-        let before = drafts.len();
-        build_split(src, opts, split, &data, &segments, &mut report, &mut drafts)?;
-        for d in &drafts[before..] {
-            ids.push(d.id.clone());
-        }
-        if split == "val" {
-            // The paper's test set: a seeded half of the val *sequences* (candidates counted on
-            // val), so that no sequence has episodes in both val and test.
-            let seqs: BTreeSet<String> = ids.iter().map(|id| sequence_of(id).to_string()).collect();
-            let (_, test) = seeded_half(&seqs.into_iter().collect::<Vec<_>>(), opts.seed);
-            let test: BTreeSet<String> = test.into_iter().collect();
-            for d in &mut drafts[before..] {
-                if test.contains(sequence_of(&d.id)) {
-                    d.split = "test".into();
-                }
-            }
-            report.count("val sequences moved to test", test.len() as u64);
-        }
+        read_split(src, opts, split, &index, &segments, &mut report, sink)?;
     }
     let source = serde_json::json!({
         "reader": "exo2egopose prepare assemblyhands",
@@ -430,34 +507,71 @@ pub fn read(src: &Path, opts: &Options) -> Result<Prepared> {
         "min_hand_joints": opts.min_hand_joints,
         "min_frames": opts.min_frames,
     });
-    Ok(Prepared { benchmark: "assemblyhands".into(), fps: opts.fps, drafts, report, source })
+    Ok(ReadSummary { benchmark: "assemblyhands".into(), fps: opts.fps, report, source })
 }
 
+/// The episodes of one annotation split: its `joint_3d` is streamed sequence by sequence, and
+/// each sequence's segments become drafts while its poses are in memory.
 #[allow(clippy::too_many_arguments)]
-fn build_split(
+fn read_split(
     src: &Path,
     opts: &Options,
     split: &str,
-    data: &SplitData,
+    index: &SplitIndex,
     segments: &BTreeSet<Segment>,
     report: &mut Report,
-    drafts: &mut Vec<Draft>,
+    sink: &mut dyn FnMut(Draft) -> Result<()>,
 ) -> Result<()> {
-    let mut reader = SplitReader::new(src, opts, split, data)?;
-    let seqs: BTreeSet<&String> = data.joints.annotations.keys().collect();
-    for seq in data.calib.calibration.keys() {
-        if !seqs.contains(seq) {
+    let mut by_seq: BTreeMap<&str, Vec<&Segment>> = BTreeMap::new();
+    for s in segments {
+        by_seq.entry(s.seq.as_str()).or_default().push(s);
+    }
+    // The paper's test set: a seeded half of the val *sequences* (their candidates counted on
+    // val), so that no sequence has episodes in both val and test. The sequences are those with
+    // 3D annotation, calibration and action segments, known from a first pass over the keys of
+    // `joint_3d` (its values are skipped), so that each episode's split is final when written.
+    let test: BTreeSet<String> = if split == "val" {
+        let mut candidates = BTreeSet::new();
+        let mut keys = Entries::new("annotations", |seq: String, _: serde::de::IgnoredAny| {
+            if by_seq.contains_key(seq.as_str()) && index.calib.contains_key(&seq) {
+                candidates.insert(seq);
+            }
+            Ok(())
+        });
+        stream_json(&index.joints_path, &mut keys, &mut NoStream)?;
+        let (_, test) = seeded_half(&candidates.into_iter().collect::<Vec<_>>(), opts.seed);
+        report.count("val sequences moved to test", test.len() as u64);
+        test.into_iter().collect()
+    } else {
+        BTreeSet::new()
+    };
+    let mut reader = SplitReader { src, opts, split, index, exo_choice: HashMap::new() };
+    let mut annotated: BTreeSet<String> = BTreeSet::new();
+    {
+        let mut seqs = Entries::new("annotations", |seq: String, frames3d: BTreeMap<String, Frame3d>| {
+            for seg in by_seq.get(seq.as_str()).into_iter().flatten() {
+                report.expect(split);
+                match reader.segment(seg, &frames3d, report)? {
+                    Ok(mut draft) => {
+                        if test.contains(&seq) {
+                            draft.split = "test".into();
+                        }
+                        sink(draft)?;
+                    }
+                    Err(why) => report.drop(why),
+                }
+            }
+            annotated.insert(seq);
+            Ok(())
+        });
+        stream_json(&index.joints_path, &mut seqs, &mut NoStream)?;
+    }
+    for seq in index.calib.keys() {
+        if !annotated.contains(seq) {
             report.count(format!("{split}: sequences with calibration but no 3D annotation"), 1);
         }
     }
-    for seg in segments.iter().filter(|s| seqs.contains(&s.seq)) {
-        report.expect(split);
-        match reader.segment(seg, report)? {
-            Ok(draft) => drafts.push(draft),
-            Err(why) => report.drop(why),
-        }
-    }
-    let outside = segments.iter().filter(|s| !seqs.contains(&s.seq)).count() as u64;
+    let outside = segments.iter().filter(|s| !annotated.contains(&s.seq)).count() as u64;
     if outside > 0 {
         report.count(
             format!("{split}: action segments of sequences without AssemblyHands annotation"),
@@ -467,20 +581,13 @@ fn build_split(
     Ok(())
 }
 
-/// (sequence, camera, frame) of an ego image.
-type ImageKey<'a> = (&'a str, &'a str, u64);
-
-/// One annotation split being turned into episodes, one segment at a time: its inputs, the
-/// lookups into its ego images, and the exo camera chosen per sequence.
+/// One annotation split being turned into episodes, one segment at a time: its index and the
+/// exo camera chosen per sequence.
 struct SplitReader<'a> {
     src: &'a Path,
     opts: &'a Options,
     split: &'a str,
-    data: &'a SplitData,
-    /// (sequence, camera, frame) → (image id, (width, height)).
-    images: HashMap<ImageKey<'a>, (u64, (u32, u32))>,
-    /// Image id → the per-image `joint_valid` of `ego_data`.
-    image_valid: HashMap<u64, Validity>,
+    index: &'a SplitIndex,
     /// The exo camera of each sequence, chosen on first use (`None`: the sequence has none).
     exo_choice: HashMap<String, Option<String>>,
 }
@@ -488,13 +595,11 @@ struct SplitReader<'a> {
 /// The ego camera of one sequence, as a segment reads it.
 struct SeqCam<'a> {
     seq: &'a str,
-    cal: &'a SeqCalib,
+    cal: &'a CamCalib,
     /// The sequence's 3D annotation by frame key.
     frames3d: &'a BTreeMap<String, Frame3d>,
-    /// The headset serial of the chosen ego camera.
-    serial: String,
-    /// `<serial>_mono10bit`, the camera's key in the calibration and its image directory.
-    cam: String,
+    /// The sequence's number in the image index (`None`: it has no ego image).
+    sid: Option<u32>,
 }
 
 /// The sampled frames of one segment: poses in the ego camera and their validity, and per frame
@@ -508,43 +613,22 @@ struct SegmentFrames {
 }
 
 impl<'a> SplitReader<'a> {
-    /// Indexes the split's ego images: id and size by (sequence, camera, frame), and the
-    /// per-image validity.
-    fn new(src: &'a Path, opts: &'a Options, split: &'a str, data: &'a SplitData) -> Result<Self> {
-        let mut images: HashMap<ImageKey, (u64, (u32, u32))> = HashMap::new();
-        for (i, im) in data.ego.images.iter().enumerate() {
-            if im.width == 0 || im.height == 0 {
-                return Err(
-                    DatasetError::new(&data.ego_path, "image size is zero").field(format!("images[{i}]"))
-                );
-            }
-            images.insert(
-                (im.seq_name.as_str(), im.camera.as_str(), im.frame_idx),
-                (im.id, (im.width, im.height)),
-            );
-        }
-        let mut image_valid: HashMap<u64, Validity> = HashMap::new();
-        for (i, a) in data.ego.annotations.iter().enumerate() {
-            image_valid.insert(
-                a.image_id,
-                validity(&data.ego_path, &format!("annotations[{i}].joint_valid"), &a.joint_valid)?,
-            );
-        }
-        Ok(SplitReader { src, opts, split, data, images, image_valid, exo_choice: HashMap::new() })
-    }
-
     /// The draft episode of one segment (of a sequence with 3D annotation), or the reason it is
     /// dropped.
-    fn segment(&mut self, seg: &Segment, report: &mut Report) -> Result<std::result::Result<Draft, String>> {
-        let (src, opts, data) = (self.src, self.opts, self.data);
+    fn segment(
+        &mut self,
+        seg: &Segment,
+        frames3d: &BTreeMap<String, Frame3d>,
+        report: &mut Report,
+    ) -> Result<std::result::Result<Draft, String>> {
+        let (src, opts, index) = (self.src, self.opts, self.index);
         let seq = seg.seq.as_str();
-        let frames3d = &data.joints.annotations[&seg.seq];
-        let Some(cal) = data.calib.calibration.get(seq) else {
-            return Ok(Err("sequence has no ego calibration".into()));
+        let cal = match index.calib.get(seq) {
+            None => return Ok(Err("sequence has no ego calibration".into())),
+            Some(Err(e)) => return Err(e.clone()),
+            Some(Ok(c)) => c,
         };
-        let serial = ego_serial(opts, &data.calib_path, seq, cal)?;
-        let cam = format!("{serial}_mono10bit");
-        let sc = SeqCam { seq, cal, frames3d, serial, cam };
+        let sc = SeqCam { seq, cal, frames3d, sid: index.seq_ids.get(seq).copied() };
         // The 60 fps frames of the segment, resampled.
         let first = 2 * seg.start as i64 + opts.action_offset;
         let last = 2 * seg.end as i64 + 1 + opts.action_offset;
@@ -560,7 +644,7 @@ impl<'a> SplitReader<'a> {
             )));
         }
         let id = format!("{seq}_{:06}-{:06}_a{}", seg.start, seg.end, seg.action_id);
-        let image_dir = src.join("images/ego_images_rectified").join(self.split).join(seq).join(&sc.cam);
+        let image_dir = src.join("images/ego_images_rectified").join(self.split).join(seq).join(&sc.cal.cam);
         let frames = self.read_frames(&sc, &sampled, &image_dir, report)?;
         if !frames.valid.iter().any(|v| v.iter().any(|&x| x)) {
             return Ok(Err("no frame of the segment has a valid hand".into()));
@@ -582,9 +666,9 @@ impl<'a> SplitReader<'a> {
             })?,
         };
         let intrinsics = intrinsics_of(
-            &data.calib_path,
-            &format!("calibration.{seq}.intrinsics.{}", sc.cam),
-            &cal.intrinsics[&sc.cam],
+            &index.calib_path,
+            &format!("calibration.{seq}.intrinsics.{}", cal.cam),
+            &cal.k,
             size,
         )?;
         // Exo view.
@@ -627,26 +711,26 @@ impl<'a> SplitReader<'a> {
             image: Vec::with_capacity(sampled.len()),
             size: None,
         };
-        let (seq, cam) = (sc.seq, sc.cam.as_str());
+        let (seq, cam) = (sc.seq, sc.cal.cam.as_str());
         for &f in sampled {
             let key = frame_key(f);
-            let ext = match sc.cal.extrinsics.get(&key).and_then(|m| m.get(cam)) {
-                Some(m) => Some(rigid_of(
-                    &self.data.calib_path,
+            let ext = match sc.cal.extrinsics.binary_search_by_key(&f, |(g, _)| *g).ok() {
+                Some(i) => Some(rigid_of(
+                    &self.index.calib_path,
                     &format!("calibration.{seq}.extrinsics.{key}.{cam}"),
-                    m,
+                    &sc.cal.extrinsics[i].1,
                 )?),
                 None => None,
             };
             let path = image_dir.join(format!("{key}.jpg"));
-            let img = self.images.get(&(seq, sc.serial.as_str(), f as u64));
+            let img = sc.sid.and_then(|sid| self.index.images.get(&(sid, sc.cal.serial_idx, f as u64)));
             if let Some((_, s)) = img {
                 out.size.get_or_insert(*s);
             }
             out.image.push(path.is_file().then_some(path));
             let (mut p, mut v): (Pose, Validity) = ([[0.0; 3]; NUM_JOINTS], [false; NUM_JOINTS]);
             if let (Some(fr), Some(r)) = (sc.frames3d.get(&key), ext) {
-                let from_image = img.and_then(|(id, _)| self.image_valid.get(id)).copied();
+                let from_image = img.and_then(|(id, _)| self.index.image_valid.get(id)).copied();
                 (p, v) = self.frame_pose(seq, &key, fr, &r, from_image, report)?;
             } else if ext.is_none() {
                 report.count("annotated frames without an ego extrinsic, before segment selection (pose marked invalid)", 1);
@@ -672,7 +756,7 @@ impl<'a> SplitReader<'a> {
         from_image: Option<Validity>,
         report: &mut Report,
     ) -> Result<(Pose, Validity)> {
-        let joints_path = &self.data.joints_path;
+        let joints_path = &self.index.joints_path;
         let (mut p, mut v): (Pose, Validity) = ([[0.0; 3]; NUM_JOINTS], [false; NUM_JOINTS]);
         let at = format!("annotations.{seq}.{key}");
         if fr.world_coord.len() != NUM_JOINTS {
@@ -824,10 +908,4 @@ fn fill_nearest<T: Clone>(xs: &[Option<T>]) -> Option<Vec<T>> {
             })
             .collect(),
     )
-}
-
-/// The sequence of an episode id `{seq}_{start:06}-{end:06}_a{action}` (the sequence name may
-/// itself hold underscores; the two suffix fields do not).
-fn sequence_of(id: &str) -> &str {
-    id.rsplitn(3, '_').nth(2).unwrap_or(id)
 }

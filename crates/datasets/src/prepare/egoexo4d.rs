@@ -111,7 +111,7 @@
 
 use super::frames::FrameSrc;
 use super::json::{LooseBool, nan_hint, read_json};
-use super::{Draft, ExoDraft, Prepared, Report, seeded_half};
+use super::{Draft, ExoDraft, Prepared, ReadSummary, Report, seeded_half};
 use crate::error::{DatasetError, Result};
 use crate::format::{Alignment, Instruction};
 use hands::joints::{from_egoexo_order, index_of_egoexo_key};
@@ -880,8 +880,31 @@ fn check_options(src: &Path, opts: &Options) -> Result<usize> {
     Ok(step)
 }
 
-/// Reads the Ego-Exo4D hand benchmark under `src` into draft episodes (see the module docs).
+/// Reads the Ego-Exo4D hand benchmark under `src` into draft episodes (see the module docs), in
+/// id order (all in memory; `prepare` streams them with [`read_into`]).
 pub fn read(src: &Path, opts: &Options) -> Result<Prepared> {
+    let mut drafts = Vec::new();
+    let s = read_into(src, opts, &mut |d| {
+        drafts.push(d);
+        Ok(())
+    })?;
+    drafts.sort_by(|a, b| a.id.cmp(&b.id));
+    Ok(Prepared { benchmark: s.benchmark, fps: s.fps, drafts, report: s.report, source: s.source })
+}
+
+/// The episodes' frame rate with these options (the source's 30 fps over `--step`).
+pub fn output_fps(src: &Path, opts: &Options) -> Result<f64> {
+    Ok(SOURCE_FPS / check_options(src, opts)? as f64)
+}
+
+/// Reads the Ego-Exo4D hand benchmark under `src`, one take at a time, handing each draft
+/// episode to `sink` as soon as its take is read: memory holds one take's annotation and camera
+/// poses (and, with `--processed`, the processed file), not the benchmark's episodes.
+pub fn read_into(
+    src: &Path,
+    opts: &Options,
+    sink: &mut dyn FnMut(Draft) -> Result<()>,
+) -> Result<ReadSummary> {
     let step = check_options(src, opts)?;
     let fps = SOURCE_FPS / step as f64;
     let mut report = Report::new(BENCHMARK);
@@ -908,7 +931,6 @@ pub fn read(src: &Path, opts: &Options) -> Result<Prepared> {
     let (per_take, undescribed) = candidates(&used, &atomic, &takes_path, opts.seed)?;
 
     let mut processed: BTreeMap<&'static str, BTreeMap<String, ProcessedTake>> = BTreeMap::new();
-    let mut drafts = Vec::new();
     let mut takes_read = 0u64;
     for (take, split, cands) in per_take {
         // `expected` counts a test candidate under val, its source, as every reader does.
@@ -932,7 +954,7 @@ pub fn read(src: &Path, opts: &Options) -> Result<Prepared> {
         takes_read += 1;
         for c in cands {
             match episode(take, &c, &mut data, opts, step)? {
-                Ok(d) => drafts.push(d),
+                Ok(d) => sink(d)?,
                 Err(why) => report.drop(why),
             }
         }
@@ -943,9 +965,8 @@ pub fn read(src: &Path, opts: &Options) -> Result<Prepared> {
         report.count("ego-pose takes without atomic descriptions", undescribed);
     }
     tally.into_report(&mut report, opts, step);
-    drafts.sort_by(|a, b| a.id.cmp(&b.id));
     let source = source_record(src, opts, step);
-    Ok(Prepared { benchmark: BENCHMARK.into(), fps, drafts, report, source })
+    Ok(ReadSummary { benchmark: BENCHMARK.into(), fps, report, source })
 }
 
 /// The takes of the hand benchmark, in split order: those of `train` and `val` whose benchmarks

@@ -35,6 +35,186 @@ fn from_reader<T: DeserializeOwned, R: Read>(path: &Path, r: NanFilter<R>) -> Re
     Ok(value)
 }
 
+/// One member of a file's top-level object that [`stream_json`] hands over piece by piece: an
+/// array element by element ([`Elements`]) or an object entry by entry ([`Entries`]), so that only
+/// one piece is in memory at a time.
+pub trait Stream {
+    /// The member's key.
+    fn name(&self) -> &'static str;
+    /// Reads the member's value from `map`, whose key was just read.
+    fn read<'de, A: de::MapAccess<'de>>(&mut self, map: &mut A) -> std::result::Result<(), A::Error>;
+    /// The error the consumer returned, which stopped the parse.
+    fn failure(&mut self) -> Option<DatasetError>;
+}
+
+/// The elements of a top-level array member, each handed to `each` with its index.
+pub struct Elements<V, F> {
+    name: &'static str,
+    each: F,
+    failed: Option<DatasetError>,
+    _v: std::marker::PhantomData<fn() -> V>,
+}
+
+impl<V: DeserializeOwned, F: FnMut(usize, V) -> Result<()>> Elements<V, F> {
+    /// Streams member `name`'s elements into `each`.
+    pub fn new(name: &'static str, each: F) -> Self {
+        Elements { name, each, failed: None, _v: std::marker::PhantomData }
+    }
+}
+
+/// The entries of a top-level object member, each handed to `each` with its key.
+pub struct Entries<V, F> {
+    name: &'static str,
+    each: F,
+    failed: Option<DatasetError>,
+    _v: std::marker::PhantomData<fn() -> V>,
+}
+
+impl<V: DeserializeOwned, F: FnMut(String, V) -> Result<()>> Entries<V, F> {
+    /// Streams member `name`'s entries into `each`.
+    pub fn new(name: &'static str, each: F) -> Self {
+        Entries { name, each, failed: None, _v: std::marker::PhantomData }
+    }
+}
+
+/// What a stream's consumer error turns into inside serde (replaced by the consumer's own error).
+const STOPPED: &str = "stopped by the reader";
+
+impl<V: DeserializeOwned, F: FnMut(usize, V) -> Result<()>> Stream for Elements<V, F> {
+    fn name(&self) -> &'static str {
+        self.name
+    }
+    fn read<'de, A: de::MapAccess<'de>>(&mut self, map: &mut A) -> std::result::Result<(), A::Error> {
+        struct Seed<'s, V, F>(&'s mut Elements<V, F>);
+        impl<'de, V: DeserializeOwned, F: FnMut(usize, V) -> Result<()>> de::DeserializeSeed<'de> for Seed<'_, V, F> {
+            type Value = ();
+            fn deserialize<D: Deserializer<'de>>(self, d: D) -> std::result::Result<(), D::Error> {
+                d.deserialize_seq(self)
+            }
+        }
+        impl<'de, V: DeserializeOwned, F: FnMut(usize, V) -> Result<()>> de::Visitor<'de> for Seed<'_, V, F> {
+            type Value = ();
+            fn expecting(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
+                write!(f, "an array")
+            }
+            fn visit_seq<S: de::SeqAccess<'de>>(self, mut seq: S) -> std::result::Result<(), S::Error> {
+                let mut i = 0;
+                while let Some(v) = seq.next_element::<V>()? {
+                    if let Err(e) = (self.0.each)(i, v) {
+                        self.0.failed = Some(e);
+                        return Err(de::Error::custom(STOPPED));
+                    }
+                    i += 1;
+                }
+                Ok(())
+            }
+        }
+        map.next_value_seed(Seed(self))
+    }
+    fn failure(&mut self) -> Option<DatasetError> {
+        self.failed.take()
+    }
+}
+
+impl<V: DeserializeOwned, F: FnMut(String, V) -> Result<()>> Stream for Entries<V, F> {
+    fn name(&self) -> &'static str {
+        self.name
+    }
+    fn read<'de, A: de::MapAccess<'de>>(&mut self, map: &mut A) -> std::result::Result<(), A::Error> {
+        struct Seed<'s, V, F>(&'s mut Entries<V, F>);
+        impl<'de, V: DeserializeOwned, F: FnMut(String, V) -> Result<()>> de::DeserializeSeed<'de>
+            for Seed<'_, V, F>
+        {
+            type Value = ();
+            fn deserialize<D: Deserializer<'de>>(self, d: D) -> std::result::Result<(), D::Error> {
+                d.deserialize_map(self)
+            }
+        }
+        impl<'de, V: DeserializeOwned, F: FnMut(String, V) -> Result<()>> de::Visitor<'de> for Seed<'_, V, F> {
+            type Value = ();
+            fn expecting(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
+                write!(f, "an object")
+            }
+            fn visit_map<M: de::MapAccess<'de>>(self, mut map: M) -> std::result::Result<(), M::Error> {
+                while let Some(k) = map.next_key::<String>()? {
+                    let v = map.next_value::<V>()?;
+                    if let Err(e) = (self.0.each)(k, v) {
+                        self.0.failed = Some(e);
+                        return Err(de::Error::custom(STOPPED));
+                    }
+                }
+                Ok(())
+            }
+        }
+        map.next_value_seed(Seed(self))
+    }
+    fn failure(&mut self) -> Option<DatasetError> {
+        self.failed.take()
+    }
+}
+
+/// No second member ([`stream_json`] with one stream).
+pub struct NoStream;
+
+impl Stream for NoStream {
+    fn name(&self) -> &'static str {
+        ""
+    }
+    fn read<'de, A: de::MapAccess<'de>>(&mut self, map: &mut A) -> std::result::Result<(), A::Error> {
+        map.next_value::<de::IgnoredAny>().map(|_| ())
+    }
+    fn failure(&mut self) -> Option<DatasetError> {
+        None
+    }
+}
+
+/// Reads the top-level object of `path` in one pass, handing members `a` and `b` (each required)
+/// to their streams in the order the file has them and skipping every other member. Errors name
+/// the key path as [`read_json`]'s do; an error a stream's consumer returns stops the parse and is
+/// returned as it is.
+pub fn stream_json<A: Stream, B: Stream>(path: &Path, a: &mut A, b: &mut B) -> Result<()> {
+    struct Top<'s, A, B>(&'s mut A, &'s mut B);
+    impl<'de, A: Stream, B: Stream> de::Visitor<'de> for Top<'_, A, B> {
+        type Value = ();
+        fn expecting(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
+            write!(f, "an object")
+        }
+        fn visit_map<M: de::MapAccess<'de>>(self, mut map: M) -> std::result::Result<(), M::Error> {
+            let (mut seen_a, mut seen_b) = (false, self.1.name().is_empty());
+            while let Some(k) = map.next_key::<String>()? {
+                if k == self.0.name() && !seen_a {
+                    self.0.read(&mut map)?;
+                    seen_a = true;
+                } else if k == self.1.name() && !seen_b {
+                    self.1.read(&mut map)?;
+                    seen_b = true;
+                } else {
+                    map.next_value::<de::IgnoredAny>()?;
+                }
+            }
+            if !seen_a {
+                return Err(de::Error::missing_field(self.0.name()));
+            }
+            if !seen_b {
+                return Err(de::Error::missing_field(self.1.name()));
+            }
+            Ok(())
+        }
+    }
+    let file = std::fs::File::open(path).map_err(|e| DatasetError::io(path, e))?;
+    let mut de =
+        serde_json::Deserializer::from_reader(BufReader::with_capacity(1 << 16, NanFilter::new(file)));
+    let mut track = serde_path_to_error::Track::new();
+    let parsed =
+        Deserializer::deserialize_map(serde_path_to_error::Deserializer::new(&mut de, &mut track), Top(a, b));
+    if let Some(e) = a.failure().or_else(|| b.failure()) {
+        return Err(e);
+    }
+    parsed.map_err(|e| located(path, serde_path_to_error::Error::new(track.path(), e)))?;
+    de.end().map_err(|e| DatasetError::new(path, format!("invalid JSON: {e}")))?;
+    Ok(())
+}
+
 /// The error of a failed deserialisation, with its key path as the field. A missing or unknown
 /// key is named in full: the path of its object plus the key (`ego.intrinsics.fx`).
 fn located(path: &Path, e: serde_path_to_error::Error<serde_json::Error>) -> DatasetError {
@@ -331,5 +511,61 @@ mod tests {
         let f: FlatNumbers = parse_json(Path::new("x"), b"[1, [0], 1.0]").expect("parses");
         assert_eq!(f.0, [1.0, 0.0, 1.0]);
         assert!(parse_json::<FlatNumbers>(Path::new("x"), b"[[1, 2]]").is_err());
+    }
+
+    fn temp_json(name: &str, text: &str) -> std::path::PathBuf {
+        let p = std::env::temp_dir().join(format!("exo2egopose-json-{}-{name}.json", std::process::id()));
+        std::fs::write(&p, text).expect("write");
+        p
+    }
+
+    #[test]
+    fn streams_members_in_either_order_and_skips_the_rest() {
+        for text in [
+            r#"{"b": {"x": [1], "y": [2, NaN]}, "skip": [1, 2], "a": [10, 20, 30]}"#,
+            r#"{"a": [10, 20, 30], "b": {"x": [1], "y": [2, NaN]}}"#,
+        ] {
+            let p = temp_json("order", text);
+            let (mut got_a, mut got_b) = (Vec::new(), Vec::new());
+            let mut a = Elements::new("a", |i, v: u32| {
+                got_a.push((i, v));
+                Ok(())
+            });
+            let mut b = Entries::new("b", |k, v: Vec<Option<f64>>| {
+                got_b.push((k, v.len()));
+                Ok(())
+            });
+            stream_json(&p, &mut a, &mut b).expect("streams");
+            assert_eq!(got_a, [(0, 10), (1, 20), (2, 30)]);
+            assert_eq!(got_b, [("x".to_string(), 1), ("y".to_string(), 2)]);
+            std::fs::remove_file(&p).ok();
+        }
+    }
+
+    #[test]
+    fn a_streamed_member_names_its_errors_and_stops_at_the_consumers() {
+        let p = temp_json("errors", r#"{"annotations": {"s1": {"f": [1, 2]}, "s2": {"f": [1, "x"]}}}"#);
+        #[derive(Deserialize)]
+        struct Rec {
+            #[allow(dead_code)]
+            f: Vec<f64>,
+        }
+        let mut seen = Vec::new();
+        let mut s = Entries::new("annotations", |k, _: Rec| {
+            seen.push(k);
+            Ok(())
+        });
+        let e = stream_json(&p, &mut s, &mut NoStream).expect_err("bad value");
+        assert_eq!(e.field.as_deref(), Some("annotations.s2.f[1]"), "{e}");
+        assert_eq!(seen, ["s1"], "the first entry was handed over before the second failed");
+        let mut s = Entries::new("annotations", |k: String, _: Rec| {
+            Err(DatasetError::new("consumer", format!("no {k}")))
+        });
+        let e = stream_json(&p, &mut s, &mut NoStream).expect_err("consumer error");
+        assert_eq!(e.message, "no s1", "the consumer's own error: {e}");
+        let mut s = Elements::new("images", |_, _: u8| Ok(()));
+        let e = stream_json(&p, &mut s, &mut NoStream).expect_err("missing member");
+        assert!(e.to_string().contains("missing field `images`"), "{e}");
+        std::fs::remove_file(&p).ok();
     }
 }

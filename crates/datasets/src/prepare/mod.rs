@@ -4,7 +4,10 @@
 //! A reader turns a dataset's own files into [`Draft`] episodes — poses already in the ego camera
 //! of each frame, millimetres, the protocol's joint order; instructions on the episode's frames;
 //! frame sources for the ego camera and one exo view — and counts what its filters dropped in a
-//! [`Report`]. [`write_benchmark`] then writes the episode format (docs/episode-format.md):
+//! [`Report`]. [`write_benchmark`] (all drafts at once) or [`BenchmarkWriter`] (one draft at a
+//! time, as the AssemblyHands and Ego-Exo4D readers' `read_into` hand them over, so that memory
+//! holds a sequence or a take rather than the dataset) then writes the episode format
+//! (docs/episode-format.md):
 //!
 //! - each episode is built in a temporary directory and renamed into place, with a record of its
 //!   input fingerprint and output checksums (`episodes/<id>/.prepared.json`); an episode whose
@@ -171,6 +174,20 @@ pub struct Prepared {
     pub source: serde_json::Value,
 }
 
+/// What a streaming reader returns once it has handed every draft to its sink: a [`Prepared`]
+/// without the drafts.
+#[derive(Debug, Clone)]
+pub struct ReadSummary {
+    /// The benchmark name written into the manifest.
+    pub benchmark: String,
+    /// The episodes' frame rate.
+    pub fps: f64,
+    /// Expected counts per split and what the filters dropped.
+    pub report: Report,
+    /// Provenance for the manifest.
+    pub source: serde_json::Value,
+}
+
 /// Counts of one split: candidate episodes the source lists and episodes written.
 #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
 pub struct SplitCounts {
@@ -308,97 +325,169 @@ struct ShardFile {
     episodes: BTreeMap<String, EpisodeRecord>,
 }
 
-/// Options of [`write_benchmark`].
+/// Options of [`write_benchmark`] and [`BenchmarkWriter`].
 pub struct WriteOptions<'a> {
     /// The part of the dataset this run writes.
     pub shard: Shard,
     /// Worker threads writing episodes.
     pub workers: usize,
-    /// Called after each episode with (done, total).
-    pub progress: &'a (dyn Fn(usize, usize) + Sync),
+    /// Called after each episode with the episodes done and, where known, the total
+    /// ([`write_benchmark`] knows it; a streaming reader does not).
+    pub progress: &'a (dyn Fn(usize, Option<usize>) + Sync),
 }
 
-/// Writes the drafts as a benchmark directory `out` (see the module docs).
+/// Writes the drafts as a benchmark directory `out` (see the module docs): a
+/// [`BenchmarkWriter`] that is handed every draft at once.
 pub fn write_benchmark(
     out: &Path,
     benchmark: &str,
     fps: f64,
     drafts: Vec<Draft>,
-    mut report: Report,
+    report: Report,
     source: serde_json::Value,
     opts: &WriteOptions,
 ) -> Result<Written> {
-    std::fs::create_dir_all(out.join("episodes")).map_err(|e| DatasetError::io(out, e))?;
-    remove_temp_entries(out).map_err(|e| DatasetError::io(out, e))?;
+    // Every draft is checked before the first is written.
     let mut seen = std::collections::BTreeSet::new();
     for d in &drafts {
-        if d.id.is_empty() || d.id.contains(['/', '\\']) || d.id.starts_with('.') {
-            return Err(DatasetError::new(
-                out,
-                format!("episode id `{}` is not a plain directory name", d.id),
-            ));
-        }
-        if !seen.insert(d.id.as_str()) {
-            return Err(DatasetError::new(out, format!("two episodes have the id `{}`", d.id)).episode(&d.id));
-        }
-        d.check().map_err(|m| DatasetError::new(out, m).episode(&d.id))?;
+        check_draft(out, d, &mut seen)?;
     }
-    let mine: Vec<&Draft> = drafts.iter().filter(|d| opts.shard.owns(&d.id)).collect();
-    let next = std::sync::atomic::AtomicUsize::new(0);
-    let done = std::sync::atomic::AtomicUsize::new(0);
-    let workers = opts.workers.clamp(1, mine.len().max(1));
-    let results: Vec<Result<Vec<(String, EpisodeRecord, bool)>>> = std::thread::scope(|s| {
-        let handles: Vec<_> = (0..workers)
-            .map(|_| {
-                s.spawn(|| {
-                    let mut got = Vec::new();
-                    loop {
-                        let i = next.fetch_add(1, std::sync::atomic::Ordering::SeqCst);
-                        let Some(d) = mine.get(i) else { return Ok(got) };
-                        let (rec, wrote) = write_one(out, fps, d)?;
-                        got.push((d.id.clone(), rec, wrote));
-                        let k = done.fetch_add(1, std::sync::atomic::Ordering::SeqCst) + 1;
-                        (opts.progress)(k, mine.len());
-                    }
-                })
-            })
-            .collect();
-        handles
-            .into_iter()
-            .map(|h| h.join().unwrap_or_else(|_| Err(DatasetError::new(out, "a writer thread panicked"))))
-            .collect()
-    });
-    let mut records = BTreeMap::new();
-    let mut written = 0;
-    for r in results {
-        for (id, rec, wrote) in r? {
-            written += wrote as usize;
-            records.insert(id, rec);
-        }
+    let mut w = BenchmarkWriter::new(out, benchmark, fps, opts)?;
+    w.total = Some(drafts.iter().filter(|d| opts.shard.owns(&d.id)).count());
+    for d in drafts {
+        w.put(d)?;
     }
-    let unchanged = records.len() - written;
-    if opts.shard.count > 1 {
-        count_found(&mut report, &records);
-        let file = ShardFile {
+    w.finish(report, source)
+}
+
+/// An episode id must be a plain directory name, unique in the benchmark, and the draft
+/// consistent.
+fn check_draft(out: &Path, d: &Draft, seen: &mut std::collections::BTreeSet<String>) -> Result<()> {
+    if d.id.is_empty() || d.id.contains(['/', '\\']) || d.id.starts_with('.') {
+        return Err(DatasetError::new(out, format!("episode id `{}` is not a plain directory name", d.id)));
+    }
+    if !seen.insert(d.id.clone()) {
+        return Err(DatasetError::new(out, format!("two episodes have the id `{}`", d.id)).episode(&d.id));
+    }
+    d.check().map_err(|m| DatasetError::new(out, m).episode(&d.id))
+}
+
+/// The writer of a benchmark directory that takes the drafts one at a time, as a streaming reader
+/// produces them: each is checked when it arrives, at most `2 · workers` wait to be written (by
+/// `workers` threads at once), and [`finish`](Self::finish) writes the manifest, the report and
+/// the checksums. Memory stays bounded by a few episodes whatever the dataset's size.
+pub struct BenchmarkWriter<'a> {
+    out: PathBuf,
+    benchmark: String,
+    fps: f64,
+    opts: &'a WriteOptions<'a>,
+    seen: std::collections::BTreeSet<String>,
+    queue: Vec<Draft>,
+    records: BTreeMap<String, EpisodeRecord>,
+    written: usize,
+    done: usize,
+    total: Option<usize>,
+}
+
+impl<'a> BenchmarkWriter<'a> {
+    /// Opens `out` (created if needed; temporary entries of an interrupted run are removed).
+    pub fn new(out: &Path, benchmark: &str, fps: f64, opts: &'a WriteOptions<'a>) -> Result<Self> {
+        std::fs::create_dir_all(out.join("episodes")).map_err(|e| DatasetError::io(out, e))?;
+        remove_temp_entries(out).map_err(|e| DatasetError::io(out, e))?;
+        Ok(BenchmarkWriter {
+            out: out.to_path_buf(),
             benchmark: benchmark.into(),
             fps,
-            shard: opts.shard.index,
-            of: opts.shard.count,
-            source,
-            report: report.clone(),
-            episodes: records,
-        };
-        let dir = out.join(SHARDS_DIR);
-        std::fs::create_dir_all(&dir).map_err(|e| DatasetError::io(&dir, e))?;
-        let path = dir.join(format!("{}-of-{}.json", opts.shard.index, opts.shard.count));
-        write_json_if_changed(&path, &file)?;
-        return Ok(Written { written, unchanged, manifest_written: false, report });
+            opts,
+            seen: Default::default(),
+            queue: Vec::new(),
+            records: BTreeMap::new(),
+            written: 0,
+            done: 0,
+            total: None,
+        })
     }
-    // Episodes of an earlier run that this input no longer produces are left out of the manifest
-    // and removed, so the directory always matches its manifest.
-    remove_stale(out, &records)?;
-    let manifest_written = finish(out, benchmark, fps, &records, &mut report, source)?;
-    Ok(Written { written, unchanged, manifest_written, report })
+
+    /// Takes one draft: checks it and queues it if this run's shard owns it, writing the queue
+    /// when it is full.
+    pub fn put(&mut self, d: Draft) -> Result<()> {
+        check_draft(&self.out, &d, &mut self.seen)?;
+        if self.opts.shard.owns(&d.id) {
+            self.queue.push(d);
+            if self.queue.len() >= 2 * self.opts.workers.max(1) {
+                self.flush()?;
+            }
+        }
+        Ok(())
+    }
+
+    /// Writes the queued drafts, `workers` at a time.
+    fn flush(&mut self) -> Result<()> {
+        let queue = std::mem::take(&mut self.queue);
+        let next = std::sync::atomic::AtomicUsize::new(0);
+        let done = std::sync::atomic::AtomicUsize::new(self.done);
+        let (out, fps, total, progress) = (self.out.as_path(), self.fps, self.total, self.opts.progress);
+        let workers = self.opts.workers.clamp(1, queue.len().max(1));
+        let results: Vec<Result<Vec<(String, EpisodeRecord, bool)>>> = std::thread::scope(|s| {
+            let handles: Vec<_> = (0..workers)
+                .map(|_| {
+                    s.spawn(|| {
+                        let mut got = Vec::new();
+                        loop {
+                            let i = next.fetch_add(1, std::sync::atomic::Ordering::SeqCst);
+                            let Some(d) = queue.get(i) else { return Ok(got) };
+                            let (rec, wrote) = write_one(out, fps, d)?;
+                            got.push((d.id.clone(), rec, wrote));
+                            let k = done.fetch_add(1, std::sync::atomic::Ordering::SeqCst) + 1;
+                            progress(k, total);
+                        }
+                    })
+                })
+                .collect();
+            handles
+                .into_iter()
+                .map(|h| h.join().unwrap_or_else(|_| Err(DatasetError::new(out, "a writer thread panicked"))))
+                .collect()
+        });
+        self.done = done.into_inner();
+        for r in results {
+            for (id, rec, wrote) in r? {
+                self.written += wrote as usize;
+                self.records.insert(id, rec);
+            }
+        }
+        Ok(())
+    }
+
+    /// Writes what is queued, then the manifest, the report and the checksums (or, for a shard,
+    /// its shard file); removes episodes of an earlier run that this input no longer produces.
+    pub fn finish(mut self, mut report: Report, source: serde_json::Value) -> Result<Written> {
+        self.flush()?;
+        let (out, opts, written) = (self.out.as_path(), self.opts, self.written);
+        let unchanged = self.records.len() - written;
+        if opts.shard.count > 1 {
+            count_found(&mut report, &self.records);
+            let file = ShardFile {
+                benchmark: self.benchmark.clone(),
+                fps: self.fps,
+                shard: opts.shard.index,
+                of: opts.shard.count,
+                source,
+                report: report.clone(),
+                episodes: std::mem::take(&mut self.records),
+            };
+            let dir = out.join(SHARDS_DIR);
+            std::fs::create_dir_all(&dir).map_err(|e| DatasetError::io(&dir, e))?;
+            let path = dir.join(format!("{}-of-{}.json", opts.shard.index, opts.shard.count));
+            write_json_if_changed(&path, &file)?;
+            return Ok(Written { written, unchanged, manifest_written: false, report });
+        }
+        // Episodes of an earlier run that this input no longer produces are left out of the
+        // manifest and removed, so the directory always matches its manifest.
+        remove_stale(out, &self.records)?;
+        let manifest_written = finish(out, &self.benchmark, self.fps, &self.records, &mut report, source)?;
+        Ok(Written { written, unchanged, manifest_written, report })
+    }
 }
 
 fn remove_stale(out: &Path, keep: &BTreeMap<String, EpisodeRecord>) -> Result<()> {
