@@ -686,6 +686,54 @@ fn test_is_a_seeded_half_of_the_val_takes_and_a_take_stays_whole() {
     }
 }
 
+#[test]
+fn two_val_takes_go_one_to_val_and_one_to_test_whole() {
+    let (d, src, opts) = generated("two-val", &Fixture::new(), true);
+    // Move train take T2 to val in every file: the split lists, its label and camera files, its
+    // descriptions and its ego frames.
+    let splits = src.join("annotations/splits.json");
+    let mut v: Value = serde_json::from_slice(&std::fs::read(&splits).expect("read")).expect("json");
+    v["split_to_take_uids"]["train"].as_array_mut().expect("train").retain(|u| u != T2);
+    v["split_to_take_uids"]["val"].as_array_mut().expect("val").push(json!(T2));
+    put_json(&splits, &v);
+    for what in ["hand/automatic", "camera_pose"] {
+        let to = src.join(format!("annotations/ego_pose/val/{what}/{T2}.json"));
+        std::fs::create_dir_all(to.parent().expect("parent")).expect("dirs");
+        std::fs::rename(src.join(format!("annotations/ego_pose/train/{what}/{T2}.json")), &to).expect("move");
+    }
+    let (train_atomic, val_atomic) = (Fixture::atomic_path(&src, "train"), Fixture::atomic_path(&src, "val"));
+    let mut t: Value = serde_json::from_slice(&std::fs::read(&train_atomic).expect("read")).expect("json");
+    let mut va: Value = serde_json::from_slice(&std::fs::read(&val_atomic).expect("read")).expect("json");
+    let moved = t["annotations"].as_object_mut().expect("object").remove(T2).expect("T2 described");
+    va["annotations"][T2] = moved;
+    put_json(&train_atomic, &t);
+    put_json(&val_atomic, &va);
+    std::fs::rename(d.join("ego").join(N2), d.join("ego/val").join(N2)).expect("move frames");
+    for seed in [0u64, 1, 2, 3] {
+        let p = read(&src, &Options { seed, ..opts.clone() }).expect("reads");
+        let splits_of = |name: &str| -> BTreeSet<String> {
+            p.drafts
+                .iter()
+                .filter(|d| d.id.starts_with(&format!("{name}-")))
+                .map(|d| d.split.clone())
+                .collect()
+        };
+        let (a, b) = (splits_of(N2), splits_of(N3));
+        assert_eq!(a.len(), 1, "seed {seed}: every episode of {N2} in one split: {a:?}");
+        assert_eq!(b.len(), 1, "seed {seed}: every episode of {N3} in one split: {b:?}");
+        let both: BTreeSet<String> = a.union(&b).cloned().collect();
+        assert_eq!(both, ["test".to_string(), "val".to_string()].into(), "seed {seed}");
+        for s in ["val", "test"] {
+            assert_eq!(
+                p.report.counts.get(&format!("takes with descriptions, {s}")),
+                Some(&1),
+                "seed {seed}: {:?}",
+                p.report.counts
+            );
+        }
+    }
+}
+
 /// The generated takes with their labels as manual ones (every joint with `num_views_for_3d`),
 /// after `edit`, written with frame-aligned video stand-ins; options for `--annotations manual`.
 fn manual_fixture(name: &str, edit: impl FnOnce(&mut Fixture)) -> (Scratch, PathBuf, Options) {

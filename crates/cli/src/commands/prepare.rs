@@ -276,9 +276,7 @@ fn write_streamed(
     let mut writer = BenchmarkWriter::new(&common.out, benchmark, fps, &opts)
         .with_context(|| format!("writing {}", common.out.display()))?;
     let mut failed_write = None;
-    let read = read(&mut |d| {
-        writer.put(d).inspect_err(|e| failed_write = Some(e.to_string()))
-    });
+    let read = read(&mut |d| writer.put(d).inspect_err(|e| failed_write = Some(e.to_string())));
     let s = match (read, failed_write) {
         (Err(e), Some(_)) => return Err(e).with_context(|| format!("writing {}", common.out.display())),
         (r, _) => r.with_context(|| format!("reading {}", common.src.display()))?,
