@@ -1,7 +1,9 @@
 //! Robot data for the paper's human-to-robot experiment (Table 3, docs/robot.md): CALVIN's
-//! on-disk format (`calvin`) and the NumPy files it is made of (`npy`).
+//! on-disk format (`calvin`), the NumPy files it is made of (`npy`), and the local protocol a
+//! simulator harness uses to ask a policy for actions (`protocol`).
 
 pub mod calvin;
 pub mod npy;
+pub mod protocol;
 
 pub use datasets::{DatasetError, Result};
