@@ -94,7 +94,12 @@ class Cameras:
 
 def record_demo(env, policy, cams, seed):
     """One expert demonstration: per-step arrays, or None if the task did not succeed."""
-    obs, _ = env.reset(seed=seed)
+    # Meta-World's reset ignores its seed argument; its own seeding draws the object and goal
+    # positions from the environment's generator.
+    env._freeze_rand_vec = False
+    env.seeded_rand_vec = True
+    env.seed(seed)
+    obs, _ = env.reset()
     frames = []
     for _ in range(MAX_STEPS):
         action = np.clip(policy.get_action(obs), -1.0, 1.0).astype(np.float32)
@@ -205,6 +210,8 @@ def collect(args):
                 with open(tmp, "w") as f:
                     json.dump(record, f)
                 os.replace(tmp, marker)
+            # Closed here, not at interpreter exit, where MuJoCo's EGL teardown fails noisily.
+            cams.renderer.close()
         write_split_index(split_dir)
     print(json.dumps(summary))
 

@@ -57,6 +57,8 @@ enum Command {
     Tsne(commands::tsne::Args),
     /// Linear probes: what each cached token family carries about the wrist positions.
     ProbeFeatures(commands::probe_features::Args),
+    /// Robot data for the human-to-robot experiment: collect the Meta-World suite, inspect a CALVIN split.
+    Robot(commands::robot::Args),
 }
 
 /// Runs the command; an error prints once, as its chain of causes on one line
@@ -90,6 +92,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Sweep(a) => commands::tables::sweep(a),
         Command::Tsne(a) => commands::tsne::run(a),
         Command::ProbeFeatures(a) => commands::probe_features::run(a),
+        Command::Robot(a) => commands::robot::run(a),
         Command::Bench(a) => commands::bench::run(a),
         Command::Stream(a) => commands::stream::run(a),
     }

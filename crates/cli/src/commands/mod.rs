@@ -11,6 +11,7 @@ pub mod plots;
 pub mod prepare;
 pub mod pretrain;
 pub mod probe_features;
+pub mod robot;
 pub mod score;
 pub mod stream;
 pub mod synth;
