@@ -12,6 +12,7 @@ use std::path::Path;
 
 mod support;
 use support::assemblyhands::*;
+use support::copy_dir;
 
 fn opts(f: &Fixture) -> Options {
     Options { exo_frames: Some(f.exo.clone()), ..Options::default() }
@@ -403,20 +404,6 @@ fn an_fps_that_does_not_divide_60_is_refused() {
     fails("fps", |_| {}, |f| Options { fps: 25.0, ..opts(f) }, &["--fps 25 must divide the source rate 60"]);
 }
 
-/// Copies a directory tree (the fixture's images and exo frames of one sequence).
-fn copy_tree(from: &Path, to: &Path) {
-    std::fs::create_dir_all(to).expect("dirs");
-    for e in std::fs::read_dir(from).expect("read dir") {
-        let e = e.expect("entry");
-        let target = to.join(e.file_name());
-        if e.path().is_dir() {
-            copy_tree(&e.path(), &target);
-        } else {
-            std::fs::copy(e.path(), &target).expect("copy");
-        }
-    }
-}
-
 /// Adds a second val sequence `seq`, a copy of the fixture's val sequence in every file.
 fn add_val_sequence(f: &Fixture, seq: &str) {
     edit(&ann(&f.src, "val", "joint_3d"), |v| {
@@ -452,10 +439,10 @@ fn add_val_sequence(f: &Fixture, seq: &str) {
     let rows: String = text.lines().skip(1).map(|l| l.replace(VAL_SEQ, seq) + "\n").collect();
     std::fs::write(&csv, text + &rows).expect("csv");
     let images = f.src.join("images/ego_images_rectified/val");
-    copy_tree(&images.join(VAL_SEQ), &images.join(seq));
-    copy_tree(&f.exo.join(VAL_SEQ), &f.exo.join(seq));
+    copy_dir(&images.join(VAL_SEQ), &images.join(seq));
+    copy_dir(&f.exo.join(VAL_SEQ), &f.exo.join(seq));
     let videos = f.src.join("videos/exo_videos_rectified");
-    copy_tree(&videos.join(VAL_SEQ), &videos.join(seq));
+    copy_dir(&videos.join(VAL_SEQ), &videos.join(seq));
 }
 
 #[test]

@@ -14,6 +14,9 @@ use serde_json::{Value, json};
 use std::collections::{BTreeMap, BTreeSet};
 use std::path::{Path, PathBuf};
 
+mod support;
+use support::copy_dir;
+
 /// A scratch directory, removed when the test is done with it.
 struct Scratch(PathBuf);
 
@@ -1054,19 +1057,6 @@ fn a_manual_joint_without_its_view_count_is_refused() {
     assert_eq!(e.file, path, "{e}");
     assert_eq!(e.field.as_deref(), Some("3471[0].annotation3D.right_ring_2.num_views_for_3d"), "{e}");
     assert!(e.to_string().contains("--annotations automatic"), "says which kind of file lacks it: {e}");
-}
-
-fn copy_dir(from: &Path, to: &Path) {
-    std::fs::create_dir_all(to).expect("dir");
-    for e in std::fs::read_dir(from).expect("read_dir") {
-        let e = e.expect("entry");
-        let target = to.join(e.file_name());
-        if e.path().is_dir() {
-            copy_dir(&e.path(), &target);
-        } else {
-            std::fs::copy(e.path(), &target).expect("copy");
-        }
-    }
 }
 
 #[test]

@@ -275,12 +275,15 @@ fn write_streamed(
     let opts = WriteOptions { shard, workers: common.jobs.max(1), progress: &progress };
     let mut writer = BenchmarkWriter::new(&common.out, benchmark, fps, &opts)
         .with_context(|| format!("writing {}", common.out.display()))?;
-    let mut failed_write = None;
-    let read = read(&mut |d| writer.put(d).inspect_err(|e| failed_write = Some(e.to_string())));
-    let s = match (read, failed_write) {
-        (Err(e), Some(_)) => return Err(e).with_context(|| format!("writing {}", common.out.display())),
-        (r, _) => r.with_context(|| format!("reading {}", common.src.display()))?,
-    };
+    // A writer's error reaches here through the reader; it is named as one.
+    let mut write_failed = false;
+    let s = read(&mut |d| writer.put(d).inspect_err(|_| write_failed = true)).with_context(|| {
+        if write_failed {
+            format!("writing {}", common.out.display())
+        } else {
+            format!("reading {}", common.src.display())
+        }
+    })?;
     let w = writer.finish(s.report, s.source).with_context(|| format!("writing {}", common.out.display()))?;
     print_written(common, shard, &w, t0)
 }

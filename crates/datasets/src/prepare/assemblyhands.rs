@@ -220,10 +220,7 @@ fn frame_key(f: usize) -> String {
 
 /// The serial of the chosen ego view present in a sequence's calibration (without `_mono10bit`).
 fn ego_serial(opts: &Options, calib_path: &Path, seq: &str, cal: &SeqCalib) -> Result<String> {
-    let candidates: Vec<&str> = match EGO_VIEWS.iter().find(|(v, _)| *v == opts.ego_camera) {
-        Some((_, serials)) => serials.to_vec(),
-        None => vec![opts.ego_camera.as_str()],
-    };
+    let candidates = ego_serials(opts);
     for s in &candidates {
         if cal.intrinsics.contains_key(&format!("{s}_mono10bit")) {
             return Ok(s.to_string());
@@ -448,12 +445,7 @@ impl SplitIndex {
 /// Reads AssemblyHands + Assembly101 under `src` into draft episodes (all in memory; `prepare`
 /// streams them with [`read_into`]).
 pub fn read(src: &Path, opts: &Options) -> Result<Prepared> {
-    let mut drafts = Vec::new();
-    let s = read_into(src, opts, &mut |d| {
-        drafts.push(d);
-        Ok(())
-    })?;
-    Ok(Prepared { benchmark: s.benchmark, fps: s.fps, drafts, report: s.report, source: s.source })
+    Prepared::collect(|sink| read_into(src, opts, sink))
 }
 
 /// Reads AssemblyHands + Assembly101 under `src`, handing each draft episode to `sink` as soon

@@ -883,13 +883,9 @@ fn check_options(src: &Path, opts: &Options) -> Result<usize> {
 /// Reads the Ego-Exo4D hand benchmark under `src` into draft episodes (see the module docs), in
 /// id order (all in memory; `prepare` streams them with [`read_into`]).
 pub fn read(src: &Path, opts: &Options) -> Result<Prepared> {
-    let mut drafts = Vec::new();
-    let s = read_into(src, opts, &mut |d| {
-        drafts.push(d);
-        Ok(())
-    })?;
-    drafts.sort_by(|a, b| a.id.cmp(&b.id));
-    Ok(Prepared { benchmark: s.benchmark, fps: s.fps, drafts, report: s.report, source: s.source })
+    let mut p = Prepared::collect(|sink| read_into(src, opts, sink))?;
+    p.drafts.sort_by(|a, b| a.id.cmp(&b.id));
+    Ok(p)
 }
 
 /// The episodes' frame rate with these options (the source's 30 fps over `--step`).

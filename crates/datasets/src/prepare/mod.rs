@@ -188,6 +188,21 @@ pub struct ReadSummary {
     pub source: serde_json::Value,
 }
 
+impl Prepared {
+    /// Runs a streaming reader (`read_into`) and keeps every draft it hands over, in the order
+    /// it hands them.
+    pub fn collect(
+        read_into: impl FnOnce(&mut dyn FnMut(Draft) -> Result<()>) -> Result<ReadSummary>,
+    ) -> Result<Prepared> {
+        let mut drafts = Vec::new();
+        let s = read_into(&mut |d| {
+            drafts.push(d);
+            Ok(())
+        })?;
+        Ok(Prepared { benchmark: s.benchmark, fps: s.fps, drafts, report: s.report, source: s.source })
+    }
+}
+
 /// Counts of one split: candidate episodes the source lists and episodes written.
 #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
 pub struct SplitCounts {
@@ -355,7 +370,7 @@ pub fn write_benchmark(
     let mut w = BenchmarkWriter::new(out, benchmark, fps, opts)?;
     w.total = Some(drafts.iter().filter(|d| opts.shard.owns(&d.id)).count());
     for d in drafts {
-        w.put(d)?;
+        w.enqueue(d)?;
     }
     w.finish(report, source)
 }
@@ -412,6 +427,11 @@ impl<'a> BenchmarkWriter<'a> {
     /// when it is full.
     pub fn put(&mut self, d: Draft) -> Result<()> {
         check_draft(&self.out, &d, &mut self.seen)?;
+        self.enqueue(d)
+    }
+
+    /// Queues a checked draft if this run's shard owns it, writing the queue when it is full.
+    fn enqueue(&mut self, d: Draft) -> Result<()> {
         if self.opts.shard.owns(&d.id) {
             self.queue.push(d);
             if self.queue.len() >= 2 * self.opts.workers.max(1) {
