@@ -101,19 +101,13 @@ def record_demo(env, policy, cams, seed):
     env.seed(seed)
     obs, _ = env.reset()
     frames = []
+    last_grip = np.float32(1.0)  # the hand starts open
     for _ in range(MAX_STEPS):
         action = np.clip(policy.get_action(obs), -1.0, 1.0).astype(np.float32)
         static, gripper = cams.frame()
-        tcp = np.asarray(env.tcp_center, np.float32)
         grip = np.float32(1.0 if action[3] <= 0 else -1.0)
-        robot_obs = np.zeros(15, np.float32)
-        robot_obs[:3] = tcp
-        robot_obs[6] = obs[3]
-        robot_obs[7:14] = env.data.qpos[:7]
-        robot_obs[14] = grip
-        scene_obs = np.zeros(24, np.float32)
-        scene_obs[:14] = obs[4:18]
-        scene_obs[14:17] = obs[-3:]
+        robot_obs, scene_obs = observation(env, obs, last_grip)
+        tcp = robot_obs[:3]
         frames.append(
             {
                 "rgb_static": static,
@@ -125,9 +119,32 @@ def record_demo(env, policy, cams, seed):
             }
         )
         obs, _, _, _, info = env.step(action)
+        last_grip = grip
         if info["success"]:
             return frames
     return None
+
+
+def observation(env, obs, last_grip):
+    """CALVIN's robot_obs (15) and scene_obs (24) of the current state. robot_obs[14] is the
+    gripper action last executed (+1 open, -1 closed), as CALVIN's: the state before this step's
+    action, never the action itself."""
+    robot_obs = np.zeros(15, np.float32)
+    robot_obs[:3] = np.asarray(env.tcp_center, np.float32)
+    robot_obs[6] = obs[3]
+    robot_obs[7:14] = env.data.qpos[:7]
+    robot_obs[14] = last_grip
+    scene_obs = np.zeros(24, np.float32)
+    scene_obs[:14] = obs[4:18]
+    scene_obs[14:17] = obs[-3:]
+    return robot_obs, scene_obs
+
+
+def to_metaworld(action):
+    """A CALVIN-format action (7: relative position, rotation, gripper +1 open / -1 closed) as
+    Meta-World's (4: position deltas, grip effort > 0 closes)."""
+    a = np.clip(np.asarray(action, np.float32), -1.0, 1.0)
+    return np.array([a[0], a[1], a[2], -1.0 if a[6] > 0 else 1.0], np.float32)
 
 
 def write_split_index(split_dir):

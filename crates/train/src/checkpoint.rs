@@ -150,8 +150,12 @@ pub struct TrainProgress {
     pub seed: u64,
     /// Best validation MPJPE so far (mm), and the step it was reached at.
     pub best_val_mpjpe_mm: Option<f64>,
-    /// Step of `best_val_mpjpe_mm`.
+    /// Step of `best_val_mpjpe_mm` (or of `best_val_loss`).
     pub best_step: Option<usize>,
+    /// Best validation loss so far, for runs that keep `best` by a loss instead of MPJPE (the
+    /// robot policy's action loss, docs/robot.md).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub best_val_loss: Option<f64>,
     /// The `metrics.jsonl` lines logged up to this checkpoint.
     pub metrics: Vec<MetricsRecord>,
 }
@@ -166,6 +170,7 @@ impl TrainProgress {
             seed,
             best_val_mpjpe_mm: None,
             best_step: None,
+            best_val_loss: None,
             metrics: Vec::new(),
         }
     }

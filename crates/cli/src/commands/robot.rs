@@ -7,6 +7,12 @@
 //! - `robot info --data SPLIT_DIR`: what the CALVIN reader sees in a split (a CALVIN download or
 //!   a collected suite): recordings, frames, annotations per task, the windows of CALVIN's
 //!   loader, and the first frame's arrays.
+//! - `robot train --data DIR --out RUN [--teacher RUN] [--preset tiny|paper]`: the GR-1 student
+//!   policy (`robot::train`), optionally distilled from a trained Exo2EgoPose run.
+//! - `robot serve --run RUN` (or `--idle`): a policy on stdin/stdout for a simulator harness
+//!   (`robot::protocol`).
+//! - `robot eval --run RUN --suite metaworld --python PY --out DIR [--chains N]`: runs the
+//!   suite's chains with the served policy and writes the Table 3 row.
 
 use anyhow::Context;
 use robot::calvin::{Split, WindowConfig};
@@ -16,6 +22,9 @@ use std::path::PathBuf;
 /// The suite's collection script and the conversion it calls, embedded.
 const SUITE_SCRIPT: &str = include_str!("../../../../scripts/robot/metaworld_suite.py");
 const CONVERT_SCRIPT: &str = include_str!("../../../../scripts/calvin_to_json.py");
+/// The Meta-World rollout harness and the protocol module it imports, embedded.
+const EVAL_SCRIPT: &str = include_str!("../../../../scripts/robot/metaworld_eval.py");
+const PROTOCOL_SCRIPT: &str = include_str!("../../../../scripts/robot/protocol.py");
 
 /// Arguments of `robot`.
 #[derive(clap::Args, Debug)]
@@ -30,6 +39,102 @@ enum Command {
     Collect(CollectArgs),
     /// Summarise a CALVIN split directory as the reader and CALVIN's loader see it.
     Info(InfoArgs),
+    /// Train the GR-1 student policy on CALVIN-format data (optionally with a teacher).
+    Train(TrainArgs),
+    /// Serve a trained policy (or the idle policy) over the harness protocol on stdin/stdout.
+    Serve(ServeArgs),
+    /// Run a suite's chains with a trained policy and write the Table 3 row.
+    Eval(EvalArgs),
+}
+
+/// Arguments of `robot train`.
+#[derive(clap::Args, Debug)]
+struct TrainArgs {
+    /// Data directory with `training/` and `validation/` in CALVIN's layout.
+    #[arg(long)]
+    data: Option<PathBuf>,
+    /// Run directory (created; with `--resume` an existing run).
+    #[arg(long, visible_alias = "run")]
+    out: PathBuf,
+    /// A trained Exo2EgoPose run to distil from (sets `model.teacher`).
+    #[arg(long)]
+    teacher: Option<PathBuf>,
+    /// `tiny` or `paper`.
+    #[arg(long, default_value = "tiny")]
+    preset: String,
+    /// Config file(s) (TOML), merged in order over the preset.
+    #[arg(long)]
+    config: Vec<PathBuf>,
+    /// `key=value` overrides (TOML literals), applied after the files.
+    #[arg(long = "set")]
+    set: Vec<String>,
+    /// Shorthand for `--set seed=...`.
+    #[arg(long)]
+    seed: Option<u64>,
+    /// Continue the run in `--out` from its last checkpoint.
+    #[arg(long)]
+    resume: bool,
+    /// Print the resolved config and exit.
+    #[arg(long)]
+    dry_run: bool,
+    /// Stop after this many steps (writing a checkpoint); resume later with `--resume`.
+    #[arg(long, hide = true)]
+    stop_after_steps: Option<usize>,
+}
+
+/// Arguments of `robot serve`.
+#[derive(clap::Args, Debug)]
+struct ServeArgs {
+    /// A `robot train` run.
+    #[arg(long, required_unless_present = "idle")]
+    run: Option<PathBuf>,
+    /// `best` or `last` checkpoint.
+    #[arg(long, default_value = "best")]
+    checkpoint: String,
+    /// Serve the idle policy (zero motion, gripper open) instead of a run.
+    #[arg(long, conflicts_with = "run")]
+    idle: bool,
+}
+
+/// Arguments of `robot eval`.
+#[derive(clap::Args, Debug)]
+struct EvalArgs {
+    /// A `robot train` run.
+    #[arg(long, required_unless_present = "idle")]
+    run: Option<PathBuf>,
+    /// Evaluate the idle policy instead (it must complete 0 subtasks).
+    #[arg(long, conflicts_with = "run")]
+    idle: bool,
+    /// `best` or `last` checkpoint.
+    #[arg(long, default_value = "best")]
+    checkpoint: String,
+    /// The suite: `metaworld`.
+    #[arg(long, default_value = "metaworld")]
+    suite: String,
+    /// A Python with scripts/robot/requirements.txt installed.
+    #[arg(long, default_value = "python3")]
+    python: String,
+    /// Output directory: `rollouts.json`, `table3_row.json`, recordings.
+    #[arg(long)]
+    out: PathBuf,
+    /// Chains of five subtasks.
+    #[arg(long, default_value_t = 20)]
+    chains: usize,
+    /// Seed of the chains and their resets.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Steps per subtask before it counts as failed.
+    #[arg(long, default_value_t = 150)]
+    max_steps: usize,
+    /// Camera images are SIZE × SIZE pixels (as collected).
+    #[arg(long, default_value_t = 64)]
+    size: usize,
+    /// Record each chain's static camera as an animated PNG (`OUT/videos/chain_NNNN.png`).
+    #[arg(long)]
+    record: bool,
+    /// Only these tasks (comma-separated Meta-World names).
+    #[arg(long, default_value = "")]
+    tasks: String,
 }
 
 /// Arguments of `robot collect`.
@@ -83,7 +188,202 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     match args.command {
         Command::Collect(a) => collect(a),
         Command::Info(a) => info(a),
+        Command::Train(a) => train_policy(a),
+        Command::Serve(a) => serve(a),
+        Command::Eval(a) => eval(a),
     }
+}
+
+fn toml_string(s: &str) -> String {
+    toml::Value::String(s.to_string()).to_string()
+}
+
+fn train_policy(a: TrainArgs) -> anyhow::Result<()> {
+    use train::config::Layer;
+    let mut layers: Vec<Layer> = a.config.iter().cloned().map(Layer::File).collect();
+    if let Some(t) = &a.teacher {
+        layers.push(Layer::Set(format!("model.teacher={}", toml_string(&t.display().to_string()))));
+    }
+    if let Some(s) = a.seed {
+        layers.push(Layer::Set(format!("seed={s}")));
+    }
+    layers.extend(a.set.iter().cloned().map(Layer::Set));
+    let config = if a.resume && a.out.join("config.toml").is_file() && layers.is_empty() {
+        None
+    } else {
+        let data = match &a.data {
+            Some(d) => d.clone(),
+            None if a.resume => robot::train::read_run_config(&a.out)?.data.benchmark.into(),
+            None => anyhow::bail!("robot train: --data DIR is needed for a new run"),
+        };
+        Some(robot::train::resolve_experiment(&a.preset, &data, &layers)?)
+    };
+    if a.dry_run {
+        print!("{}", config.as_ref().map_or(String::new(), |c| c.toml.clone()));
+        return Ok(());
+    }
+    let opts = robot::train::RobotTrainOptions {
+        run: a.out.clone(),
+        config,
+        resume: a.resume,
+        progress: train::progress::ProgressMode::auto(),
+        stop_after_steps: a.stop_after_steps,
+    };
+    let o = robot::train::train(&opts)?;
+    println!(
+        "{}: {} steps{} in {:.0} s; best validation action loss {}",
+        o.run.display(),
+        o.global_step,
+        if o.finished { "" } else { " (stopped early; --resume continues)" },
+        o.seconds,
+        o.best_val_loss.map_or("–".into(), |v| format!("{v:.4}"))
+    );
+    Ok(())
+}
+
+fn serve(a: ServeArgs) -> anyhow::Result<()> {
+    let (mut r, mut w) = (std::io::stdin().lock(), std::io::stdout().lock());
+    let served = match &a.run {
+        Some(run) if !a.idle => {
+            let which = match a.checkpoint.as_str() {
+                "best" => train::trainer::Which::Best,
+                "last" => train::trainer::Which::Last,
+                o => anyhow::bail!("--checkpoint {o}: best or last"),
+            };
+            let mut p = robot::serve::ServedPolicy::load(run, which)?;
+            eprintln!("serving {}", robot::protocol::Policy::name(&p));
+            robot::protocol::serve(&mut r, &mut w, &mut p)
+        }
+        _ => robot::protocol::serve(&mut r, &mut w, &mut robot::protocol::Idle { action_dim: 7 }),
+    }
+    .map_err(|e| anyhow::anyhow!("robot serve: {}", e.0))?;
+    eprintln!("served {} subtasks, {} steps", served.resets, served.steps);
+    Ok(())
+}
+
+fn eval(a: EvalArgs) -> anyhow::Result<()> {
+    anyhow::ensure!(a.suite == "metaworld", "unknown suite `{}` (suites: metaworld)", a.suite);
+    anyhow::ensure!(a.chains > 0, "--chains must be at least 1");
+    std::fs::create_dir_all(&a.out).with_context(|| format!("creating {}", a.out.display()))?;
+    let dir = a.out.join(".suite");
+    std::fs::create_dir_all(dir.join("robot")).with_context(|| format!("creating {}", dir.display()))?;
+    for (name, text) in [
+        ("robot/metaworld_eval.py", EVAL_SCRIPT),
+        ("robot/metaworld_suite.py", SUITE_SCRIPT),
+        ("robot/protocol.py", PROTOCOL_SCRIPT),
+        ("calvin_to_json.py", CONVERT_SCRIPT),
+    ] {
+        let path = dir.join(name);
+        util::fsio::write_atomic(&path, text.as_bytes()).with_context(|| format!("writing {}", path.display()))?;
+    }
+    let exe = std::env::current_exe().context("locating this binary")?;
+    let mut policy = vec![exe.display().to_string(), "robot".into(), "serve".into()];
+    match &a.run {
+        Some(run) if !a.idle => {
+            // Fail here, not inside the harness, when the run cannot be served.
+            robot::train::read_run_config(run)?;
+            policy.extend(["--run".into(), run.display().to_string(), "--checkpoint".into(), a.checkpoint.clone()]);
+        }
+        _ => policy.push("--idle".into()),
+    }
+    let rollouts = a.out.join("rollouts.json");
+    let record = a.out.join("recordings");
+    let mut cmd = std::process::Command::new(&a.python);
+    cmd.arg(dir.join("robot/metaworld_eval.py")).arg("eval");
+    cmd.arg("--policy-json").arg(serde_json::to_string(&policy)?);
+    cmd.arg("--out").arg(&rollouts);
+    cmd.args(["--chains", &a.chains.to_string(), "--seed", &a.seed.to_string()]);
+    cmd.args(["--max-steps", &a.max_steps.to_string(), "--size", &a.size.to_string()]);
+    if a.record {
+        cmd.arg("--record").arg(&record);
+    }
+    if !a.tasks.is_empty() {
+        cmd.args(["--tasks", &a.tasks]);
+    }
+    if std::env::var_os("MUJOCO_GL").is_none() {
+        cmd.env("MUJOCO_GL", "egl");
+    }
+    let status = cmd.status().with_context(|| format!("starting `{}`", a.python))?;
+    anyhow::ensure!(
+        status.success(),
+        "the Meta-World harness failed ({status}); is `{}` a Python with scripts/robot/requirements.txt?",
+        a.python
+    );
+    let text = std::fs::read_to_string(&rollouts).with_context(|| format!("reading {}", rollouts.display()))?;
+    let r: serde_json::Value =
+        serde_json::from_str(&text).with_context(|| format!("parsing {}", rollouts.display()))?;
+    let chains = r["chains"].as_array().with_context(|| format!("{}: no `chains`", rollouts.display()))?;
+    let completed = chains
+        .iter()
+        .enumerate()
+        .map(|(i, c)| {
+            c["completed"].as_u64().map(|n| n as usize).with_context(|| format!("{}: chains[{i}].completed", rollouts.display()))
+        })
+        .collect::<anyhow::Result<Vec<_>>>()?;
+    let sc = robot::score::score_chains(&completed).map_err(|e| anyhow::anyhow!("{}: {e}", rollouts.display()))?;
+    let row = serde_json::json!({
+        "suite": a.suite,
+        "policy": r["policy"],
+        "run": a.run.as_ref().map(|p| p.display().to_string()),
+        "checkpoint": a.checkpoint,
+        "chains": sc.chains,
+        "seed": a.seed,
+        "max_steps": a.max_steps,
+        "success": sc.success,
+        "avg_len": sc.avg_len,
+        "avg_rate": sc.avg_rate,
+    });
+    let row_path = a.out.join("table3_row.json");
+    util::fsio::write_atomic(&row_path, serde_json::to_string_pretty(&row)?.as_bytes())
+        .with_context(|| format!("writing {}", row_path.display()))?;
+    if a.record {
+        let n = write_videos(&record, &a.out.join("videos"))?;
+        println!("{n} recordings → {}", a.out.join("videos").display());
+    }
+    let pct: Vec<String> = sc.success.iter().map(|s| format!("{:.1}", 100.0 * s)).collect();
+    println!("{} on {} ({} chains, {} steps per subtask)", r["policy"].as_str().unwrap_or("policy"), a.suite, sc.chains, a.max_steps);
+    println!("| 1 | 2 | 3 | 4 | 5 | Avg.L. | Avg.R. |");
+    println!("| {} | {:.2} | {:.1} % |", pct.join(" | "), sc.avg_len, 100.0 * sc.avg_rate);
+    println!("→ {}", row_path.display());
+    Ok(())
+}
+
+/// Each `chain_NNNN.npz` of the harness as an animated PNG (10 frames/s).
+fn write_videos(from: &std::path::Path, to: &std::path::Path) -> anyhow::Result<usize> {
+    std::fs::create_dir_all(to).with_context(|| format!("creating {}", to.display()))?;
+    let mut n = 0;
+    let mut entries: Vec<PathBuf> = std::fs::read_dir(from)
+        .with_context(|| format!("reading {}", from.display()))?
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| p.extension().is_some_and(|x| x == "npz"))
+        .collect();
+    entries.sort();
+    for p in entries {
+        let arrays = robot::npy::read_npz(&p).with_context(|| format!("reading {}", p.display()))?;
+        let frames = arrays.get("frames").with_context(|| format!("{}: no `frames`", p.display()))?;
+        let &[t, h, w, 3] = frames.shape.as_slice() else {
+            anyhow::bail!("{}: frames of shape {:?}, need [T, H, W, 3]", p.display(), frames.shape);
+        };
+        let bytes = frames.to_u8().map_err(|e| anyhow::anyhow!("{}: frames: {e}", p.display()))?;
+        let stem = p.file_stem().map(|s| s.to_string_lossy().to_string()).unwrap_or_default();
+        let out = to.join(format!("{stem}.png"));
+        let mut buf = Vec::new();
+        {
+            let mut enc = png::Encoder::new(&mut buf, w as u32, h as u32);
+            enc.set_color(png::ColorType::Rgb);
+            enc.set_depth(png::BitDepth::Eight);
+            enc.set_animated(t as u32, 0)?;
+            enc.set_frame_delay(1, 10)?;
+            let mut wr = enc.write_header()?;
+            for k in 0..t {
+                wr.write_image_data(&bytes[k * h * w * 3..(k + 1) * h * w * 3])?;
+            }
+            wr.finish()?;
+        }
+        util::fsio::write_atomic(&out, &buf).with_context(|| format!("writing {}", out.display()))?;
+        n += 1;
+    }
+    Ok(n)
 }
 
 fn collect(a: CollectArgs) -> anyhow::Result<()> {
