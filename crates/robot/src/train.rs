@@ -233,9 +233,43 @@ pub struct Teacher {
 impl Teacher {
     /// Loads `which` checkpoint of the Exo2EgoPose run `run` on the CPU and checks that it reads
     /// what the student's encoders produce.
-    pub fn load(run: &Path, which: &str, student: &RobotModelConfig, dims: crate::features::TokenDims) -> Result<Self> {
+    pub fn load(run: &Path, which: &str, student: &RobotModelConfig, enc: &FrameEncoder) -> Result<Self> {
+        let dims = enc.dims;
         let which = if which == "last" { Which::Last } else { Which::Best };
         let rm = load_run_model::<Exo2EgoPoseConfig>(run, which, &Device::flex())?;
+        // The teacher must read frames through the encoders it was trained on: compare the
+        // encoder specs (config, checkpoint hash, preprocessing) of its feature cache.
+        let d = &rm.config.data;
+        if d.features != "on-the-fly" {
+            let dir = if d.features.is_empty() {
+                Path::new(&d.benchmark).join("features")
+            } else {
+                PathBuf::from(&d.features)
+            };
+            let cache = encoders::FeatureCache::open_unchecked(&dir).map_err(|e| {
+                RobotTrainError::Data(format!(
+                    "teacher {}: its feature cache {} (to check its encoders): {e}",
+                    run.display(),
+                    dir.display()
+                ))
+            })?;
+            let theirs = cache.spec();
+            let ours = enc.set.cache_spec(theirs.dataset.clone());
+            for (name, a, b) in
+                [("MAE", &theirs.mae, &ours.mae), ("DINOv2", &theirs.dinov2, &ours.dinov2), ("CLIP", &theirs.clip, &ours.clip)]
+            {
+                if a != b {
+                    return Err(RobotTrainError::Data(format!(
+                        "teacher {}: it was trained on {name} features of other weights or preprocessing than \
+                         model.encoders gives ({} {:?} against {:?}); set model.encoders to the teacher's encoders",
+                        run.display(),
+                        dir.display(),
+                        a.checkpoint,
+                        b.checkpoint
+                    )));
+                }
+            }
+        }
         let t = &rm.config.model;
         let s = &student.policy.backbone;
         let want = [
@@ -533,7 +567,7 @@ impl Session {
         let val = RobotSplit::open(&data.join(&cfg.data.val_split), &cfg.model, &enc, &say)?;
         let teacher = match cfg.model.teacher.as_str() {
             "" => None,
-            t => Some(Teacher::load(Path::new(t), &cfg.model.teacher_checkpoint, &cfg.model, enc.dims)?),
+            t => Some(Teacher::load(Path::new(t), &cfg.model.teacher_checkpoint, &cfg.model, &enc)?),
         };
         let run = match existing {
             Some(rd) => rd,

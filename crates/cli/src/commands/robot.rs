@@ -25,6 +25,8 @@ const CONVERT_SCRIPT: &str = include_str!("../../../../scripts/calvin_to_json.py
 /// The Meta-World rollout harness and the protocol module it imports, embedded.
 const EVAL_SCRIPT: &str = include_str!("../../../../scripts/robot/metaworld_eval.py");
 const PROTOCOL_SCRIPT: &str = include_str!("../../../../scripts/robot/protocol.py");
+/// The harness for CALVIN's own simulator, chain generator and oracle, embedded.
+const CALVIN_SCRIPT: &str = include_str!("../../../../scripts/robot/calvin_eval.py");
 
 /// Arguments of `robot`.
 #[derive(clap::Args, Debug)]
@@ -100,15 +102,26 @@ struct ServeArgs {
 #[derive(clap::Args, Debug)]
 struct EvalArgs {
     /// A `robot train` run.
-    #[arg(long, required_unless_present = "idle")]
+    #[arg(long, required_unless_present_any = ["idle", "scripted"])]
     run: Option<PathBuf>,
     /// Evaluate the idle policy instead (it must complete 0 subtasks).
     #[arg(long, conflicts_with = "run")]
     idle: bool,
+    /// With `--suite calvin`: a scripted motion instead of a policy (`turn_on_led`, pressing the
+    /// button from the simulator's state), to check the loop and the oracle.
+    #[arg(long, conflicts_with_all = ["run", "idle"])]
+    scripted: Option<String>,
+    /// With `--suite calvin`: a checkout of github.com/mees/calvin_env (the simulator).
+    #[arg(long)]
+    calvin_env: Option<PathBuf>,
+    /// With `--suite calvin`: a checkout of github.com/mees/calvin (its evaluation code).
+    #[arg(long)]
+    calvin: Option<PathBuf>,
     /// `best` or `last` checkpoint.
     #[arg(long, default_value = "best")]
     checkpoint: String,
-    /// The suite: `metaworld`.
+    /// The suite: `metaworld` (chains of the Meta-World tasks) or `calvin` (CALVIN's simulator,
+    /// scene D, its chains and oracle).
     #[arg(long, default_value = "metaworld")]
     suite: String,
     /// A Python with scripts/robot/requirements.txt installed.
@@ -123,10 +136,11 @@ struct EvalArgs {
     /// Seed of the chains and their resets.
     #[arg(long, default_value_t = 0)]
     seed: u64,
-    /// Steps per subtask before it counts as failed.
-    #[arg(long, default_value_t = 150)]
-    max_steps: usize,
-    /// Camera images are SIZE × SIZE pixels (as collected).
+    /// Steps per subtask before it counts as failed (default: 150 on Meta-World, CALVIN's 360).
+    #[arg(long)]
+    max_steps: Option<usize>,
+    /// Camera images are SIZE × SIZE pixels (default: 64, as collected; on CALVIN 0 keeps its
+    /// 200 and 84 px cameras).
     #[arg(long, default_value_t = 64)]
     size: usize,
     /// Record each chain's static camera as an animated PNG (`OUT/videos/chain_NNNN.png`).
@@ -262,13 +276,19 @@ fn serve(a: ServeArgs) -> anyhow::Result<()> {
 }
 
 fn eval(a: EvalArgs) -> anyhow::Result<()> {
-    anyhow::ensure!(a.suite == "metaworld", "unknown suite `{}` (suites: metaworld)", a.suite);
+    let calvin = match a.suite.as_str() {
+        "metaworld" => false,
+        "calvin" => true,
+        o => anyhow::bail!("unknown suite `{o}` (suites: metaworld, calvin)"),
+    };
     anyhow::ensure!(a.chains > 0, "--chains must be at least 1");
+    anyhow::ensure!(calvin || a.scripted.is_none(), "--scripted is for --suite calvin");
     std::fs::create_dir_all(&a.out).with_context(|| format!("creating {}", a.out.display()))?;
     let dir = a.out.join(".suite");
     std::fs::create_dir_all(dir.join("robot")).with_context(|| format!("creating {}", dir.display()))?;
     for (name, text) in [
         ("robot/metaworld_eval.py", EVAL_SCRIPT),
+        ("robot/calvin_eval.py", CALVIN_SCRIPT),
         ("robot/metaworld_suite.py", SUITE_SCRIPT),
         ("robot/protocol.py", PROTOCOL_SCRIPT),
         ("calvin_to_json.py", CONVERT_SCRIPT),
@@ -288,25 +308,43 @@ fn eval(a: EvalArgs) -> anyhow::Result<()> {
     }
     let rollouts = a.out.join("rollouts.json");
     let record = a.out.join("recordings");
+    let max_steps = a.max_steps.unwrap_or(if calvin { 360 } else { 150 });
     let mut cmd = std::process::Command::new(&a.python);
-    cmd.arg(dir.join("robot/metaworld_eval.py")).arg("eval");
-    cmd.arg("--policy-json").arg(serde_json::to_string(&policy)?);
+    if calvin {
+        let (Some(env_dir), Some(calvin_dir)) = (&a.calvin_env, &a.calvin) else {
+            anyhow::bail!(
+                "--suite calvin needs --calvin-env DIR (github.com/mees/calvin_env) and --calvin DIR (github.com/mees/calvin)"
+            );
+        };
+        cmd.arg(dir.join("robot/calvin_eval.py")).arg("eval");
+        cmd.arg("--calvin-env").arg(env_dir).arg("--calvin").arg(calvin_dir);
+        cmd.arg("--work").arg(a.out.join(".calvin"));
+        match &a.scripted {
+            Some(t) => cmd.args(["--scripted", t]),
+            None => cmd.arg("--policy-json").arg(serde_json::to_string(&policy)?),
+        };
+    } else {
+        cmd.arg(dir.join("robot/metaworld_eval.py")).arg("eval");
+        cmd.arg("--policy-json").arg(serde_json::to_string(&policy)?);
+        cmd.args(["--seed", &a.seed.to_string()]);
+        if !a.tasks.is_empty() {
+            cmd.args(["--tasks", &a.tasks]);
+        }
+        if std::env::var_os("MUJOCO_GL").is_none() {
+            cmd.env("MUJOCO_GL", "egl");
+        }
+    }
     cmd.arg("--out").arg(&rollouts);
-    cmd.args(["--chains", &a.chains.to_string(), "--seed", &a.seed.to_string()]);
-    cmd.args(["--max-steps", &a.max_steps.to_string(), "--size", &a.size.to_string()]);
+    cmd.args(["--chains", &a.chains.to_string()]);
+    cmd.args(["--max-steps", &max_steps.to_string(), "--size", &a.size.to_string()]);
     if a.record {
         cmd.arg("--record").arg(&record);
-    }
-    if !a.tasks.is_empty() {
-        cmd.args(["--tasks", &a.tasks]);
-    }
-    if std::env::var_os("MUJOCO_GL").is_none() {
-        cmd.env("MUJOCO_GL", "egl");
     }
     let status = cmd.status().with_context(|| format!("starting `{}`", a.python))?;
     anyhow::ensure!(
         status.success(),
-        "the Meta-World harness failed ({status}); is `{}` a Python with scripts/robot/requirements.txt?",
+        "the {} harness failed ({status}); is `{}` a Python with scripts/robot/requirements.txt?",
+        a.suite,
         a.python
     );
     let text = std::fs::read_to_string(&rollouts).with_context(|| format!("reading {}", rollouts.display()))?;
@@ -328,7 +366,7 @@ fn eval(a: EvalArgs) -> anyhow::Result<()> {
         "checkpoint": a.checkpoint,
         "chains": sc.chains,
         "seed": a.seed,
-        "max_steps": a.max_steps,
+        "max_steps": max_steps,
         "success": sc.success,
         "avg_len": sc.avg_len,
         "avg_rate": sc.avg_rate,
@@ -341,7 +379,12 @@ fn eval(a: EvalArgs) -> anyhow::Result<()> {
         println!("{n} recordings → {}", a.out.join("videos").display());
     }
     let pct: Vec<String> = sc.success.iter().map(|s| format!("{:.1}", 100.0 * s)).collect();
-    println!("{} on {} ({} chains, {} steps per subtask)", r["policy"].as_str().unwrap_or("policy"), a.suite, sc.chains, a.max_steps);
+    println!(
+        "{} on {} ({} chains, {max_steps} steps per subtask)",
+        r["policy"].as_str().unwrap_or("policy"),
+        a.suite,
+        sc.chains
+    );
     println!("| 1 | 2 | 3 | 4 | 5 | Avg.L. | Avg.R. |");
     println!("| {} | {:.2} | {:.1} % |", pct.join(" | "), sc.avg_len, 100.0 * sc.avg_rate);
     println!("→ {}", row_path.display());
