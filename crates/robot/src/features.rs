@@ -30,7 +30,12 @@ pub struct EncodersConfig {
 impl EncodersConfig {
     /// The committed tiny encoders (what `demo` and the tables extract with by default).
     pub fn tiny() -> Self {
-        EncodersConfig { preset: "tiny".into(), mae: String::new(), dinov2: String::new(), clip: String::new() }
+        EncodersConfig {
+            preset: "tiny".into(),
+            mae: String::new(),
+            dinov2: String::new(),
+            clip: String::new(),
+        }
     }
 
     /// The encoder settings: empty paths of the `tiny` preset are the committed checkpoints.
@@ -44,7 +49,9 @@ impl EncodersConfig {
             dinov2 = dinov2.or(Some(ck.dinov2));
             clip = clip.or(Some(ck.clip_text));
         } else if mae.is_none() || dinov2.is_none() || clip.is_none() {
-            return Err("model.encoders: the `paper` preset needs the mae, dinov2 and clip checkpoints".into());
+            return Err(
+                "model.encoders: the `paper` preset needs the mae, dinov2 and clip checkpoints".into()
+            );
         }
         Ok(EncoderSettings { preset, mae, dinov2, clip, seed: 0, dinov2_input: None })
     }
@@ -96,8 +103,10 @@ impl FrameEncoder {
     /// Loads the encoders of `cfg` on the CPU.
     pub fn load(cfg: &EncodersConfig) -> Result<Self, String> {
         let settings = cfg.settings()?;
-        let set = settings.load(&burn::tensor::Device::flex()).map_err(|e| format!("loading the encoders: {e}"))?;
-        let spec = set.cache_spec(encoders::cache::DatasetId { name: "robot".into(), fingerprint: String::new() });
+        let set =
+            settings.load(&burn::tensor::Device::flex()).map_err(|e| format!("loading the encoders: {e}"))?;
+        let spec =
+            set.cache_spec(encoders::cache::DatasetId { name: "robot".into(), fingerprint: String::new() });
         let dims = TokenDims {
             mae_tokens: spec.mae.tokens,
             dino_tokens: spec.dinov2.tokens,
@@ -173,7 +182,10 @@ pub struct FrameState {
 
 /// The robot state of a frame: CALVIN's `robot_obs` has 15 values (TCP position, Euler angles,
 /// gripper width, 7 joints, gripper action).
-pub fn frame_state(robot_obs: &[f32], rel_action: [f32; crate::calvin::ACTION_DIM]) -> Result<FrameState, String> {
+pub fn frame_state(
+    robot_obs: &[f32],
+    rel_action: [f32; crate::calvin::ACTION_DIM],
+) -> Result<FrameState, String> {
     if robot_obs.len() < 15 {
         return Err(format!("robot_obs has {} values, CALVIN's layout has 15", robot_obs.len()));
     }
@@ -248,7 +260,8 @@ impl SplitFeatures {
         for chunk in ids.chunks(batch.max(1)) {
             let frames = chunk.iter().map(|&id| split.read_frame(id)).collect::<Result<Vec<_>, _>>();
             let frames = frames.map_err(|e| e.to_string())?;
-            let pairs: Vec<(&Image, &Image)> = frames.iter().map(|f| (&f.rgb_static, &f.rgb_gripper)).collect();
+            let pairs: Vec<(&Image, &Image)> =
+                frames.iter().map(|f| (&f.rgb_static, &f.rgb_gripper)).collect();
             let toks = enc.encode(&pairs, dino)?;
             for ((&id, f), t) in chunk.iter().zip(&frames).zip(toks) {
                 let state = frame_state(&f.robot_obs, f.rel_actions)

@@ -302,7 +302,10 @@ impl Gr1Policy {
         };
         let (text, visual) = bb.frame_tokens(&hands);
         let state = Tensor::cat(
-            vec![self.arm_state.forward(x.arm_state.clone()), self.gripper_state.forward(x.gripper_state.clone())],
+            vec![
+                self.arm_state.forward(x.arm_state.clone()),
+                self.gripper_state.forward(x.gripper_state.clone()),
+            ],
             2,
         );
         let state = self.state_proj.forward(state).reshape([b, l, 1, c]);

@@ -45,7 +45,7 @@ impl ServedPolicy {
     }
 }
 
-fn image<'a>(obs: &'a Observation, name: &str) -> Result<Image, String> {
+fn image(obs: &Observation, name: &str) -> Result<Image, String> {
     let (h, w, data) = obs
         .images
         .get(name)

@@ -20,8 +20,7 @@ use burn::tensor::{Device, Tensor, TensorData};
 use models::{Exo2EgoPose, Exo2EgoPoseConfig, Inputs, ModelError};
 use serde::{Deserialize, Serialize};
 use train::checkpoint::{
-    SafetensorsWeights, TrainProgress, load_checkpoint, number_param_ids, read_checkpoint_state,
-    save_checkpoint,
+    TrainProgress, WeightsIo, load_checkpoint, number_param_ids, read_checkpoint_state, save_checkpoint,
 };
 use train::config::{ConfigError, ExperimentConfig, Layer, Resolved, resolve};
 use train::guard::{BatchId, check_losses};
@@ -63,6 +62,39 @@ impl RobotModelConfig {
             max_window: self.policy.backbone.seq_len,
             skip_frames: self.skip_frames,
         }
+    }
+}
+
+/// The policy's weights as the project's model checkpoints are written (`models::checkpoint`):
+/// safetensors with PyTorch-style names, the method and the policy config in the metadata, and a
+/// canonical header, so the same weights give the same bytes; loading is strict.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct PolicyWeights;
+
+impl WeightsIo<Gr1Policy> for PolicyWeights {
+    fn save(&self, model: &Gr1Policy, path: &Path) -> std::result::Result<(), String> {
+        use burn::store::{BurnToPyTorchAdapter, ModuleSnapshot, SafetensorsStore};
+        let cfg = serde_json::to_string(model.config()).map_err(|e| e.to_string())?;
+        let mut store = SafetensorsStore::from_file(path)
+            .with_to_adapter(BurnToPyTorchAdapter)
+            .metadata(models::checkpoint::METHOD_KEY, METHOD)
+            .metadata(models::checkpoint::CONFIG_KEY, cfg)
+            .overwrite(true);
+        model.save_into(&mut store).map_err(|e| e.to_string())?;
+        models::checkpoint::canonicalise_header(path).map_err(|e| e.to_string())
+    }
+
+    fn load(&self, mut model: Gr1Policy, path: &Path) -> std::result::Result<Gr1Policy, String> {
+        use burn::store::{ModuleSnapshot, PyTorchToBurnAdapter, SafetensorsStore};
+        let mut store = SafetensorsStore::from_file(path).with_from_adapter(PyTorchToBurnAdapter);
+        let r = model.load_from(&mut store).map_err(|e| e.to_string())?;
+        if !r.missing.is_empty() || !r.unused.is_empty() || !r.errors.is_empty() {
+            return Err(format!(
+                "does not match the policy: missing {:?}, unexpected {:?}, errors {:?}",
+                r.missing, r.unused, r.errors
+            ));
+        }
+        Ok(model)
     }
 }
 
@@ -118,7 +150,12 @@ pub fn base_experiment(preset: &str, data: &Path) -> Result<RobotExperiment> {
     let encoders = if preset == "tiny" {
         EncodersConfig::tiny()
     } else {
-        EncodersConfig { preset: "paper".into(), mae: String::new(), dinov2: String::new(), clip: String::new() }
+        EncodersConfig {
+            preset: "paper".into(),
+            mae: String::new(),
+            dinov2: String::new(),
+            clip: String::new(),
+        }
     };
     let min_window = policy.backbone.seq_len;
     let model = RobotModelConfig {
@@ -156,7 +193,10 @@ pub fn validate(e: &RobotExperiment) -> Result<()> {
     e.model.policy.validate()?;
     let m = &e.model;
     if m.min_window == 0 || m.min_window > m.policy.backbone.seq_len {
-        return bad("model.min_window", format!("must be in 1..={} (model.policy.backbone.seq_len)", m.policy.backbone.seq_len));
+        return bad(
+            "model.min_window",
+            format!("must be in 1..={} (model.policy.backbone.seq_len)", m.policy.backbone.seq_len),
+        );
     }
     if m.skip_frames == 0 {
         return bad("model.skip_frames", "must be at least 1".into());
@@ -255,9 +295,11 @@ impl Teacher {
             })?;
             let theirs = cache.spec();
             let ours = enc.set.cache_spec(theirs.dataset.clone());
-            for (name, a, b) in
-                [("MAE", &theirs.mae, &ours.mae), ("DINOv2", &theirs.dinov2, &ours.dinov2), ("CLIP", &theirs.clip, &ours.clip)]
-            {
+            for (name, a, b) in [
+                ("MAE", &theirs.mae, &ours.mae),
+                ("DINOv2", &theirs.dinov2, &ours.dinov2),
+                ("CLIP", &theirs.clip, &ours.clip),
+            ] {
                 if a != b {
                     return Err(RobotTrainError::Data(format!(
                         "teacher {}: it was trained on {name} features of other weights or preprocessing than \
@@ -327,7 +369,11 @@ impl RobotSplit {
         let wc = cfg.windows();
         let lookup = split.lang_lookup(&wc).map_err(data)?;
         if lookup.is_empty() {
-            return Err(RobotTrainError::Data(format!("{}: no language window of {} frames", dir.display(), wc.min_window)));
+            return Err(RobotTrainError::Data(format!(
+                "{}: no language window of {} frames",
+                dir.display(),
+                wc.min_window
+            )));
         }
         let b = &cfg.policy.backbone;
         let t0 = Instant::now();
@@ -435,8 +481,10 @@ impl RobotSplit {
                 grip_state[(bi * l + t) * 2] = 1.0;
             }
         }
-        let t3 = |v: Vec<f32>, s: [usize; 3], dev: &Device| Tensor::<3>::from_data(TensorData::new(v, s), dev);
-        let t4 = |v: Vec<f32>, s: [usize; 4], dev: &Device| Tensor::<4>::from_data(TensorData::new(v, s), dev);
+        let t3 =
+            |v: Vec<f32>, s: [usize; 3], dev: &Device| Tensor::<3>::from_data(TensorData::new(v, s), dev);
+        let t4 =
+            |v: Vec<f32>, s: [usize; 4], dev: &Device| Tensor::<4>::from_data(TensorData::new(v, s), dev);
         let cpu = Device::flex();
         let teacher_inputs = teacher.then(|| Inputs {
             text: t3(text.clone(), [b, l, d.text_dim], &cpu),
@@ -474,8 +522,9 @@ fn to_device(t: Tensor<3>, device: &Device) -> Tensor<3> {
 }
 
 fn parse(text: &str, origin: &Path) -> Result<RobotExperiment> {
-    let e: RobotExperiment = toml::from_str(text)
-        .map_err(|e| ConfigError::Deserialize { message: format!("{}: {}", origin.display(), e.message()) })?;
+    let e: RobotExperiment = toml::from_str(text).map_err(|e| ConfigError::Deserialize {
+        message: format!("{}: {}", origin.display(), e.message()),
+    })?;
     validate(&e)?;
     Ok(e)
 }
@@ -498,7 +547,7 @@ pub fn load_policy(run: &Path, which: Which) -> Result<(RobotExperiment, Gr1Poli
     let device = Device::flex();
     device.seed(0);
     let fresh = cfg.model.policy.init(&device)?;
-    let l = load_checkpoint(&dir, fresh, optimizer(&cfg), &SafetensorsWeights)?;
+    let l = load_checkpoint(&dir, fresh, optimizer(&cfg), &PolicyWeights)?;
     Ok((cfg, l.model, l.progress.global_step))
 }
 
@@ -581,10 +630,14 @@ impl Session {
         util::fsio::remove_temp_entries(run.root())
             .map_err(|source| TrainError::Io { path: run.root().to_path_buf(), source })?;
         let plan = SeedPlan::new(cfg.seed);
-        let steps_per_epoch = EpochOrder::new(&plan, 0, train.lookup.len(), cfg.data.batch_size, false).num_batches();
+        let steps_per_epoch =
+            EpochOrder::new(&plan, 0, train.lookup.len(), cfg.data.batch_size, false).num_batches();
         let sched = LrSchedule::from_config(&cfg, steps_per_epoch);
-        let total_steps =
-            if cfg.train.max_steps > 0 { sched.total_steps.min(cfg.train.max_steps) } else { sched.total_steps };
+        let total_steps = if cfg.train.max_steps > 0 {
+            sched.total_steps.min(cfg.train.max_steps)
+        } else {
+            sched.total_steps
+        };
         let last = run.last_checkpoint();
         let fresh = || -> Result<Gr1Policy> {
             device.seed(plan.init());
@@ -592,7 +645,7 @@ impl Session {
         };
         let resumed = opts.resume && read_checkpoint_state(&last).is_ok();
         let (model, opt, progress) = if resumed {
-            let l = load_checkpoint(&last, fresh()?, optimizer(&cfg), &SafetensorsWeights)?;
+            let l = load_checkpoint(&last, fresh()?, optimizer(&cfg), &PolicyWeights)?;
             let mut meta = run.read_meta()?;
             meta.resumes.push(ResumeEntry {
                 at_utc: utc_now(),
@@ -655,12 +708,17 @@ impl Session {
     }
 
     fn save(&self, dir: &Path) -> Result<()> {
-        save_checkpoint(dir, self.model(), &self.opt, &SafetensorsWeights, &self.progress, &self.cfg_text)?;
+        save_checkpoint(dir, self.model(), &self.opt, &PolicyWeights, &self.progress, &self.cfg_text)?;
         Ok(())
     }
 
     /// Targets with the teacher's features filled in.
-    fn with_teacher(&self, mut y: PolicyTargets, tx: Option<Inputs>, device: &Device) -> Result<PolicyTargets> {
+    fn with_teacher(
+        &self,
+        mut y: PolicyTargets,
+        tx: Option<Inputs>,
+        device: &Device,
+    ) -> Result<PolicyTargets> {
         if let (Some(t), Some(tx)) = (&self.teacher, tx) {
             y.teacher = Some(to_device(t.features(&tx)?, device));
         }
@@ -737,7 +795,8 @@ impl Session {
             }
             n += w;
         }
-        let vals: Vec<(&'static str, f64)> = POLICY_TERMS.iter().copied().zip(sums.iter().map(|s| s / n)).collect();
+        let vals: Vec<(&'static str, f64)> =
+            POLICY_TERMS.iter().copied().zip(sums.iter().map(|s| s / n)).collect();
         let lw = &self.cfg.model.policy.loss;
         let action = lw.arm * vals[1].1 + lw.gripper * vals[2].1;
         let mut logged = vals.clone();
@@ -774,8 +833,10 @@ pub fn train(opts: &RobotTrainOptions) -> Result<RobotTrainOutcome> {
         let epoch = s.progress.epoch;
         let windows = s.train.windows(&wc, false, s.plan.named("robot-window-size", epoch as u64));
         let order = EpochOrder::new(&s.plan, epoch, windows.len(), s.cfg.data.batch_size, false);
-        let batches: Vec<Vec<WindowRef>> =
-            order.batches_from(s.progress.step_in_epoch).map(|b| b.iter().map(|&i| windows[i]).collect()).collect();
+        let batches: Vec<Vec<WindowRef>> = order
+            .batches_from(s.progress.step_in_epoch)
+            .map(|b| b.iter().map(|&i| windows[i]).collect())
+            .collect();
         let mut stopped = false;
         for b in &batches {
             if opts.stop_after_steps.is_some_and(|n| here >= n) || s.finished() {

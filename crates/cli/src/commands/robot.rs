@@ -294,7 +294,8 @@ fn eval(a: EvalArgs) -> anyhow::Result<()> {
         ("calvin_to_json.py", CONVERT_SCRIPT),
     ] {
         let path = dir.join(name);
-        util::fsio::write_atomic(&path, text.as_bytes()).with_context(|| format!("writing {}", path.display()))?;
+        util::fsio::write_atomic(&path, text.as_bytes())
+            .with_context(|| format!("writing {}", path.display()))?;
     }
     let exe = std::env::current_exe().context("locating this binary")?;
     let mut policy = vec![exe.display().to_string(), "robot".into(), "serve".into()];
@@ -302,7 +303,12 @@ fn eval(a: EvalArgs) -> anyhow::Result<()> {
         Some(run) if !a.idle => {
             // Fail here, not inside the harness, when the run cannot be served.
             robot::train::read_run_config(run)?;
-            policy.extend(["--run".into(), run.display().to_string(), "--checkpoint".into(), a.checkpoint.clone()]);
+            policy.extend([
+                "--run".into(),
+                run.display().to_string(),
+                "--checkpoint".into(),
+                a.checkpoint.clone(),
+            ]);
         }
         _ => policy.push("--idle".into()),
     }
@@ -347,7 +353,8 @@ fn eval(a: EvalArgs) -> anyhow::Result<()> {
         a.suite,
         a.python
     );
-    let text = std::fs::read_to_string(&rollouts).with_context(|| format!("reading {}", rollouts.display()))?;
+    let text =
+        std::fs::read_to_string(&rollouts).with_context(|| format!("reading {}", rollouts.display()))?;
     let r: serde_json::Value =
         serde_json::from_str(&text).with_context(|| format!("parsing {}", rollouts.display()))?;
     let chains = r["chains"].as_array().with_context(|| format!("{}: no `chains`", rollouts.display()))?;
@@ -355,10 +362,14 @@ fn eval(a: EvalArgs) -> anyhow::Result<()> {
         .iter()
         .enumerate()
         .map(|(i, c)| {
-            c["completed"].as_u64().map(|n| n as usize).with_context(|| format!("{}: chains[{i}].completed", rollouts.display()))
+            c["completed"]
+                .as_u64()
+                .map(|n| n as usize)
+                .with_context(|| format!("{}: chains[{i}].completed", rollouts.display()))
         })
         .collect::<anyhow::Result<Vec<_>>>()?;
-    let sc = robot::score::score_chains(&completed).map_err(|e| anyhow::anyhow!("{}: {e}", rollouts.display()))?;
+    let sc =
+        robot::score::score_chains(&completed).map_err(|e| anyhow::anyhow!("{}: {e}", rollouts.display()))?;
     let row = serde_json::json!({
         "suite": a.suite,
         "policy": r["policy"],
