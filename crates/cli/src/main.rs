@@ -49,6 +49,8 @@ enum Command {
     Table2(commands::tables::Args),
     /// Fig. 6: train and evaluate Exo2EgoPose over a λ_V × λ_F grid; heat maps.
     Sweep(commands::tables::SweepArgs),
+    /// Table 3: the GR-1 student with and without an Exo2EgoPose teacher on the Meta-World suite.
+    Table3(commands::table3::Args),
     /// Speed and memory on this machine: training step, forward, streaming, encoders.
     Bench(commands::bench::Args),
     /// Feed an episode to the streaming forecaster frame by frame; per-frame latency.
@@ -57,7 +59,7 @@ enum Command {
     Tsne(commands::tsne::Args),
     /// Linear probes: what each cached token family carries about the wrist positions.
     ProbeFeatures(commands::probe_features::Args),
-    /// Robot data for the human-to-robot experiment: collect the Meta-World suite, inspect a CALVIN split.
+    /// The human-to-robot experiment: collect the Meta-World suite, inspect a CALVIN split, train, serve and evaluate the student policy.
     Robot(commands::robot::Args),
 }
 
@@ -90,6 +92,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
         Command::Table1(a) => commands::tables::run(commands::tables::Table::One, a),
         Command::Table2(a) => commands::tables::run(commands::tables::Table::Two, a),
         Command::Sweep(a) => commands::tables::sweep(a),
+        Command::Table3(a) => commands::table3::run(a),
         Command::Tsne(a) => commands::tsne::run(a),
         Command::ProbeFeatures(a) => commands::probe_features::run(a),
         Command::Robot(a) => commands::robot::run(a),

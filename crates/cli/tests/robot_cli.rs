@@ -163,3 +163,61 @@ fn calvin_simulator_scores_a_scripted_subtask_and_the_idle_policy() {
     assert!(text.contains("gr1-policy"), "{text}");
     std::fs::remove_dir_all(&dir).ok();
 }
+
+#[test]
+fn table3_refuses_a_teacher_that_is_not_a_run() {
+    let dir = std::env::temp_dir().join(format!("exo2egopose-table3-cli-{}", std::process::id()));
+    let out =
+        bin().args(["table3", "--teacher", "/nonexistent/run", "--out"]).arg(&dir).output().expect("runs");
+    let text = err(out, "table3 without a teacher run");
+    assert!(text.contains("/nonexistent/run") && text.contains("config.toml"), "{text}");
+    let out = bin()
+        .args(["table3", "--preset", "huge", "--teacher", "/nonexistent/run", "--out"])
+        .arg(&dir)
+        .output()
+        .expect("runs");
+    assert!(err(out, "table3 with an unknown preset").contains("unknown table3 preset `huge`"));
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+/// The whole smoke table (collect, two rows × three seeds, rollouts): minutes, so on request:
+/// `EXO2EGOPOSE_ROBOT_PYTHON=PY EXO2EGOPOSE_TEACHER=RUN cargo test --release -p exo2egopose --test robot_cli -- --ignored table3_smoke`.
+#[test]
+#[ignore]
+fn table3_smoke_runs_end_to_end() {
+    let (Ok(py), Ok(teacher)) =
+        (std::env::var("EXO2EGOPOSE_ROBOT_PYTHON"), std::env::var("EXO2EGOPOSE_TEACHER"))
+    else {
+        eprintln!(
+            "skipped: set EXO2EGOPOSE_ROBOT_PYTHON and EXO2EGOPOSE_TEACHER (a trained Exo2EgoPose run)"
+        );
+        return;
+    };
+    let dir = std::env::temp_dir().join(format!("exo2egopose-table3-smoke-{}", std::process::id()));
+    let out = bin()
+        .args([
+            "table3",
+            "--preset",
+            "smoke",
+            "--seeds",
+            "1",
+            "--python",
+            &py,
+            "--teacher",
+            &teacher,
+            "--out",
+        ])
+        .arg(&dir)
+        .output()
+        .expect("runs");
+    let text = ok(out, "table3 --preset smoke");
+    assert!(
+        text.contains("| GR-1 (no teacher) | 1 |")
+            && text.contains("| GR-1 distilled from Exo2EgoPose | 1 |"),
+        "{text}"
+    );
+    let js: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("table3.json")).expect("json")).expect("json");
+    assert_eq!(js["rows"][1]["seeds"].as_array().map(Vec::len), Some(1), "{js}");
+    std::fs::remove_dir_all(&dir).ok();
+}

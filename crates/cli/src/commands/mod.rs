@@ -15,6 +15,7 @@ pub mod robot;
 pub mod score;
 pub mod stream;
 pub mod synth;
+pub mod table3;
 pub mod tables;
 pub mod train;
 pub mod tsne;
