@@ -11,12 +11,13 @@
 //! for both rows, so the rows face the same chains.
 
 use std::path::{Path, PathBuf};
-use std::process::{Command, Stdio};
 use std::sync::Mutex;
 use std::time::Instant;
 
 use anyhow::Context;
 use serde_json::{Value, json};
+
+use super::tables::child;
 
 /// Arguments of `table3`.
 #[derive(clap::Args, Debug)]
@@ -266,32 +267,6 @@ fn run_job(exe: &Path, j: &Job, args: &Args, b: &Budget, data: &Path, chains: us
     .map(String::from)
     .to_vec();
     child(exe, &eval, &j.log).with_context(|| format!("evaluating {key} seed {}", j.seed))
-}
-
-fn child(exe: &Path, argv: &[String], log: &Path) -> anyhow::Result<()> {
-    use std::io::Write;
-    let mut f = std::fs::OpenOptions::new()
-        .create(true)
-        .append(true)
-        .open(log)
-        .with_context(|| format!("opening {}", log.display()))?;
-    writeln!(f, "$ exo2egopose {}", argv.join(" ")).with_context(|| format!("writing {}", log.display()))?;
-    let err = f.try_clone().with_context(|| format!("opening {}", log.display()))?;
-    let status = Command::new(exe)
-        .args(argv)
-        .stdin(Stdio::null())
-        .stdout(Stdio::from(f))
-        .stderr(Stdio::from(err))
-        .status()
-        .with_context(|| format!("starting {}", exe.display()))?;
-    anyhow::ensure!(
-        status.success(),
-        "`exo2egopose {} {}` failed ({status}); see {}",
-        argv[0],
-        argv[1],
-        log.display()
-    );
-    Ok(())
 }
 
 fn mean_std(xs: &[f64]) -> (f64, f64) {

@@ -449,7 +449,8 @@ fn run_job(
     child(exe, &eval, &job.log)
 }
 
-fn child(exe: &Path, argv: &[String], log: &Path) -> anyhow::Result<()> {
+/// Runs this binary with `argv`, its output appended to `log` (also `table3`'s runner).
+pub(super) fn child(exe: &Path, argv: &[String], log: &Path) -> anyhow::Result<()> {
     use std::io::Write;
     let mut f = std::fs::OpenOptions::new()
         .create(true)
@@ -465,7 +466,8 @@ fn child(exe: &Path, argv: &[String], log: &Path) -> anyhow::Result<()> {
         .stderr(Stdio::from(err))
         .status()
         .with_context(|| format!("starting {}", exe.display()))?;
-    anyhow::ensure!(status.success(), "`exo2egopose {}` failed ({status}); see {}", argv[0], log.display());
+    let command = argv.iter().take_while(|a| !a.starts_with("--")).cloned().collect::<Vec<_>>().join(" ");
+    anyhow::ensure!(status.success(), "`exo2egopose {command}` failed ({status}); see {}", log.display());
     Ok(())
 }
 
