@@ -411,24 +411,16 @@ impl Gr1Policy {
 /// step: the arm clamped to [−1, 1], the gripper +1 (open) where its logit is > 0, else −1 (GR-1's
 /// evaluation: sigmoid > 0.5).
 pub fn action_at(out: &PolicyOutput, t: usize) -> Result<[f32; ACTION_DIM], ModelError> {
-    let arm: Vec<f32> = out
-        .arm
-        .clone()
-        .narrow(0, 0, 1)
-        .narrow(1, t, 1)
-        .narrow(2, 0, 1)
-        .into_data()
-        .try_to_vec::<f32>()
-        .map_err(|e| ModelError::InvalidConfig(format!("reading the action back: {e:?}")))?;
-    let g: Vec<f32> = out
-        .gripper
-        .clone()
-        .narrow(0, 0, 1)
-        .narrow(1, t, 1)
-        .narrow(2, 0, 1)
-        .into_data()
-        .try_to_vec::<f32>()
-        .map_err(|e| ModelError::InvalidConfig(format!("reading the action back: {e:?}")))?;
+    let at = |x: Tensor<4>| -> Result<Vec<f32>, ModelError> {
+        x.narrow(0, 0, 1)
+            .narrow(1, t, 1)
+            .narrow(2, 0, 1)
+            .into_data()
+            .try_to_vec::<f32>()
+            .map_err(|e| ModelError::InvalidConfig(format!("reading the action back: {e:?}")))
+    };
+    let arm = at(out.arm.clone())?;
+    let g = at(out.gripper.clone().unsqueeze_dim::<4>(3))?;
     let mut a = [0f32; ACTION_DIM];
     for (o, v) in a.iter_mut().zip(&arm) {
         *o = v.clamp(-1.0, 1.0);

@@ -576,17 +576,11 @@ impl Session {
         let (existing, cfg, cfg_text) = if opts.resume {
             let rd = RunDir::open_existing(&opts.run)?;
             let text = rd.read_config()?;
-            if let Some(r) = &opts.config
-                && r.toml != text
-            {
-                let key = r
-                    .toml
-                    .lines()
-                    .zip(text.lines())
-                    .find(|(a, b)| a != b)
-                    .map_or_else(|| "length".to_string(), |(a, b)| format!("given `{a}`, run has `{b}`"));
-                return Err(TrainError::ConfigChanged { run: opts.run.clone(), key }.into());
-            }
+            train::trainer::check_resume_config(
+                &opts.run,
+                opts.config.as_ref().map(|r| r.toml.as_str()),
+                &text,
+            )?;
             let cfg = parse(&text, &rd.config_path())?;
             (Some(rd), cfg, text)
         } else {

@@ -51,7 +51,8 @@ use crate::seeds::EpochOrder;
 pub use loggers::Loggers;
 pub use run_model::{RunModel, Which, load_run_model, run_method};
 pub use setup::{
-    Session, base_experiment, optimizer, parse_experiment, resolve_experiment, validate_experiment,
+    Session, base_experiment, check_resume_config, optimizer, parse_experiment, resolve_experiment,
+    validate_experiment,
 };
 
 /// An experiment config with the `[model]` section of method config `C` (Exo2EgoPose by default).

@@ -82,6 +82,22 @@ impl<M: Method> WeightsIo<M> for MethodWeights {
     }
 }
 
+/// A resume refuses a config (`given`, resolved TOML) that differs from the run's `config.toml`
+/// (`text`), naming the first differing line.
+pub fn check_resume_config(run: &Path, given: Option<&str>, text: &str) -> Result<(), TrainError> {
+    match given {
+        Some(g) if g != text => {
+            let key = g
+                .lines()
+                .zip(text.lines())
+                .find(|(a, b)| a != b)
+                .map_or_else(|| "length".to_string(), |(a, b)| format!("given `{a}`, run has `{b}`"));
+            Err(TrainError::ConfigChanged { run: run.to_path_buf(), key })
+        }
+        _ => Ok(()),
+    }
+}
+
 /// AdamW of the config (docs/design.md §4: weight decay 1e-4): burn's update, one pass per
 /// parameter on the CPU backend (`crate::adamw`). Clipping is not burn's (which clips each
 /// parameter tensor by its own norm): the step clips by the global norm (`crate::clip`) before
@@ -256,17 +272,7 @@ impl<C: MethodConfig> Session<C> {
         if opts.resume {
             let rd = RunDir::open_existing(&opts.run)?;
             let text = rd.read_config()?;
-            if let Some(r) = &opts.config
-                && r.toml != text
-            {
-                let key = r
-                    .toml
-                    .lines()
-                    .zip(text.lines())
-                    .find(|(a, b)| a != b)
-                    .map_or_else(|| "length".to_string(), |(a, b)| format!("given `{a}`, run has `{b}`"));
-                return Err(TrainError::ConfigChanged { run: opts.run.clone(), key });
-            }
+            check_resume_config(&opts.run, opts.config.as_ref().map(|r| r.toml.as_str()), &text)?;
             let cfg = parse_experiment(&text, &rd.config_path())?;
             return Ok((Some(rd), cfg, text));
         }
