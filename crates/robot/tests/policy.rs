@@ -16,6 +16,15 @@ use robot::train::{RobotTrainOptions, resolve_experiment, train};
 use train::config::Layer;
 use train::progress::ProgressMode;
 
+/// The device's random generator is shared by every thread: the tests that seed it and draw from
+/// it (model initialisation, dropout, random inputs) hold this lock so that a concurrent test does
+/// not consume their draws.
+static RNG_LOCK: std::sync::Mutex<()> = std::sync::Mutex::new(());
+
+fn rng_lock() -> std::sync::MutexGuard<'static, ()> {
+    RNG_LOCK.lock().unwrap_or_else(|e| e.into_inner())
+}
+
 fn fixture() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/fixtures/calvin")
 }
@@ -53,6 +62,7 @@ fn targets(cfg: &PolicyConfig, b: usize, teacher: bool, d: &Device) -> PolicyTar
 
 #[test]
 fn forward_shapes_and_loss_terms() {
+    let _rng = rng_lock();
     let d = Device::flex();
     d.seed(0);
     let cfg = PolicyConfig::preset("tiny").expect("preset");
@@ -151,6 +161,7 @@ fn bytes(p: &Path) -> Vec<u8> {
 
 #[test]
 fn trains_on_the_fixture_and_resumes_bit_exact() {
+    let _rng = rng_lock();
     let tmp = tempdir();
     let (a, b) = (tmp.join("a"), tmp.join("b"));
     let oa = train(&opts(&a, &[], None)).expect("train");
@@ -208,6 +219,7 @@ fn teacher_run(dir: &Path, encoders: &EncodersConfig, other_mae: bool) -> PathBu
 
 #[test]
 fn distils_from_a_teacher_run_with_the_same_encoders() {
+    let _rng = rng_lock();
     let tmp = tempdir();
     let teacher = teacher_run(&tmp, &EncodersConfig::tiny(), false);
     let t = format!("model.teacher={:?}", teacher.display().to_string());
@@ -232,6 +244,7 @@ fn distils_from_a_teacher_run_with_the_same_encoders() {
 
 #[test]
 fn a_trained_policy_is_served() {
+    let _rng = rng_lock();
     let tmp = tempdir();
     let run = tmp.join("run");
     train(&opts(&run, &["train.max_steps=1"], None)).expect("train");
