@@ -1082,6 +1082,23 @@ def peak_bytes() -> int | None:
     return None
 
 
+def to_device(tree, device: torch.device):
+    """Tensors of a nested dict / list / tuple moved to ``device``; anything else as it is."""
+    if isinstance(tree, Tensor):
+        return tree.to(device)
+    if isinstance(tree, dict):
+        return {k: to_device(v, device) for k, v in tree.items()}
+    if isinstance(tree, (list, tuple)):
+        return type(tree)(to_device(v, device) for v in tree)
+    return tree
+
+
+def sync(device: torch.device) -> None:
+    """Waits for the work queued on a CUDA device (CPU work is synchronous)."""
+    if device.type == "cuda":
+        torch.cuda.synchronize(device)
+
+
 def trainer_adamw(model: nn.Module, impl: str = "default") -> tuple[list, torch.optim.AdamW]:
     """The trainable parameters and the trainer's AdamW over them (lr 1e-4, weight decay 1e-4)."""
     params = [p for p in model.parameters() if p.requires_grad]
@@ -1096,8 +1113,9 @@ def cmd_bench_train(args: argparse.Namespace, cfg: dict, model: Exo2EgoPose) -> 
     batch = args.batch if args.batch is not None else (2 if args.config == "paper" else 8)
     warmup = 1 if args.warmup is None else args.warmup
     repeats = 5 if args.repeats is None else args.repeats
-    x, y = random_batch(cfg, batch, torch.Generator().manual_seed(1))
-    model.train()
+    dev = torch.device(args.device)
+    x, y = to_device(random_batch(cfg, batch, torch.Generator().manual_seed(1)), dev)
+    model.to(dev).train()
     params, opt = trainer_adamw(model, args.adamw)
     fwd, bwd, optim, step, norms = [], [], [], [], []
     reset_peak()
@@ -1107,10 +1125,12 @@ def cmd_bench_train(args: argparse.Namespace, cfg: dict, model: Exo2EgoPose) -> 
         terms["total"].item()
         t1 = time.perf_counter()
         terms["total"].backward()
+        sync(dev)
         t2 = time.perf_counter()
         norm = torch.nn.utils.clip_grad_norm_(params, 1.0)
         opt.step()
         opt.zero_grad(set_to_none=True)
+        sync(dev)
         t3 = time.perf_counter()
         del terms
         if r >= warmup:
@@ -1124,7 +1144,8 @@ def cmd_bench_train(args: argparse.Namespace, cfg: dict, model: Exo2EgoPose) -> 
     st = timing(step)
     print(json.dumps({
         "what": "training step: forward(aux=True, dropout) + loss, backward, clip_grad_norm_(1.0) + AdamW; "
-                "float32, CPU",
+                f"float32, {dev}",
+        "device": str(dev),
         "config": args.config, "torch": torch.__version__, "threads": torch.get_num_threads(),
         "batch": batch, "seq_len": cfg["seq_len"], "dropout": cfg["dropout"],
         "params": sum(p.numel() for p in params), "warmup": warmup, "repeats": repeats,
@@ -1146,17 +1167,20 @@ def cmd_bench(args: argparse.Namespace) -> int:
     args.batch = 1 if args.batch is None else args.batch
     args.warmup = 3 if args.warmup is None else args.warmup
     args.repeats = 20 if args.repeats is None else args.repeats
-    x = random_inputs(cfg, args.batch, torch.Generator().manual_seed(1))
+    dev = torch.device(args.device)
+    model.to(dev)
+    x = to_device(random_inputs(cfg, args.batch, torch.Generator().manual_seed(1)), dev)
     times = []
     with torch.no_grad():
         for i in range(args.warmup + args.repeats):
             t0 = time.perf_counter()
             model(x, aux=False)
+            sync(dev)
             if i >= args.warmup:
                 times.append(time.perf_counter() - t0)
     n_params = sum(p.numel() for p in model.parameters())
     print(json.dumps({
-        "what": "forward(aux=false), torch.no_grad, float32, CPU",
+        "what": f"forward(aux=false), torch.no_grad, float32, {dev}", "device": str(dev),
         "torch": torch.__version__, "threads": torch.get_num_threads(), "batch": args.batch,
         "seq_len": cfg["seq_len"], "params": n_params, "repeats": args.repeats, "warmup": args.warmup,
         "median_ms": statistics.median(times) * 1e3, "min_ms": min(times) * 1e3, "max_ms": max(times) * 1e3,
@@ -1293,6 +1317,8 @@ def main() -> int:
     p.add_argument("--adamw", choices=("default", "foreach", "fused"), default="default",
                    help="torch.optim.AdamW implementation with --train (default: torch's choice, the "
                         "per-tensor loop on CPU)")
+    p.add_argument("--device", default="cpu", help="torch device (cpu, cuda, cuda:1); every timed phase "
+                   "ends with torch.cuda.synchronize on CUDA")
     p.set_defaults(func=cmd_bench)
     p = sub.add_parser("profile", help="training steps under torch.profiler: ops by self CPU time")
     p.add_argument("--config", default="paper", help="fixture dir, config JSON, checkpoint or preset (paper, tiny)")

@@ -38,6 +38,8 @@ pub struct BenchOptions {
     pub encoder_frames: usize,
     /// Skip the encoders (they dominate the `paper` run time).
     pub skip_encoders: bool,
+    /// The `--device` string of the device measured (the report's `device`).
+    pub device: String,
 }
 
 /// Median and spread of repeated timings, milliseconds.
@@ -101,6 +103,9 @@ pub struct BenchReport {
     pub threads: usize,
     /// The machine (`/proc/cpuinfo` model name and core count).
     pub machine: String,
+    /// The device measured (`cpu`, `cuda:0`, `wgpu`, `libtorch-cuda:0`, …). On an asynchronous
+    /// backend every timed phase ends with `Device::sync`.
+    pub device: String,
     /// Forward (aux heads) + loss of a training step.
     pub train_forward_ms: Timing,
     /// Backward.
@@ -184,6 +189,14 @@ pub enum BenchError {
     /// The encoders.
     #[error(transparent)]
     Encoder(#[from] encoders::EncoderError),
+    /// The device failed to finish its queued work.
+    #[error("device execution failed: {0}")]
+    Execution(String),
+}
+
+/// Waits for the work queued on `d` (a GPU backend runs asynchronously; flex returns at once).
+fn sync(d: &Device) -> Result<(), BenchError> {
+    d.sync().map_err(|e| BenchError::Execution(format!("{e:?}")))
 }
 
 /// Resets the kernel's peak-RSS mark of this process (Linux); false where unsupported.
@@ -266,6 +279,7 @@ pub fn run_bench(opts: &BenchOptions, base: &Device) -> Result<BenchReport, Benc
         batch: opts.batch.max(1),
         threads: threads(),
         machine: machine(),
+        device: opts.device.clone(),
         train_forward_ms: Timing::of(&train.forward),
         train_backward_ms: Timing::of(&train.backward),
         train_optimizer_ms: Timing::of(&train.optimizer),
@@ -322,10 +336,12 @@ fn time_training(
         let f = ms(t0);
         let t1 = Instant::now();
         let mut grads = GradientsParams::from_grads(rep.total.backward(), &model);
+        sync(&ad)?;
         let b = ms(t1);
         let t2 = Instant::now();
         crate::clip::clip_global_norm(&model, &mut grads, 1.0);
         model = opt.step(1e-4, model, grads);
+        sync(&ad)?;
         let o = ms(t2);
         if r > 0 {
             fwd.push(f);
@@ -477,8 +493,8 @@ pub fn format_report(r: &BenchReport) -> String {
     };
     let _ = writeln!(
         s,
-        "exo2egopose bench: preset {}, {} parameters, {} threads, {}",
-        r.preset, r.params, r.threads, r.machine
+        "exo2egopose bench: preset {}, {} parameters, device {}, {} threads, {}",
+        r.preset, r.params, r.device, r.threads, r.machine
     );
     let _ = writeln!(s);
     let _ = writeln!(s, "| measurement | median |");

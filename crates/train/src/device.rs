@@ -1,8 +1,10 @@
-//! `--device cpu|cuda:N|wgpu` (docs/design.md §7): parsed at run time into a burn `Device`. A
-//! comma-separated list (`--devices cuda:0,cuda:1`, or `cpu,cpu` for two CPU workers) trains
-//! data-parallel on those devices ([`parse_devices`], `trainer::parallel`).
-//! GPU backends are compiled in with the cargo features `cuda` and `wgpu`; asking for one that is
-//! not compiled in is an error saying which feature to enable.
+//! `--device cpu|cuda:N|wgpu|libtorch|libtorch-cuda:N` (docs/design.md §7): parsed at run time
+//! into a burn `Device`. A comma-separated list (`--devices cuda:0,cuda:1`, or `cpu,cpu` for two
+//! CPU workers) trains data-parallel on those devices ([`parse_devices`], `trainer::parallel`).
+//! GPU backends are compiled in with the cargo features `cuda` (CubeCL's CUDA runtime), `wgpu`
+//! and `libtorch` (burn's LibTorch backend, linked against the libtorch of a PyTorch install:
+//! the CUDA route that builds offline, docs/performance.md); asking for one that is not compiled
+//! in is an error saying which feature to enable.
 
 use burn::tensor::Device;
 
@@ -15,13 +17,17 @@ pub enum DeviceSpec {
     Cuda(usize),
     /// The default wgpu adapter.
     Wgpu,
+    /// LibTorch on the CPU (`libtorch`) or on CUDA device N (`libtorch-cuda:N`).
+    LibTorch(Option<usize>),
 }
 
 /// Errors of device selection.
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
 pub enum DeviceError {
     /// Not a device string.
-    #[error("unknown device {0:?} (expected cpu, cuda:N or wgpu, or a comma-separated list of them)")]
+    #[error(
+        "unknown device {0:?} (expected cpu, cuda:N, wgpu, libtorch or libtorch-cuda:N, or a comma-separated list of them)"
+    )]
     Parse(String),
     /// The backend is not compiled in.
     #[error("device {device} needs a build with `--features {feature}`")]
@@ -41,10 +47,18 @@ impl std::str::FromStr for DeviceSpec {
             "cpu" | "flex" => Ok(DeviceSpec::Cpu),
             "wgpu" => Ok(DeviceSpec::Wgpu),
             "cuda" => Ok(DeviceSpec::Cuda(0)),
-            _ => match t.strip_prefix("cuda:").map(str::parse::<usize>) {
-                Some(Ok(n)) => Ok(DeviceSpec::Cuda(n)),
-                _ => Err(DeviceError::Parse(s.to_string())),
-            },
+            "libtorch" => Ok(DeviceSpec::LibTorch(None)),
+            "libtorch-cuda" => Ok(DeviceSpec::LibTorch(Some(0))),
+            _ => {
+                let index = |prefix: &str| t.strip_prefix(prefix).and_then(|n| n.parse::<usize>().ok());
+                if let Some(n) = index("cuda:") {
+                    Ok(DeviceSpec::Cuda(n))
+                } else if let Some(n) = index("libtorch-cuda:") {
+                    Ok(DeviceSpec::LibTorch(Some(n)))
+                } else {
+                    Err(DeviceError::Parse(s.to_string()))
+                }
+            }
         }
     }
 }
@@ -55,6 +69,8 @@ impl std::fmt::Display for DeviceSpec {
             DeviceSpec::Cpu => write!(f, "cpu"),
             DeviceSpec::Cuda(n) => write!(f, "cuda:{n}"),
             DeviceSpec::Wgpu => write!(f, "wgpu"),
+            DeviceSpec::LibTorch(None) => write!(f, "libtorch"),
+            DeviceSpec::LibTorch(Some(n)) => write!(f, "libtorch-cuda:{n}"),
         }
     }
 }
@@ -74,6 +90,18 @@ impl DeviceSpec {
             DeviceSpec::Wgpu => Ok(Device::wgpu(burn::tensor::DeviceKind::DefaultDevice)),
             #[cfg(not(feature = "wgpu"))]
             DeviceSpec::Wgpu => Err(DeviceError::NotCompiled { device: self.to_string(), feature: "wgpu" }),
+            // burn marks its LibTorch backend deprecated in favour of CubeCL's; it is the CUDA
+            // route that builds without a download (docs/performance.md).
+            #[cfg(feature = "libtorch")]
+            #[allow(deprecated)]
+            DeviceSpec::LibTorch(None) => Ok(Device::libtorch()),
+            #[cfg(feature = "libtorch")]
+            #[allow(deprecated)]
+            DeviceSpec::LibTorch(Some(n)) => Ok(Device::libtorch_cuda(n)),
+            #[cfg(not(feature = "libtorch"))]
+            DeviceSpec::LibTorch(_) => {
+                Err(DeviceError::NotCompiled { device: self.to_string(), feature: "libtorch" })
+            }
         }
     }
 }
@@ -96,6 +124,11 @@ mod tests {
         assert_eq!("wgpu".parse(), Ok(DeviceSpec::Wgpu));
         assert!(matches!("cuda:x".parse::<DeviceSpec>(), Err(DeviceError::Parse(_))));
         assert!(matches!("tpu".parse::<DeviceSpec>(), Err(DeviceError::Parse(_))));
+        assert_eq!("libtorch".parse(), Ok(DeviceSpec::LibTorch(None)));
+        assert_eq!("LibTorch-CUDA:2".parse(), Ok(DeviceSpec::LibTorch(Some(2))));
+        assert!(matches!("libtorch-cuda:".parse::<DeviceSpec>(), Err(DeviceError::Parse(_))));
+        assert_eq!(DeviceSpec::LibTorch(Some(1)).to_string(), "libtorch-cuda:1");
+        assert_eq!(DeviceSpec::LibTorch(None).to_string(), "libtorch");
         assert_eq!(DeviceSpec::Cuda(3).to_string(), "cuda:3");
         assert_eq!(parse_devices("cuda:0, cuda:1"), Ok(vec![DeviceSpec::Cuda(0), DeviceSpec::Cuda(1)]));
         assert_eq!(parse_devices("cpu"), Ok(vec![DeviceSpec::Cpu]));
@@ -109,6 +142,11 @@ mod tests {
         assert!(matches!(
             DeviceSpec::Cuda(0).device(),
             Err(DeviceError::NotCompiled { feature: "cuda", .. })
+        ));
+        #[cfg(not(feature = "libtorch"))]
+        assert!(matches!(
+            DeviceSpec::LibTorch(None).device(),
+            Err(DeviceError::NotCompiled { feature: "libtorch", .. })
         ));
     }
 }

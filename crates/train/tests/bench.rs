@@ -15,9 +15,11 @@ fn a_tiny_bench_measures_every_phase() {
         stream_frames: 0,
         encoder_frames: 1,
         skip_encoders: false,
+        device: "cpu".into(),
     };
     let r = run_bench(&opts, &Device::flex()).expect("bench");
     assert_eq!(r.train_step_ms.runs, 1);
+    assert_eq!(r.device, "cpu");
     // Both streaming paths ran: L frames growing, at least L + 1 sliding.
     let l = Exo2EgoPoseConfig::tiny().seq_len;
     assert_eq!(r.stream_grow_ms.runs, l);

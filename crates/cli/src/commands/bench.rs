@@ -27,9 +27,13 @@ pub struct Args {
     /// Print the report as one JSON object.
     #[arg(long)]
     pub json: bool,
+    /// Device measured: `cpu`, or a GPU backend compiled in (`cuda:N`, `wgpu`, `libtorch`,
+    /// `libtorch-cuda:N`).
+    #[arg(long, default_value = "cpu")]
+    pub device: String,
 }
 
-/// Runs `bench` on the CPU.
+/// Runs `bench` on `--device`.
 pub fn run(args: Args) -> anyhow::Result<()> {
     let batch = args.batch.unwrap_or(if args.preset == "paper" { 2 } else { 8 });
     let opts = train::bench::BenchOptions {
@@ -39,8 +43,10 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         stream_frames: args.stream_frames,
         encoder_frames: args.encoder_frames,
         skip_encoders: args.skip_encoders,
+        device: args.device.clone(),
     };
-    let device = train::device::DeviceSpec::Cpu.device()?;
+    let spec: train::device::DeviceSpec = args.device.parse()?;
+    let device = spec.device()?;
     let report = train::bench::run_bench(&opts, &device)?;
     if args.json {
         println!("{}", serde_json::to_string(&report)?);

@@ -1,4 +1,4 @@
-//! `exo2egopose train --config FILE --data DIR --out RUN [--method M] [--device cpu|cuda:N|wgpu]
+//! `exo2egopose train --config FILE --data DIR --out RUN [--method M] [--device cpu|cuda:N|wgpu|libtorch|libtorch-cuda:N]
 //! [--devices cuda:0,cuda:1] [--resume]`: trains a method (default Exo2EgoPose) into a run directory (`train::trainer`,
 //! docs/design.md §4 recipe). The config is the method's preset (`--preset`, else the file's
 //! `preset` key, else `paper`) merged with the files and `--set key=value` overrides; unknown keys

@@ -193,9 +193,15 @@ impl<C: MethodConfig> Session<C> {
         };
 
         let last_dir = run.last_checkpoint();
+        // The initial weights are drawn on the CPU backend whatever the device, from the init
+        // seed, in visit order, then moved: one seed gives the same weights on every backend
+        // (each backend has its own generator). burn initialises parameters lazily, at first
+        // use, from whatever its generator holds then; `materialise` draws them here instead.
         let fresh = |d: &Device| -> Result<C::Method, TrainError> {
-            d.seed(plan.init());
-            Ok(cfg.model.init(d)?)
+            let host = Device::flex().autodiff();
+            host.seed(plan.init());
+            let model = materialise(cfg.model.init(&host)?);
+            Ok(if host == *d { model } else { model.fork(d) })
         };
         let have_ckpt = opts.resume && read_checkpoint_state(&last_dir).is_ok();
         let (model, opt, progress) = if have_ckpt {
@@ -315,4 +321,29 @@ impl<C: MethodConfig> Session<C> {
         save_checkpoint(&dir, self.model(), &self.opt, &MethodWeights, &self.progress, &self.cfg_text)?;
         Ok(())
     }
+}
+
+/// `model` with every lazily initialised parameter drawn now, in visit order, on the device it
+/// was created for (burn otherwise draws each one at its first use).
+pub fn materialise<M: Module>(model: M) -> M {
+    struct Draw;
+    impl burn::module::ModuleVisitor for Draw {
+        fn visit_float<const D: usize>(&mut self, param: &burn::module::Param<burn::tensor::Tensor<D>>) {
+            let _ = param.val();
+        }
+        fn visit_int<const D: usize>(
+            &mut self,
+            param: &burn::module::Param<burn::tensor::Tensor<D, burn::tensor::Int>>,
+        ) {
+            let _ = param.val();
+        }
+        fn visit_bool<const D: usize>(
+            &mut self,
+            param: &burn::module::Param<burn::tensor::Tensor<D, burn::tensor::Bool>>,
+        ) {
+            let _ = param.val();
+        }
+    }
+    model.visit(&mut Draw);
+    model
 }
