@@ -481,8 +481,9 @@ fn the_untrained_anchored_validity_copies_the_validity_at_t() {
     let batch = with_gaps(Batch::random(&cfg, 2, &dev));
     let out = model.forward(&batch.inputs, false).expect("forward");
     let [b, l, h, j] = out.validity_logits.dims();
-    let logits = out.validity_logits.into_data().convert::<f32>().try_into_vec::<f32>().unwrap();
-    let valid = batch.inputs.pose_valid.clone().into_data().convert::<f32>().try_into_vec::<f32>().unwrap();
+    let logits = out.validity_logits.into_data().convert::<f32>().try_into_vec::<f32>().expect("f32");
+    let valid =
+        batch.inputs.pose_valid.clone().into_data().convert::<f32>().try_into_vec::<f32>().expect("f32");
     let c = models::VALIDITY_COPY_LOGIT;
     for bi in 0..b {
         for t in 0..l {
@@ -511,8 +512,11 @@ fn patch_exo_targets_widen_the_reconstructions_to_every_patch() {
     let model = tiny_model(&cfg, &dev);
     let batch = Batch::random(&cfg, 2, &dev);
     let out = model.forward(&batch.inputs, true).expect("forward");
-    assert_eq!(out.aux.exo_video.as_ref().unwrap().dims(), [2, cfg.seq_len, cfg.exo_dim()]);
-    assert_eq!(out.aux.exo_frames.as_ref().unwrap().dims(), [2, cfg.seq_len, cfg.horizon, cfg.exo_dim()]);
+    assert_eq!(out.aux.exo_video.as_ref().expect("exo video").dims(), [2, cfg.seq_len, cfg.exo_dim()]);
+    assert_eq!(
+        out.aux.exo_frames.as_ref().expect("exo frames").dims(),
+        [2, cfg.seq_len, cfg.horizon, cfg.exo_dim()]
+    );
     let loss = model.loss(&batch, &out).expect("loss");
     assert!(loss.video.into_scalar::<f32>() > 0.0);
     let cls = Exo2EgoPoseConfig { exo_target: models::ExoTarget::Cls, ..cfg };
@@ -526,8 +530,9 @@ fn the_exo_upper_bound_reads_the_exo_targets_and_nothing_else_does() {
     assert!(cfg.exo_input);
     let model = tiny_model(&cfg, &dev);
     let batch = Batch::random(&cfg, 2, &dev);
-    let features =
-        |x: &Inputs, m: &Exo2EgoPose| m.forward(x, true).expect("forward").aux.pose_features.unwrap();
+    let features = |x: &Inputs, m: &Exo2EgoPose| {
+        m.forward(x, true).expect("forward").aux.pose_features.expect("pose features")
+    };
     let base = features(&batch.inputs, &model);
     let mut other = batch.inputs.clone();
     let p = other.privileged.as_mut().expect("random batches carry the privileged inputs");
@@ -572,12 +577,12 @@ fn fitting_calibrates_the_validity_copy_on_how_often_validity_persists() {
     let a = model
         .validity_copy
         .as_ref()
-        .unwrap()
+        .expect("validity copy")
         .val()
         .into_data()
         .convert::<f32>()
         .try_into_vec::<f32>()
-        .unwrap();
+        .expect("f32");
     for (k, &ak) in a.iter().enumerate() {
         let p = 0.95 - 0.04 * k as f64;
         assert!((f64::from(ak) - (p / (1.0 - p)).ln()).abs() < 1e-5, "k {k}: {ak}");
@@ -588,11 +593,18 @@ fn fitting_calibrates_the_validity_copy_on_how_often_validity_persists() {
     let batch = Batch::random(&cfg, 1, &ad);
     let out = model.forward(&batch.inputs, true).expect("forward");
     let grads = GradientsParams::from_grads(model.loss(&batch, &out).expect("loss").total.backward(), &model);
-    let id = model.validity_copy.as_ref().unwrap().id;
+    let id = model.validity_copy.as_ref().expect("validity copy").id;
     assert!(grads.get::<1>(id).is_some(), "the fitted validity copy gets a gradient");
     // Without statistics the copy keeps its default confidence.
     let unfitted = tiny_model(&cfg, &dev).fit(&TrainStats::default());
-    let a = unfitted.validity_copy.unwrap().val().into_data().convert::<f32>().try_into_vec::<f32>().unwrap();
+    let a = unfitted
+        .validity_copy
+        .expect("validity copy")
+        .val()
+        .into_data()
+        .convert::<f32>()
+        .try_into_vec::<f32>()
+        .expect("f32");
     assert!(a.iter().all(|&x| x == models::VALIDITY_COPY_LOGIT));
 }
 

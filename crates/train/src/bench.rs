@@ -130,6 +130,8 @@ pub struct BenchReport {
     pub mae_frames_per_s: Option<f64>,
     /// DINOv2 frames/s at batch 1.
     pub dino_frames_per_s: Option<f64>,
+    /// CLIP text tower, instructions/s at batch 1 ([`BENCH_TEXT_TOKENS`] tokens).
+    pub clip_text_per_s: Option<f64>,
     /// Encoder input sizes (px): MAE, DINOv2.
     pub encoder_image_px: [usize; 2],
     /// Inference forward at the training batch, split: tokenisation (perceivers, pose encoder,
@@ -291,6 +293,7 @@ pub fn run_bench(opts: &BenchOptions, base: &Device) -> Result<BenchReport, Benc
         stream_slide_ms: Timing::of(&inference.slide),
         inference_peak_bytes: inference.peak,
         mae_frames_per_s: encoders.mae,
+        clip_text_per_s: encoders.text,
         dino_frames_per_s: encoders.dino,
         encoder_image_px: encoders.px,
     })
@@ -462,7 +465,13 @@ struct EncoderTimes {
     mae: Option<f64>,
     /// DINOv2 frames/s.
     dino: Option<f64>,
+    /// CLIP text instructions/s.
+    text: Option<f64>,
 }
+
+/// Tokens of the instruction [`time_encoders`] encodes: SOT, 14 word ids, EOT (a typical
+/// instruction of the benchmarks tokenises to 8–20 ids).
+pub const BENCH_TEXT_TOKENS: usize = 16;
 
 /// Frames/s of the preset's MAE and then DINOv2 tower at batch 1, unless `opts` skips them.
 fn time_encoders(opts: &BenchOptions, base: &Device) -> Result<EncoderTimes, BenchError> {
@@ -471,7 +480,11 @@ fn time_encoders(opts: &BenchOptions, base: &Device) -> Result<EncoderTimes, Ben
         _ => (encoders::mae::MaeConfig::tiny(), encoders::dinov2::Dinov2Config::tiny()),
     };
     let px = [mae_cfg.image_size, dino_cfg.input_size];
-    let (mut mae_fps, mut dino_fps) = (None, None);
+    let text_cfg = match opts.preset.as_str() {
+        "paper" => encoders::ClipTextConfig::paper(),
+        _ => encoders::ClipTextConfig::tiny(),
+    };
+    let (mut mae_fps, mut dino_fps, mut text_ps) = (None, None, None);
     if !opts.skip_encoders {
         let n = opts.encoder_frames.max(1);
         let mae = mae_cfg.init(1, base)?;
@@ -479,8 +492,20 @@ fn time_encoders(opts: &BenchOptions, base: &Device) -> Result<EncoderTimes, Ben
         drop(mae);
         let dino = dino_cfg.init(2, base)?;
         dino_fps = Some(frames_per_s(n, px[1], base, |img| dino.forward(img)));
+        drop(dino);
+        let text = text_cfg.init(3, base)?;
+        let mut ids: Vec<u32> = (0..BENCH_TEXT_TOKENS as u32).map(|i| 320 + 37 * i).collect();
+        ids[0] = 49406;
+        ids[BENCH_TEXT_TOKENS - 1] = 49407;
+        let rows = vec![ids];
+        let _ = text.forward(&rows, base)?.pooled.into_data();
+        let t0 = Instant::now();
+        for _ in 0..n {
+            let _ = text.forward(&rows, base)?.pooled.into_data();
+        }
+        text_ps = Some(n as f64 / t0.elapsed().as_secs_f64());
     }
-    Ok(EncoderTimes { px, mae: mae_fps, dino: dino_fps })
+    Ok(EncoderTimes { px, mae: mae_fps, dino: dino_fps, text: text_ps })
 }
 
 /// The report as a table.
@@ -516,6 +541,11 @@ pub fn format_report(r: &BenchReport) -> String {
     let fps = |v: Option<f64>| v.map_or("skipped".to_string(), |v| format!("{v:.2} frames/s"));
     let _ = writeln!(s, "| MAE, {} px, batch 1 | {} |", r.encoder_image_px[0], fps(r.mae_frames_per_s));
     let _ = writeln!(s, "| DINOv2, {} px, batch 1 | {} |", r.encoder_image_px[1], fps(r.dino_frames_per_s));
+    let _ = writeln!(
+        s,
+        "| CLIP text, {BENCH_TEXT_TOKENS} tokens, batch 1 | {} |",
+        r.clip_text_per_s.map_or("skipped".to_string(), |v| format!("{v:.1} instructions/s"))
+    );
     for m in &r.matmul {
         let [a, b, c] = m.mkn;
         let _ = writeln!(

@@ -25,6 +25,7 @@ fn a_tiny_bench_measures_every_phase() {
     assert_eq!(r.stream_grow_ms.runs, l);
     assert!(r.stream_slide_ms.runs > l);
     assert!(r.mae_frames_per_s.is_some_and(|v| v > 0.0));
+    assert!(r.clip_text_per_s.is_some_and(|v| v > 0.0));
     assert!(format_report(&r).contains("window sliding"));
     assert!(matches!(preset_config("huge"), Err(BenchError::Preset(_))));
 }
