@@ -553,6 +553,12 @@ fn the_exo_upper_bound_reads_the_exo_targets_and_nothing_else_does() {
     assert!(full.forward(&none, false).is_ok());
 }
 
+/// The fitted validity copy's logits, one per horizon step.
+fn validity_copy_logits(m: &Exo2EgoPose) -> Vec<f32> {
+    let p = m.validity_copy.as_ref().expect("validity copy");
+    p.val().into_data().convert::<f32>().try_into_vec::<f32>().expect("f32")
+}
+
 #[test]
 fn fitting_calibrates_the_validity_copy_on_how_often_validity_persists() {
     use models::{Method, TrainStats};
@@ -574,15 +580,7 @@ fn fitting_calibrates_the_validity_copy_on_how_often_validity_persists() {
         ..TrainStats::default()
     };
     let model = tiny_model(&cfg, &dev).fit(&stats);
-    let a = model
-        .validity_copy
-        .as_ref()
-        .expect("validity copy")
-        .val()
-        .into_data()
-        .convert::<f32>()
-        .try_into_vec::<f32>()
-        .expect("f32");
+    let a = validity_copy_logits(&model);
     for (k, &ak) in a.iter().enumerate() {
         let p = 0.95 - 0.04 * k as f64;
         assert!((f64::from(ak) - (p / (1.0 - p)).ln()).abs() < 1e-5, "k {k}: {ak}");
@@ -597,14 +595,7 @@ fn fitting_calibrates_the_validity_copy_on_how_often_validity_persists() {
     assert!(grads.get::<1>(id).is_some(), "the fitted validity copy gets a gradient");
     // Without statistics the copy keeps its default confidence.
     let unfitted = tiny_model(&cfg, &dev).fit(&TrainStats::default());
-    let a = unfitted
-        .validity_copy
-        .expect("validity copy")
-        .val()
-        .into_data()
-        .convert::<f32>()
-        .try_into_vec::<f32>()
-        .expect("f32");
+    let a = validity_copy_logits(&unfitted);
     assert!(a.iter().all(|&x| x == models::VALIDITY_COPY_LOGIT));
 }
 

@@ -24,7 +24,6 @@
 #![cfg(any(feature = "wgpu", feature = "libtorch", feature = "cuda"))]
 
 use std::path::{Path, PathBuf};
-use std::sync::OnceLock;
 
 use burn::module::{Module, ModuleVisitor, Param, ParamId};
 use burn::optim::GradientsParams;
@@ -36,7 +35,10 @@ use train::data::{Dims, FeatureSource, SplitData, open_benchmark};
 use train::forecast::forecast_split;
 use train::metrics_log::read_metrics;
 use train::progress::ProgressMode;
-use train::trainer::{TrainOptions, Which, load_run_model, resolve_experiment, train};
+use train::trainer::{TrainOptions, Which, load_run_model, named_terms, resolve_experiment, train};
+
+mod common;
+use common::{benchmark, flat, param_values};
 
 /// Forward outputs and loss terms: relative to the tensor's scale.
 const FORWARD_TOL: f64 = 1e-4;
@@ -58,18 +60,6 @@ fn gpu() -> Device {
     spec.device().unwrap_or_else(|e| panic!("{e}"))
 }
 
-/// A 4-episode 32 px synthetic benchmark, made once per test binary.
-fn benchmark() -> &'static Path {
-    static DIR: OnceLock<PathBuf> = OnceLock::new();
-    DIR.get_or_init(|| {
-        let dir = PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join(format!("backends-{}", std::process::id()));
-        let _ = std::fs::remove_dir_all(&dir);
-        let cfg = datasets::synth::SynthConfig { episodes: 4, seed: 5, image_size: 32, ..Default::default() };
-        datasets::synth::generate(&dir.join("data"), &cfg, &|_, _| {}).expect("synth");
-        dir
-    })
-}
-
 fn layers(device: &str) -> Vec<Layer> {
     let data = benchmark().join("data").display().to_string();
     [
@@ -86,35 +76,12 @@ fn layers(device: &str) -> Vec<Layer> {
     .collect()
 }
 
-fn values(t: Tensor<1>) -> Vec<f32> {
-    t.into_data().convert::<f32>().try_into_vec::<f32>().expect("f32")
-}
-
-fn flat<const D: usize>(t: Tensor<D>) -> Vec<f32> {
-    values(t.flatten(0, D - 1))
-}
-
 /// max |a − b| / max(max |a|, floor).
 fn rel_diff(a: &[f32], b: &[f32], floor: f64) -> f64 {
     assert_eq!(a.len(), b.len());
     let scale = a.iter().fold(0f64, |m, x| m.max(x.abs() as f64)).max(floor);
     let diff = a.iter().zip(b).fold(0f64, |m, (x, y)| m.max((*x as f64 - *y as f64).abs()));
     diff / scale
-}
-
-/// Every float parameter: its id and its values.
-#[derive(Default)]
-struct Params(Vec<(ParamId, Vec<f32>)>);
-impl ModuleVisitor for Params {
-    fn visit_float<const D: usize>(&mut self, param: &Param<Tensor<D>>) {
-        self.0.push((param.id, flat(param.val())));
-    }
-}
-
-fn params<M: Module>(m: &M) -> Vec<(ParamId, Vec<f32>)> {
-    let mut p = Params::default();
-    m.visit(&mut p);
-    p.0
 }
 
 /// The gradient of every float parameter (`None` where the loss does not reach it).
@@ -183,18 +150,10 @@ fn forward_loss_and_gradients_match_the_cpu() {
     let d = rel_diff(&logits_c, &logits_g, 1e-3);
     println!("validity logits: relative difference {d:.2e}");
     assert!(d < FORWARD_TOL, "validity logits differ: {d:.2e}");
-    let terms = [
-        ("total", v_c.total, v_g.total),
-        ("pose", v_c.pose, v_g.pose),
-        ("validity", v_c.validity, v_g.validity),
-        ("video", v_c.video, v_g.video),
-        ("frame", v_c.frame, v_g.frame),
-        ("ego", v_c.ego, v_g.ego),
-    ];
-    for (name, a, b) in terms {
+    for ((name, a), (_, b)) in named_terms(&v_c).into_iter().zip(named_terms(&v_g)) {
         let d = (a - b).abs() / a.abs().max(1e-6);
-        println!("loss {name}: cpu {a:.6e} device {b:.6e} relative difference {d:.2e}");
-        assert!(d < FORWARD_TOL, "loss term {name}: cpu {a} device {b}");
+        println!("{name}: cpu {a:.6e} device {b:.6e} relative difference {d:.2e}");
+        assert!(d < FORWARD_TOL, "{name}: cpu {a} device {b}");
     }
     assert_eq!(g_c.len(), g_g.len());
     let (mut worst, mut reached) = (0f64, 0);
@@ -261,8 +220,8 @@ fn trains_on_the_device_and_checkpoints_cross_backends() {
         }
     }
     let cpu = Device::flex();
-    let wc = params(&load_run_model::<Exo2EgoPoseConfig>(&rc, Which::Last, &cpu).expect("load").model);
-    let wg = params(&load_run_model::<Exo2EgoPoseConfig>(&rg, Which::Last, &cpu).expect("load").model);
+    let wc = param_values(&load_run_model::<Exo2EgoPoseConfig>(&rc, Which::Last, &cpu).expect("load").model);
+    let wg = param_values(&load_run_model::<Exo2EgoPoseConfig>(&rg, Which::Last, &cpu).expect("load").model);
     let per: Vec<f64> = wc
         .iter()
         .zip(&wg)

@@ -3,23 +3,15 @@
 //! step's dropout seed, another test) cannot shift them (docs/training.md, "Initial weights").
 //! One test per binary: the generator is shared by the process's threads.
 
-use burn::module::{Module, ModuleVisitor, Param};
-use burn::tensor::{Device, Tensor};
+use burn::module::Module;
+use burn::tensor::Device;
 use models::Exo2EgoPoseConfig;
 use train::trainer::setup::materialise;
 
-#[derive(Default)]
-struct Values(Vec<Vec<f32>>);
-impl ModuleVisitor for Values {
-    fn visit_float<const D: usize>(&mut self, p: &Param<Tensor<D>>) {
-        self.0.push(p.val().flatten::<1>(0, D - 1).into_data().try_into_vec::<f32>().expect("f32"));
-    }
-}
+mod common;
 
 fn values<M: Module>(m: &M) -> Vec<Vec<f32>> {
-    let mut v = Values::default();
-    m.visit(&mut v);
-    v.0
+    common::param_values(m).into_iter().map(|(_, v)| v).collect()
 }
 
 #[test]

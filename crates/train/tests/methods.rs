@@ -4,7 +4,6 @@
 //! method loaded back from its run directory for evaluation.
 
 use std::path::{Path, PathBuf};
-use std::sync::OnceLock;
 
 use burn::module::Module;
 use burn::tensor::Device;
@@ -18,17 +17,8 @@ use train::metrics_log::read_metrics;
 use train::progress::ProgressMode;
 use train::trainer::{TrainOptions, Which, load_run_model, resolve_experiment, train};
 
-/// A 4-episode 32 px synthetic benchmark, made once per test binary.
-fn benchmark() -> &'static Path {
-    static DIR: OnceLock<PathBuf> = OnceLock::new();
-    DIR.get_or_init(|| {
-        let dir = PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join(format!("methods-{}", std::process::id()));
-        let _ = std::fs::remove_dir_all(&dir);
-        let cfg = datasets::synth::SynthConfig { episodes: 4, seed: 5, image_size: 32, ..Default::default() };
-        datasets::synth::generate(&dir.join("data"), &cfg, &|_, _| {}).expect("synth");
-        dir
-    })
-}
+mod common;
+use common::benchmark;
 
 /// Trains one step of method `C` (`tiny` recipe, batch 2, features computed on the fly) and
 /// returns the run directory.

@@ -157,6 +157,11 @@ pub struct TrainOutcome {
 pub const TERMS: [&str; 7] =
     ["loss", "loss_pose", "loss_validity", "loss_video", "loss_frame", "loss_ego", "loss_method"];
 
+/// The loss terms of `v` with their log names, in log order ([`TERMS`]).
+pub fn named_terms(v: &models::LossValues) -> Vec<(&'static str, f64)> {
+    TERMS.iter().copied().zip([v.total, v.pose, v.validity, v.video, v.frame, v.ego, v.method]).collect()
+}
+
 /// Trains (or resumes) a run of any method. See the module docs.
 pub fn train<C: MethodConfig>(opts: &TrainOptions<C>) -> Result<TrainOutcome, TrainError> {
     let t0 = Instant::now();

@@ -328,6 +328,7 @@ mod tests {
 
     use super::*;
     use crate::data::{Dims, FeatureSource, SplitData, open_benchmark};
+    use crate::trainer::named_terms;
 
     /// The largest gradient difference relative to the largest gradient, over every parameter;
     /// a parameter must have a gradient in both or in neither.
@@ -443,14 +444,7 @@ mod tests {
             assert!(params > 50, "only {params} parameters have gradients");
             assert!(rel < 1e-5, "{n} windows: gradients differ by {rel:.2e} of the largest");
             let v2 = pg.values;
-            for (name, a, b) in [
-                ("total", v1.total, v2.total),
-                ("pose", v1.pose, v2.pose),
-                ("validity", v1.validity, v2.validity),
-                ("video", v1.video, v2.video),
-                ("frame", v1.frame, v2.frame),
-                ("ego", v1.ego, v2.ego),
-            ] {
+            for ((name, a), (_, b)) in named_terms(&v1).into_iter().zip(named_terms(&v2)) {
                 assert!(
                     (a - b).abs() <= 1e-5 * a.abs().max(1e-9),
                     "{n} windows, {name}: {a} on one device, {b} on two"

@@ -8,7 +8,7 @@ use models::{Method, MethodConfig};
 use crate::data::{DataError, HostBatch};
 use crate::guard::{BatchId, check_losses};
 
-use super::{Session, TERMS, TrainError};
+use super::{Session, TrainError, named_terms};
 
 /// Why the batch loop ended early.
 pub enum Halt {
@@ -28,11 +28,6 @@ impl From<DataError> for Halt {
     fn from(e: DataError) -> Self {
         Halt::Error(e.into())
     }
-}
-
-/// The loss terms in log order ([`TERMS`]).
-fn named_terms(v: &models::LossValues) -> Vec<(&'static str, f64)> {
-    TERMS.iter().copied().zip([v.total, v.pose, v.validity, v.video, v.frame, v.ego, v.method]).collect()
 }
 
 /// Forward, loss and backward of `hb` on one device: the loss terms and the gradients (`None`
