@@ -53,5 +53,6 @@ libtorch)
     ;;
 esac
 
+bash scripts/patch-burn-flex.sh
 echo "device under test: $EXO2EGOPOSE_TEST_DEVICE (cargo feature $features)"
 cargo test -p train --features "$features" --test backends -- --test-threads=1 --nocapture

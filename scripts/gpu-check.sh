@@ -51,7 +51,8 @@ nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv,noheader > 
 
 features=wgpu,libtorch
 bin=target/release/exo2egopose
-step build 420 cargo build --release -p exo2egopose --features "$features" \
+step patch 120 bash scripts/patch-burn-flex.sh \
+    && step build 420 cargo build --release -p exo2egopose --features "$features" \
     && step build-tests 240 cargo test --release -p train --features "$features" --test backends --no-run
 
 for dev in libtorch-cuda:0 wgpu; do

@@ -337,7 +337,7 @@ impl DinoNet {
         let y = self.backbone.forward(pixels);
         let [b, _, d] = y.dims();
         let cls = y.narrow(1, 0, 1).reshape([b, d]);
-        self.head_fc2.forward(burn::tensor::activation::gelu(self.head_fc1.forward(cls)))
+        self.head_fc2.forward(kernels::gelu(self.head_fc1.forward(cls)))
     }
 }
 

@@ -193,7 +193,7 @@ pub fn bicubic_resize_grid(
 
 /// Exact (erf) GELU, as `hidden_act: "gelu"` in the MAE and DINOv2 configs.
 pub(crate) fn gelu(x: Tensor<3>) -> Tensor<3> {
-    burn::tensor::activation::gelu(x)
+    kernels::gelu(x)
 }
 
 /// Panics unless `pixels` is `[batch, 3, size, size]`, the input an encoder was built for (the

@@ -11,8 +11,8 @@
 use burn::config::Config;
 use burn::module::{Module, Param};
 use burn::nn::{Initializer, Linear};
-use burn::tensor::activation::gelu;
 use burn::tensor::{Device, Tensor, TensorData};
+use kernels::gelu;
 
 use crate::exo2egopose::Exo2EgoPose;
 use crate::glmm::Guidance;

@@ -21,8 +21,9 @@
 use burn::config::Config;
 use burn::module::Module;
 use burn::nn::{Dropout, DropoutConfig, Linear};
-use burn::tensor::activation::{gelu, relu, sigmoid};
+use burn::tensor::activation::{relu, sigmoid};
 use burn::tensor::{Device, Tensor};
+use kernels::gelu;
 
 use crate::Inputs;
 use crate::amu::Amu;
@@ -194,10 +195,11 @@ impl VanillaLayer {
     /// - x: `[n, T̄, C]`; guide: `[n, s, C_v]` → `[n, T̄, C]`
     pub fn forward(&self, x: Tensor<3>, guide: Tensor<3>) -> Tensor<3> {
         let h = self.norm1.forward(x.clone());
-        let x = x + self.dropout.forward(self.self_attn.forward(h.clone(), h));
-        let x = x.clone() + self.dropout.forward(self.cross_attn.forward(self.norm2.forward(x), guide));
+        let x = x + kernels::dropout(&self.dropout, self.self_attn.forward(h.clone(), h));
+        let x = x.clone()
+            + kernels::dropout(&self.dropout, self.cross_attn.forward(self.norm2.forward(x), guide));
         let h = self.fc2.forward(relu(self.fc1.forward(self.norm3.forward(x.clone()))));
-        x + self.dropout.forward(h)
+        x + kernels::dropout(&self.dropout, h)
     }
 }
 

@@ -28,16 +28,13 @@ pub fn linear_zero(d_in: usize, d_out: usize, device: &Device) -> Linear {
     LinearConfig::new(d_in, d_out).with_initializer(Initializer::Zeros).init(device)
 }
 
-/// Scaled dot-product attention (1/√d scale): the carried fused kernel where it applies
-/// ([`crate::fused`], training on the CPU backend), else burn's op ([`nn::sdpa`]).
+/// Scaled dot-product attention (1/√d scale): the project's kernel on the CPU backend (one
+/// autodiff node in training, [`kernels::attention`]), burn's op elsewhere.
 ///
 /// # Shapes
 /// - q: `[n, heads, sq, d]`, k/v: `[n, heads, sk, d]`, mask: `[n, heads, sq, sk]` (true = masked)
 /// - output: `[n, heads, sq, d]`
 pub fn sdpa(q: Tensor<4>, k: Tensor<4>, v: Tensor<4>, mask: Option<Tensor<4, Bool>>) -> Tensor<4> {
-    if crate::fused::applies(&q) {
-        return crate::fused::attention(q, k, v, mask);
-    }
     nn::sdpa(q, k, v, mask, false)
 }
 
@@ -51,7 +48,7 @@ pub const LN_EPS: f64 = 1e-5;
 ///
 /// The model's own type rather than burn's because burn's keeps its epsilon private: in
 /// training on the CPU backend the forward and backward run as one autodiff node
-/// ([`crate::fused::layer_norm`]), which needs it. Everywhere else it is burn's `layer_norm` op.
+/// ([`kernels::layer_norm`]), which needs it. Everywhere else it is burn's `layer_norm` op.
 #[derive(Module, Debug)]
 pub struct LayerNorm {
     /// Scale `[c]`, initialised to ones (PyTorch `weight`).
@@ -83,13 +80,10 @@ impl LayerNorm {
     }
 }
 
-/// `(x − mean) / √(var + ε) · gamma + beta` over the last axis: one autodiff node where
-/// [`crate::fused::applies`], burn's `layer_norm` op elsewhere.
+/// `(x − mean) / √(var + ε) · gamma + beta` over the last axis: one autodiff node in training
+/// on the CPU backend, burn's `layer_norm` op elsewhere ([`kernels::layer_norm`]).
 fn layer_norm<const D: usize>(x: Tensor<D>, gamma: Tensor<1>, beta: Tensor<1>, eps: f64) -> Tensor<D> {
-    if crate::fused::applies(&x) {
-        return crate::fused::layer_norm(x, gamma, beta, eps);
-    }
-    burn::tensor::module::layer_norm(x, gamma, Some(beta), eps)
+    kernels::layer_norm(x, gamma, beta, eps)
 }
 
 /// LayerNorm over the last axis without affine parameters (biased variance).
@@ -97,10 +91,10 @@ fn layer_norm<const D: usize>(x: Tensor<D>, gamma: Tensor<1>, beta: Tensor<1>, e
 /// # Shapes
 /// - x: `[..., c]` → `[..., c]`
 pub fn layer_norm_plain<const D: usize>(x: Tensor<D>, eps: f64) -> Tensor<D> {
-    if crate::fused::applies(&x) {
+    if kernels::applies_autodiff(&x) {
         let c = x.dims()[D - 1];
         let device = x.device();
-        return crate::fused::layer_norm(x, Tensor::ones([c], &device), Tensor::zeros([c], &device), eps);
+        return kernels::layer_norm(x, Tensor::ones([c], &device), Tensor::zeros([c], &device), eps);
     }
     let (var, mean) = x.clone().var_mean_bias(D - 1);
     (x - mean).div(var.add_scalar(eps).sqrt())
@@ -154,5 +148,43 @@ impl MultiHeadAttention {
         let k = split_heads(self.k_proj.forward(kv.clone()), self.heads);
         let v = split_heads(self.v_proj.forward(kv), self.heads);
         self.out_proj.forward(merge_heads(sdpa(q, k, v, None)))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use burn::tensor::TensorData;
+
+    /// Values in [-1.5, 1.5) from a fixed sequence (tests share flex's one random state).
+    fn data<const D: usize>(shape: [usize; D], salt: u64) -> TensorData {
+        let n = shape.iter().product::<usize>() as u64;
+        let v = (0..n).map(|i| {
+            let x = (i + 1).wrapping_mul(0x9E37_79B9_7F4A_7C15) ^ salt.wrapping_mul(0xD1B5_4A32_D192_ED03);
+            ((x >> 40) as f32 / (1u64 << 24) as f32) * 3.0 - 1.5
+        });
+        TensorData::new(v.collect::<Vec<f32>>(), shape)
+    }
+
+    /// The affine-free LayerNorm of AdaLN takes the kernels' node with constant ones and zeros;
+    /// its output and gradient are those of the decomposition.
+    #[test]
+    fn plain_layer_norm_matches_its_decomposition() {
+        let dev = Device::flex().autodiff();
+        let grad_of = |node: bool| {
+            let x = Tensor::<3>::from_data(data([2, 9, 20], 11), &dev).require_grad();
+            let y = if node {
+                layer_norm_plain(x.clone(), 1e-6)
+            } else {
+                let (var, mean) = x.clone().var_mean_bias(2);
+                (x.clone() - mean).div(var.add_scalar(1e-6).sqrt())
+            };
+            let w = Tensor::<3>::from_data(data([2, 9, 20], 12), &dev);
+            let grads = (y.clone() * w).sum().backward();
+            (y.inner(), x.grad(&grads).expect("x is tracked"))
+        };
+        let ((y1, g1), (y2, g2)) = (grad_of(true), grad_of(false));
+        assert!((y1 - y2).abs().max().into_scalar::<f32>() <= 1e-5);
+        assert!((g1 - g2).abs().max().into_scalar::<f32>() <= 1e-4);
     }
 }

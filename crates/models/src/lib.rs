@@ -23,7 +23,6 @@ pub mod derm;
 pub mod error;
 pub mod exo2egopose;
 pub mod forecaster;
-pub mod fused;
 pub mod glmm;
 pub mod layers;
 pub mod losses;

@@ -7,8 +7,8 @@
 use burn::config::Config;
 use burn::module::{Module, Param};
 use burn::nn::Linear;
-use burn::tensor::activation::gelu;
 use burn::tensor::{Device, Distribution, Tensor};
+use kernels::gelu;
 
 use crate::layers::{LN_EPS, LayerNorm, linear_default, sdpa};
 use nn::{merge_heads, split_heads};

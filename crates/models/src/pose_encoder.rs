@@ -200,9 +200,9 @@ impl PoseEncoder {
         let mut x = tok.reshape([b * l * 2, n, d]);
         for layer in &self.layers {
             let h = layer.norm1.forward(x.clone());
-            x = x + layer.dropout.forward(layer.attn.forward(h.clone(), h));
+            x = x + kernels::dropout(&layer.dropout, layer.attn.forward(h.clone(), h));
             let h = layer.fc2.forward(relu(layer.fc1.forward(layer.norm2.forward(x.clone()))));
-            x = x + layer.dropout.forward(h);
+            x = x + kernels::dropout(&layer.dropout, h);
         }
         let pooled = self.norm.forward(x).mean_dim(1); // [b·l·2, 1, d]
         debug_assert_eq!(j, JOINTS);

@@ -7,8 +7,8 @@
 use burn::config::Config;
 use burn::module::Module;
 use burn::nn::Linear;
-use burn::tensor::activation::gelu;
 use burn::tensor::{Device, Tensor};
+use kernels::gelu;
 
 use crate::JOINTS;
 use crate::layers::{linear_default, linear_zero};

@@ -182,9 +182,9 @@ impl GptBlock {
 
     /// Residual attention output, then the residual MLP.
     fn finish(&self, x: Tensor<3>, ctx: Tensor<4>) -> Tensor<3> {
-        let x = x + self.dropout.forward(self.attn.c_proj.forward(merge_heads(ctx)));
+        let x = x + kernels::dropout(&self.dropout, self.attn.c_proj.forward(merge_heads(ctx)));
         let h = self.mlp.c_proj.forward(relu(self.mlp.c_fc.forward(self.ln_2.forward(x.clone()))));
-        x + self.dropout.forward(h)
+        x + kernels::dropout(&self.dropout, h)
     }
 }
 
@@ -197,7 +197,7 @@ fn key_padding(step_mask: &Tensor<2>, per_step: usize) -> Tensor<2, Bool> {
 impl Transformer {
     /// Applies `embed_ln` and embedding dropout.
     fn embed<const D: usize>(&self, x: Tensor<D>) -> Tensor<D> {
-        self.dropout.forward(self.embed_ln.forward(x))
+        kernels::dropout(&self.dropout, self.embed_ln.forward(x))
     }
 
     /// Observation stream: causal self-attention over the `time × obs` tokens with key padding,

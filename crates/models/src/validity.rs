@@ -13,8 +13,8 @@
 
 use burn::module::Module;
 use burn::nn::Linear;
-use burn::tensor::activation::gelu;
 use burn::tensor::{Device, Tensor};
+use kernels::gelu;
 
 use crate::layers::{linear_default, linear_zero};
 

@@ -1,20 +1,14 @@
 //! The tensor helpers that the frozen encoders (`encoders`) and the models (`models`) share, in
 //! one place: the head split and merge of multi-head attention, scaled dot-product attention
-//! through burn's op, MAE's 2-D sin-cos position table and L2 normalisation. It depends on burn
-//! only, so neither crate depends on the other for them.
+//! (the project's kernels on the CPU backend, burn's op elsewhere: the `kernels` crate), MAE's
+//! 2-D sin-cos position table and L2 normalisation. It depends on burn and `kernels` only, so
+//! neither crate depends on the other for them.
 
-use burn::tensor::module::attention;
-use burn::tensor::ops::AttentionModuleOptions;
-use burn::tensor::{Bool, Tensor};
+use burn::tensor::Tensor;
 
-/// Splits the channels into heads.
-///
-/// # Shapes
-/// - x: `[batch, tokens, heads·head_dim]` → `[batch, heads, tokens, head_dim]`
-pub fn split_heads(x: Tensor<3>, heads: usize) -> Tensor<4> {
-    let [b, n, c] = x.dims();
-    x.reshape([b, n, heads, c / heads]).swap_dims(1, 2)
-}
+/// Splits the channels into heads, `[batch, tokens, heads·head_dim]` → `[batch, heads, tokens,
+/// head_dim]` (a view on the CPU backend).
+pub use kernels::split_heads;
 
 /// Merges the heads back into the channels (the inverse of [`split_heads`]).
 ///
@@ -25,22 +19,10 @@ pub fn merge_heads(x: Tensor<4>) -> Tensor<3> {
     x.swap_dims(1, 2).reshape([b, n, h * d])
 }
 
-/// Scaled dot-product attention `softmax(q kᵀ / √head_dim + mask) v` through burn's attention op:
-/// `mask` true where a key is masked, `causal` for a causal mask on top.
-///
-/// # Shapes
-/// - q: `[batch, heads, sq, head_dim]`, k, v: `[batch, heads, sk, head_dim]`, mask:
-///   `[batch, heads, sq, sk]`
-/// - output: `[batch, heads, sq, head_dim]`
-pub fn sdpa(
-    q: Tensor<4>,
-    k: Tensor<4>,
-    v: Tensor<4>,
-    mask: Option<Tensor<4, Bool>>,
-    causal: bool,
-) -> Tensor<4> {
-    attention(q, k, v, mask, None, AttentionModuleOptions { scale: None, softcap: None, is_causal: causal })
-}
+/// Scaled dot-product attention `softmax(q kᵀ / √head_dim + mask) v`, `mask` true where a key is
+/// masked, `causal` for a causal mask on top: the project's kernel on the CPU backend (with and
+/// without autodiff), burn's attention op elsewhere.
+pub use kernels::attention as sdpa;
 
 /// MAE's fixed 2-D sin-cos position table (`get_2d_sincos_pos_embed(dim, grid, cls_token)` of
 /// `facebookresearch/mae:util/pos_embed.py`, also GR-1's), row-major patches (index = row·grid +

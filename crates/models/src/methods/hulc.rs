@@ -28,8 +28,8 @@ use burn::module::{Module, Param};
 use burn::nn::Linear;
 use burn::nn::attention::generate_autoregressive_mask;
 use burn::nn::transformer::{TransformerEncoder, TransformerEncoderConfig, TransformerEncoderInput};
-use burn::tensor::activation::gelu;
 use burn::tensor::{Device, Distribution, Tensor};
+use kernels::gelu;
 
 use super::mcil::{check_kl, plan_loss};
 use super::shared::{

@@ -24,8 +24,9 @@
 
 use burn::module::{Module, Param};
 use burn::nn::{Linear, LinearConfig};
-use burn::tensor::activation::{gelu, softmax, softplus};
+use burn::tensor::activation::{softmax, softplus};
 use burn::tensor::{Device, Distribution, Tensor};
+use kernels::gelu;
 
 use super::shared::{check_no_exo, shared_backbone};
 use crate::error::ModelError;
