@@ -61,25 +61,35 @@ if ! echo "$SHA256  $crate" | sha256sum --check --status; then
   exit 1
 fi
 
-# Unpacked beside the destination (one file system), so the last step is a rename.
-work="$(mktemp -d patches/.burn-flex.XXXXXX)"
-trap 'rm -rf "$work" "${fetch_dir:-}"' EXIT
+work="$(mktemp -d "${TMPDIR:-/tmp}/burn-flex.XXXXXX")"
+trap 'rm -rf "$work" "${fetch_dir:-}" "$DEST.new"' EXIT
 tar -xzf "$crate" -C "$work"
 src="$work/burn-flex-$VERSION"
-if ! patch --dry-run --silent --forward -p1 -d "$src" <"$DIFF" >/dev/null; then
+diff_abs="$PWD/$DIFF"
+# `patch` where it is installed, else `git apply` (run in the unpacked crate, outside any repository).
+apply() {
+  if command -v patch >/dev/null 2>&1; then
+    patch --silent --forward -p1 -d "$src" "$@" <"$diff_abs"
+  else
+    (cd "$src" && GIT_CEILING_DIRECTORIES="$work" git apply -p1 "$@" "$diff_abs")
+  fi
+}
+if command -v patch >/dev/null 2>&1; then check_flag=--dry-run; else check_flag=--check; fi
+if ! apply "$check_flag" >/dev/null 2>&1; then
   echo "error: $DIFF does not apply to burn-flex $VERSION" >&2
-  patch --dry-run --forward -p1 -d "$src" <"$DIFF" >&2 || true
+  apply "$check_flag" >&2 || true
   exit 1
 fi
 if [ "$CHECK_ONLY" = 1 ]; then
   echo "$DIFF applies to burn-flex $VERSION ($SHA256)"
   exit 0
 fi
-patch --silent --forward -p1 -d "$src" <"$DIFF"
+apply
 echo "$stamp_line" >"$src/.patched-from"
-# Replace the folder by renames, so a build never sees half of it.
-rm -rf "$DEST.old"
+# Copied beside the destination, then swapped in by renames, so a build never sees half of it.
+rm -rf "$DEST.new" "$DEST.old"
+cp -R "$src" "$DEST.new"
 [ -e "$DEST" ] && mv "$DEST" "$DEST.old"
-mv "$src" "$DEST"
+mv "$DEST.new" "$DEST"
 rm -rf "$DEST.old"
 echo "patches/burn-flex: burn-flex $VERSION + $DIFF"

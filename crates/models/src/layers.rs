@@ -35,7 +35,7 @@ pub fn linear_zero(d_in: usize, d_out: usize, device: &Device) -> Linear {
 /// - q: `[n, heads, sq, d]`, k/v: `[n, heads, sk, d]`, mask: `[n, heads, sq, sk]` (true = masked)
 /// - output: `[n, heads, sq, d]`
 pub fn sdpa(q: Tensor<4>, k: Tensor<4>, v: Tensor<4>, mask: Option<Tensor<4, Bool>>) -> Tensor<4> {
-    nn::sdpa(q, k, v, mask, false)
+    kernels::attention(q, k, v, mask, false)
 }
 
 /// The LayerNorm epsilon of the blocks that do not configure one (PyTorch's and burn's

@@ -4,7 +4,8 @@
 //! 2-D sin-cos position table and L2 normalisation. It depends on burn and `kernels` only, so
 //! neither crate depends on the other for them.
 
-use burn::tensor::Tensor;
+use burn::tensor::ops::AttentionModuleOptions;
+use burn::tensor::{Bool, Tensor};
 
 /// Splits the channels into heads, `[batch, tokens, heads·head_dim]` → `[batch, heads, tokens,
 /// head_dim]` (a view on the CPU backend).
@@ -20,9 +21,29 @@ pub fn merge_heads(x: Tensor<4>) -> Tensor<3> {
 }
 
 /// Scaled dot-product attention `softmax(q kᵀ / √head_dim + mask) v`, `mask` true where a key is
-/// masked, `causal` for a causal mask on top: the project's kernel on the CPU backend (with and
-/// without autodiff), burn's attention op elsewhere.
-pub use kernels::attention as sdpa;
+/// masked, `causal` for a causal mask on top: the project's kernel on flex ([`kernels::attention`],
+/// the encoders' inference), burn's attention op elsewhere, autodiff over flex included. The
+/// encoders train only in `pretrain-encoders`, whose committed tiny encoders were made with
+/// burn's recorded op, so that the same command reproduces them byte for byte; the models train
+/// through [`kernels::attention`]'s node directly.
+///
+/// # Shapes
+/// - q: `[batch, heads, sq, head_dim]`, k, v: `[batch, heads, sk, head_dim]`, mask:
+///   `[batch, heads, sq, sk]`
+/// - output: `[batch, heads, sq, head_dim]`
+pub fn sdpa(
+    q: Tensor<4>,
+    k: Tensor<4>,
+    v: Tensor<4>,
+    mask: Option<Tensor<4, Bool>>,
+    causal: bool,
+) -> Tensor<4> {
+    if kernels::applies_autodiff(&q) {
+        let options = AttentionModuleOptions { scale: None, softcap: None, is_causal: causal };
+        return burn::tensor::module::attention(q, k, v, mask, None, options);
+    }
+    kernels::attention(q, k, v, mask, causal)
+}
 
 /// MAE's fixed 2-D sin-cos position table (`get_2d_sincos_pos_embed(dim, grid, cls_token)` of
 /// `facebookresearch/mae:util/pos_embed.py`, also GR-1's), row-major patches (index = row·grid +
@@ -108,5 +129,32 @@ mod tests {
         let y = l2_normalise(x).into_data().try_to_vec::<f32>().expect("f32");
         assert!((y[0] - 0.6).abs() < 1e-6 && (y[1] - 0.8).abs() < 1e-6);
         assert_eq!(&y[2..], &[0.0, 0.0]);
+    }
+
+    /// Under autodiff (the encoders' pretraining) `sdpa` is burn's recorded op to the bit, so
+    /// `pretrain-encoders` reproduces the committed encoders; at inference it is the kernels'
+    /// forward, within rounding of burn's op.
+    #[test]
+    fn sdpa_is_burns_op_under_autodiff_and_the_kernel_at_inference() {
+        let values = |salt: u32| {
+            (0..2 * 3 * 7 * 4)
+                .map(move |i| ((i as u32).wrapping_mul(2_654_435_761) ^ salt) as f32 / u32::MAX as f32 - 0.5)
+        };
+        for dev in [Device::flex().autodiff(), Device::flex()] {
+            let t = |salt| {
+                Tensor::<4>::from_data(
+                    TensorData::new(values(salt).collect::<Vec<f32>>(), [2, 3, 7, 4]),
+                    &dev,
+                )
+            };
+            let ours = sdpa(t(1), t(2), t(3), None, true);
+            let opts = AttentionModuleOptions { scale: None, softcap: None, is_causal: true };
+            let theirs = burn::tensor::module::attention(t(1), t(2), t(3), None, None, opts);
+            if dev.is_autodiff() {
+                assert_eq!(ours.into_data(), theirs.into_data());
+            } else {
+                assert!((ours - theirs).abs().max().into_scalar::<f32>() < 1e-5);
+            }
+        }
     }
 }
