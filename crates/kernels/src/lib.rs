@@ -20,6 +20,11 @@
 //! rounding (the tests compare outputs and gradients), except the dropout masks, which are
 //! other draws of the same distribution. Everything here uses burn-flex's public API only, so the
 //! crate builds against the registry's burn-flex.
+//!
+//! What each kernel gained when it went in, measured A/B on the `paper` and `tiny` training
+//! steps, is in docs/performance-log.md (*What was tried, and what it gained*: the attention and
+//! LayerNorm nodes, GELU in parallel, dropout masks in parallel, attention reading its operands in
+//! place with a vectorised exp); docs/performance.md has the step before and after the move.
 
 pub mod cpu {
     //! The kernels on flex tensors, for callers that hold flex primitives.

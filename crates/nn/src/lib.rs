@@ -23,8 +23,8 @@ pub fn merge_heads(x: Tensor<4>) -> Tensor<3> {
 /// Scaled dot-product attention `softmax(q kᵀ / √head_dim + mask) v`, `mask` true where a key is
 /// masked, `causal` for a causal mask on top: the project's kernel on flex ([`kernels::attention`],
 /// the encoders' inference), burn's attention op elsewhere, autodiff over flex included. The
-/// encoders train only in `pretrain-encoders`, whose committed tiny encoders were made with
-/// burn's recorded op, so that the same command reproduces them byte for byte; the models train
+/// encoders train only in `pretrain-encoders`, and the committed tiny encoders were made with
+/// burn's recorded op: keeping it lets the same command reproduce their tensors. The models train
 /// through [`kernels::attention`]'s node directly.
 ///
 /// # Shapes
