@@ -29,7 +29,10 @@ fi
 
 cargo_home="${CARGO_HOME:-$HOME/.cargo}"
 find_crate() {
-  find "$cargo_home/registry/cache" -name "burn-flex-$VERSION.crate" 2>/dev/null | head -n 1
+  # No cache folder yet (a fresh cargo) is not an error: the crate is fetched below.
+  if [ -d "$cargo_home/registry/cache" ]; then
+    find "$cargo_home/registry/cache" -name "burn-flex-$VERSION.crate" | head -n 1
+  fi
 }
 crate="$(find_crate)"
 if [ -z "$crate" ]; then
