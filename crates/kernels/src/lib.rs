@@ -54,4 +54,6 @@ mod layer_norm;
 mod ops;
 mod shared;
 
-pub use ops::{applies, applies_autodiff, attention, dropout, gelu, layer_norm, split_heads};
+pub use ops::{
+    applies, applies_autodiff, attention, dropout, gelu, layer_norm, layer_norm_plain, split_heads,
+};

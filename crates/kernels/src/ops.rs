@@ -279,6 +279,21 @@ pub fn layer_norm<const D: usize>(
     ))
 }
 
+/// LayerNorm over the last axis without affine parameters (biased variance): [`layer_norm`]'s
+/// node with constant ones and zeros on autodiff over flex, the decomposition elsewhere.
+///
+/// # Shapes
+/// - x: `[..., c]` → `[..., c]`
+pub fn layer_norm_plain<const D: usize>(x: Tensor<D>, epsilon: f64) -> Tensor<D> {
+    if applies_autodiff(&x) {
+        let c = x.dims()[D - 1];
+        let device = x.device();
+        return layer_norm(x, Tensor::ones([c], &device), Tensor::zeros([c], &device), epsilon);
+    }
+    let (var, mean) = x.clone().var_mean_bias(D - 1);
+    (x - mean).div(var.add_scalar(epsilon).sqrt())
+}
+
 /// GELU (exact erf form) with its gradient, in parallel.
 #[backend_extension(Flex, Autodiff)]
 pub trait FusedGelu: Backend {

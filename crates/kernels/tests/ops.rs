@@ -199,6 +199,28 @@ fn layer_norm_with_constant_parameters_gives_only_the_input_gradient() {
     compare_layer_norm([2, 70, 16], false);
 }
 
+/// The affine-free LayerNorm of AdaLN takes the node with constant ones and zeros; its output
+/// and gradient are those of the decomposition.
+#[test]
+fn plain_layer_norm_matches_its_decomposition() {
+    let dev = Device::flex().autodiff();
+    let grad_of = |node: bool| {
+        let x = Tensor::<3>::from_data(data([2, 9, 20], 11), &dev).require_grad();
+        let y = if node {
+            kernels::layer_norm_plain(x.clone(), 1e-6)
+        } else {
+            let (var, mean) = x.clone().var_mean_bias(2);
+            (x.clone() - mean).div(var.add_scalar(1e-6).sqrt())
+        };
+        let w = Tensor::<3>::from_data(data([2, 9, 20], 12), &dev);
+        let grads = (y.clone() * w).sum().backward();
+        (y.inner(), x.grad(&grads).expect("x is tracked"))
+    };
+    let ((y1, g1), (y2, g2)) = (grad_of(true), grad_of(false));
+    assert!((y1 - y2).abs().max().into_scalar::<f32>() <= 1e-5);
+    assert!((g1 - g2).abs().max().into_scalar::<f32>() <= 1e-4);
+}
+
 /// The inverse of the head split, as the models merge: `[b, h, s, d]` → `[b, s, h·d]`.
 fn merge_heads(x: Tensor<4>) -> Tensor<3> {
     let [b, h, n, d] = x.dims();

@@ -87,18 +87,7 @@ fn layer_norm<const D: usize>(x: Tensor<D>, gamma: Tensor<1>, beta: Tensor<1>, e
 }
 
 /// LayerNorm over the last axis without affine parameters (biased variance).
-///
-/// # Shapes
-/// - x: `[..., c]` → `[..., c]`
-pub fn layer_norm_plain<const D: usize>(x: Tensor<D>, eps: f64) -> Tensor<D> {
-    if kernels::applies_autodiff(&x) {
-        let c = x.dims()[D - 1];
-        let device = x.device();
-        return kernels::layer_norm(x, Tensor::ones([c], &device), Tensor::zeros([c], &device), eps);
-    }
-    let (var, mean) = x.clone().var_mean_bias(D - 1);
-    (x - mean).div(var.add_scalar(eps).sqrt())
-}
+pub use kernels::layer_norm_plain;
 
 /// AdaLN (DiT, eqs. 17, 19, 22): `(1 + γ) ⊙ LN(x) + β`, LN without affine.
 ///
@@ -148,43 +137,5 @@ impl MultiHeadAttention {
         let k = split_heads(self.k_proj.forward(kv.clone()), self.heads);
         let v = split_heads(self.v_proj.forward(kv), self.heads);
         self.out_proj.forward(merge_heads(sdpa(q, k, v, None)))
-    }
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-    use burn::tensor::TensorData;
-
-    /// Values in [-1.5, 1.5) from a fixed sequence (tests share flex's one random state).
-    fn data<const D: usize>(shape: [usize; D], salt: u64) -> TensorData {
-        let n = shape.iter().product::<usize>() as u64;
-        let v = (0..n).map(|i| {
-            let x = (i + 1).wrapping_mul(0x9E37_79B9_7F4A_7C15) ^ salt.wrapping_mul(0xD1B5_4A32_D192_ED03);
-            ((x >> 40) as f32 / (1u64 << 24) as f32) * 3.0 - 1.5
-        });
-        TensorData::new(v.collect::<Vec<f32>>(), shape)
-    }
-
-    /// The affine-free LayerNorm of AdaLN takes the kernels' node with constant ones and zeros;
-    /// its output and gradient are those of the decomposition.
-    #[test]
-    fn plain_layer_norm_matches_its_decomposition() {
-        let dev = Device::flex().autodiff();
-        let grad_of = |node: bool| {
-            let x = Tensor::<3>::from_data(data([2, 9, 20], 11), &dev).require_grad();
-            let y = if node {
-                layer_norm_plain(x.clone(), 1e-6)
-            } else {
-                let (var, mean) = x.clone().var_mean_bias(2);
-                (x.clone() - mean).div(var.add_scalar(1e-6).sqrt())
-            };
-            let w = Tensor::<3>::from_data(data([2, 9, 20], 12), &dev);
-            let grads = (y.clone() * w).sum().backward();
-            (y.inner(), x.grad(&grads).expect("x is tracked"))
-        };
-        let ((y1, g1), (y2, g2)) = (grad_of(true), grad_of(false));
-        assert!((y1 - y2).abs().max().into_scalar::<f32>() <= 1e-5);
-        assert!((g1 - g2).abs().max().into_scalar::<f32>() <= 1e-4);
     }
 }

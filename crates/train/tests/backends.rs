@@ -34,11 +34,10 @@ use train::config::Layer;
 use train::data::{Dims, FeatureSource, SplitData, open_benchmark};
 use train::forecast::forecast_split;
 use train::metrics_log::read_metrics;
-use train::progress::ProgressMode;
-use train::trainer::{TrainOptions, Which, load_run_model, named_terms, resolve_experiment, train};
+use train::trainer::{Which, load_run_model, named_terms, resolve_experiment};
 
 mod common;
-use common::{benchmark, flat, param_values};
+use common::{benchmark, flat, param_values, train_quiet};
 
 /// Forward outputs and loss terms: relative to the tensor's scale.
 const FORWARD_TOL: f64 = 1e-4;
@@ -176,14 +175,7 @@ fn forward_loss_and_gradients_match_the_cpu() {
 fn train_run(device: &str) -> PathBuf {
     let run = benchmark().join("runs").join(device.replace(':', "-"));
     let config = resolve_experiment::<Exo2EgoPoseConfig>("tiny", &layers(device)).expect("config");
-    let out = train(&TrainOptions {
-        run: run.clone(),
-        config: Some(config),
-        resume: false,
-        progress: ProgressMode::Quiet,
-        stop_after_steps: None,
-    })
-    .unwrap_or_else(|e| panic!("train on {device}: {e}"));
+    let out = train_quiet(&run, config).unwrap_or_else(|e| panic!("train on {device}: {e}"));
     assert!(out.finished && out.global_step == 2, "{device}");
     run
 }

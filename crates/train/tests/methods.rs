@@ -14,11 +14,10 @@ use train::config::Layer;
 use train::data::{Dims, FeatureSource, SplitData, open_benchmark};
 use train::forecast::forecast_split;
 use train::metrics_log::read_metrics;
-use train::progress::ProgressMode;
-use train::trainer::{TrainOptions, Which, load_run_model, resolve_experiment, train};
+use train::trainer::{Which, load_run_model, resolve_experiment};
 
 mod common;
-use common::benchmark;
+use common::{benchmark, train_quiet};
 
 /// Trains one step of method `C` (`tiny` recipe, batch 2, features computed on the fly) and
 /// returns the run directory.
@@ -38,14 +37,7 @@ fn train_one_step<C: MethodConfig>() -> PathBuf {
     .collect();
     let config = resolve_experiment::<C>("tiny", &layers).expect("config");
     assert_eq!(config.config.method, C::NAME);
-    let out = train(&TrainOptions {
-        run: run.clone(),
-        config: Some(config),
-        resume: false,
-        progress: ProgressMode::Quiet,
-        stop_after_steps: None,
-    })
-    .expect("train");
+    let out = train_quiet(&run, config).expect("train");
     assert_eq!(out.global_step, 1, "{}", C::NAME);
     assert!(out.finished, "{}", C::NAME);
     let val = out.last_val.expect("validation at the end of the schedule");

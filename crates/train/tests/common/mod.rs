@@ -21,6 +21,20 @@ pub fn benchmark() -> &'static Path {
     })
 }
 
+/// Trains `config` into `run` with the progress display off.
+pub fn train_quiet<C: models::MethodConfig>(
+    run: &Path,
+    config: train::config::Resolved<train::trainer::Experiment<C>>,
+) -> Result<train::trainer::TrainOutcome, train::trainer::TrainError> {
+    train::trainer::train(&train::trainer::TrainOptions {
+        run: run.to_path_buf(),
+        config: Some(config),
+        resume: false,
+        progress: train::progress::ProgressMode::Quiet,
+        stop_after_steps: None,
+    })
+}
+
 /// The values of a tensor, flattened, as f32.
 pub fn flat<const D: usize>(t: Tensor<D>) -> Vec<f32> {
     t.flatten::<1>(0, D - 1).into_data().convert::<f32>().try_into_vec::<f32>().expect("f32")
