@@ -56,11 +56,27 @@ impl Exo2EgoPose {
         let (l, c) = (cfg.seq_len, cfg.hidden);
         let (text, visual) = self.frame_tokens(x);
         let pose = self.pose_tokens(x.pose.clone(), x.pose_valid.clone());
-        let obs = Self::assemble(text, pose, visual) + self.timestep_embed.val().reshape([1, l, 1, c]);
+        let obs = self.with_timestep(Self::assemble(text, pose, visual), 0);
         let q = self.query_tokens();
         let nq = q.dims()[0];
         let q = q.reshape([1, 1, nq, c]).expand([b, l, nq, c]);
         Ok((obs, self.with_privileged_exo(q, x)?))
+    }
+
+    /// Adds the timestep embedding e_t of window positions `from..from + time` to observation
+    /// tokens (`positions = "absolute"`, GR-1's); the identity with relative positions, where
+    /// time order enters through the backbone's attention bias instead.
+    ///
+    /// # Shapes
+    /// - obs: `[batch, time, tokens, C]` → same
+    pub fn with_timestep(&self, obs: Tensor<4>, from: usize) -> Tensor<4> {
+        match &self.timestep_embed {
+            Some(e) => {
+                let [_, l, _, c] = obs.dims();
+                obs + e.val().narrow(0, from, l).reshape([1, l, 1, c])
+            }
+            None => obs,
+        }
     }
 
     /// The Exo upper bound (`exo_input`): adds `W_v·v_exo` (masked) to every pose query and
@@ -293,7 +309,7 @@ impl Exo2EgoPose {
     /// - obs: `[batch, time, obs, C]`, token: `[batch, time, C]` → `[batch, time, obs + 1, C]`
     pub fn with_obs_token(&self, obs: Tensor<4>, token: Tensor<3>) -> Tensor<4> {
         let [b, l, no, c] = obs.dims();
-        let token = token.reshape([b, l, 1, c]) + self.timestep_embed.val().reshape([1, l, 1, c]);
+        let token = self.with_timestep(token.reshape([b, l, 1, c]), 0);
         Tensor::cat(vec![obs.clone().narrow(2, 0, 1), token, obs.narrow(2, 1, no - 1)], 2)
     }
 

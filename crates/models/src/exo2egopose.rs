@@ -172,9 +172,27 @@ pub struct Exo2EgoPoseConfig {
     /// It bounds what Exo supervision can transfer (docs/model.md).
     #[config(default = false)]
     pub exo_input: bool,
+    /// Where the backbone takes time order from: `absolute` (the paper, GR-1: a learned
+    /// timestep embedding e_t per window position on every observation token, causal attention
+    /// over the window's observation tokens) or `relative` (a model option: no e_t, each
+    /// timestep's observation tokens attend among themselves only, and the queries' attention
+    /// to them carries a learned bias per layer, head and timestep distance — a sliding window
+    /// recomputes nothing; needs `pose_window = 1`). docs/model.md, `transformer.rs`.
+    #[config(default = "Positions::Absolute")]
+    pub positions: Positions,
     /// Loss weights (§4.1.3).
     #[config(default = "LossWeights::new()")]
     pub loss: LossWeights,
+}
+
+/// Where the backbone takes time order from (`positions`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Positions {
+    /// GR-1's learned timestep embedding per window position.
+    Absolute,
+    /// Frame-local observation tokens and a relative-distance bias on the queries' attention.
+    Relative,
 }
 
 /// The initial logit of the anchored validity output's copy of the last observed validity
@@ -289,6 +307,13 @@ impl Exo2EgoPoseConfig {
                     .into(),
             );
         }
+        if self.positions == Positions::Relative && self.pose_window != 1 {
+            return err(format!(
+                "positions = \"relative\" needs pose_window = 1 (got {}): a longer pose window \
+                 reads states before a frame, which change with where the window starts",
+                self.pose_window
+            ));
+        }
         match self.glmm {
             GlmmKind::Modulation => {
                 if self.gmm && !self.ver {
@@ -343,13 +368,14 @@ impl Exo2EgoPoseConfig {
             mae_cls_proj: linear_default(cv, c, true, device),
             dino_cls_proj: linear_default(cv, c, true, device),
             dino_patch_proj: linear_default(cv, c, true, device),
-            timestep_embed: query(self.seq_len),
+            timestep_embed: (self.positions == Positions::Absolute).then(|| query(self.seq_len)),
             backbone: TransformerConfig::new()
                 .with_d_model(c)
                 .with_n_layer(self.layers)
                 .with_n_head(self.heads)
                 .with_d_inner(self.mlp_hidden)
                 .with_dropout(self.dropout)
+                .with_relative_distances(if self.positions == Positions::Relative { self.seq_len } else { 0 })
                 .init(device),
             pose_query: query(1),
             pose_query_offsets: Param::from_tensor(Tensor::zeros([self.horizon, c], device)),
@@ -423,8 +449,9 @@ pub struct Exo2EgoPose {
     pub dino_cls_proj: Linear,
     /// `C_v → C` for resampled DINOv2 patches.
     pub dino_patch_proj: Linear,
-    /// Learned timestep embedding e_t `[L, C]` (observation tokens only).
-    pub timestep_embed: Param<Tensor<2>>,
+    /// Learned timestep embedding e_t `[L, C]` (observation tokens only; absent with relative
+    /// positions, whose bias is the backbone's `rel_bias`).
+    pub timestep_embed: Option<Param<Tensor<2>>>,
     /// The multimodal transformer 𝒯 (eq. 9), GR-1's GPT-2 (the field keeps the checkpoint name
     /// `backbone`).
     pub backbone: Transformer,
@@ -522,7 +549,7 @@ impl Exo2EgoPose {
                 + self.mae_cls_proj.num_params()
                 + self.dino_cls_proj.num_params()
                 + self.dino_patch_proj.num_params(),
-            backbone: self.backbone.num_params() + self.timestep_embed.num_params(),
+            backbone: self.backbone.num_params() + opt(&self.timestep_embed),
             queries: self.pose_query.num_params()
                 + self.pose_query_offsets.num_params()
                 + opt(&self.video_query)

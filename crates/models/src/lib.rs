@@ -38,8 +38,8 @@ pub mod validity;
 
 pub use error::ModelError;
 pub use exo2egopose::{
-    Exo2EgoPose, Exo2EgoPoseConfig, ExoTarget, GlmmKind, ParamCounts, PoseOutput, VALIDITY_COPY_LOGIT,
-    VALIDITY_GEOMETRY_HIDDEN, ValidityOutput,
+    Exo2EgoPose, Exo2EgoPoseConfig, ExoTarget, GlmmKind, ParamCounts, PoseOutput, Positions,
+    VALIDITY_COPY_LOGIT, VALIDITY_GEOMETRY_HIDDEN, ValidityOutput,
 };
 pub use forecaster::{AuxOutput, Batch, ForecastOutput, Forecaster, Inputs, Privileged, Targets};
 pub use losses::{LossReport, LossValues};

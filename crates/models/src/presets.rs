@@ -3,7 +3,7 @@
 //! ablations), and [`Exo2EgoPoseConfig::preset`], which finds any of them by name.
 
 use crate::error::ModelError;
-use crate::exo2egopose::{Exo2EgoPoseConfig, ExoTarget};
+use crate::exo2egopose::{Exo2EgoPoseConfig, ExoTarget, Positions};
 use crate::glmm::GlmmKind;
 use crate::losses::LossWeights;
 
@@ -20,6 +20,7 @@ pub const PRESETS: &[&str] = &[
     "paper-ver-only",
     "paper-no-exo",
     "paper-exo-input",
+    "paper-relative",
 ];
 
 /// λ_va of the `tiny` preset (the paper's is 1): with λ_P = 3e3 the pose term is two orders of
@@ -101,6 +102,14 @@ impl Exo2EgoPoseConfig {
         self.with_exo_input(true)
     }
 
+    /// The full model with relative positions (a model option, not the paper's): no timestep
+    /// embedding, frame-local observation tokens, a relative-distance bias on the queries'
+    /// attention and a one-state pose window, so a streamed window slides without recomputing
+    /// (`positions = "relative"`, docs/model.md).
+    pub fn relative_positions(self) -> Self {
+        self.with_positions(Positions::Relative).with_pose_window(1)
+    }
+
     /// A preset by name (see [`PRESETS`]; `tiny-…` variants of every row exist too).
     pub fn preset(name: &str) -> Result<Self, ModelError> {
         let (size, row) = match name.split_once('-') {
@@ -126,6 +135,7 @@ impl Exo2EgoPoseConfig {
             Some("ver-only") => base.ver_only(),
             Some("no-exo") => base.no_exo(),
             Some("exo-input") => base.exo_upper_bound(),
+            Some("relative") => base.relative_positions(),
             Some(_) => {
                 return Err(ModelError::InvalidConfig(format!(
                     "unknown preset `{name}` (known: {PRESETS:?})"

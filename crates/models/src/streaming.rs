@@ -22,6 +22,12 @@
 //!   tokens);
 //! - **queries** run for the newest timestep only (the full forward decodes them at all L), and
 //!   the heads (GLMM, pose head) for those queries only.
+//!
+//! With relative positions (`positions = "relative"`) a frame's observation tokens attend within
+//! their own timestep and carry no timestep embedding, and its pose token reads its own state
+//! (`pose_window = 1`): each frame's per-layer keys and values are computed once, when it
+//! arrives, and kept until it leaves the window; a slide recomputes nothing
+//! ([`StepKind::Slide`] then only drops the oldest frame).
 
 use std::collections::VecDeque;
 
@@ -43,6 +49,9 @@ pub struct Stream<'m> {
     pose_tokens: VecDeque<Tensor<4>>,
     /// Per-layer observation keys/values of the window while it has not slid yet.
     kv: Vec<(Tensor<4>, Tensor<4>)>,
+    /// Relative positions: per frame of the window, its per-layer keys/values `[1, heads, obs,
+    /// head_dim]`.
+    frame_kv: VecDeque<Vec<(Tensor<4>, Tensor<4>)>>,
     /// Whether `kv` holds the window (false once it slid).
     growing: bool,
     device: Device,
@@ -67,6 +76,7 @@ impl<'m> Stream<'m> {
             poses: VecDeque::new(),
             pose_tokens: VecDeque::new(),
             kv: Vec::new(),
+            frame_kv: VecDeque::new(),
             growing: true,
             device: device.clone(),
         }
@@ -83,6 +93,7 @@ impl<'m> Stream<'m> {
         self.poses.clear();
         self.pose_tokens.clear();
         self.kv.clear();
+        self.frame_kv.clear();
         self.growing = true;
     }
 
@@ -107,10 +118,12 @@ impl<'m> Stream<'m> {
         }
         let pose = host(frame.pose.clone().reshape([JOINTS * 3]))?;
         let valid = host(frame.pose_valid.clone().reshape([JOINTS]))?;
+        let relative = m.backbone.rel_bias.is_some();
         if self.frames.len() == l {
             self.frames.pop_front();
             self.poses.pop_front();
             self.pose_tokens.pop_front();
+            self.frame_kv.pop_front();
             self.growing = false;
             self.kv.clear();
         }
@@ -128,7 +141,7 @@ impl<'m> Stream<'m> {
             Tensor::<3>::from_data(TensorData::new(flat_valid.clone(), [1, h, JOINTS]), &self.device);
         // The new frame's pose token and, once the window slid, those of the positions whose
         // causal window reads the (new) first state as padding.
-        let padded = if self.growing { 0 } else { (m.pose_encoder.pose_window - 1).min(h - 1) };
+        let padded = if self.growing || relative { 0 } else { (m.pose_encoder.pose_window - 1).min(h - 1) };
         let steps: Vec<usize> = (0..padded).chain([h - 1]).collect();
         let fresh = m.pose_tokens_at(pose_t, valid_t, &steps); // [1, steps, 1, C]
         for (i, &p) in steps.iter().enumerate() {
@@ -139,29 +152,42 @@ impl<'m> Stream<'m> {
                 self.pose_tokens[p] = token;
             }
         }
-        let embed = m.timestep_embed.val();
-        let kind = if self.growing {
+        let no = cfg.obs_tokens();
+        let kind = if relative {
+            // The new frame's keys and values, from its own tokens only; the kept frames' stay.
             let (text, visual) =
                 self.frames.back().cloned().ok_or_else(|| ModelError::Tensor("no frame".into()))?;
             let pose =
                 self.pose_tokens.back().cloned().ok_or_else(|| ModelError::Tensor("no frame".into()))?;
-            let obs =
-                Exo2EgoPose::assemble(text, pose, visual) + embed.narrow(0, h - 1, 1).reshape([1, 1, 1, c]);
-            let no = obs.dims()[2];
+            let obs = Exo2EgoPose::assemble(text, pose, visual);
+            self.frame_kv.push_back(m.backbone.observe_frames(obs.reshape([1, no, c])));
+            self.kv = (0..cfg.layers)
+                .map(|i| {
+                    let (k, v): (Vec<_>, Vec<_>) = self.frame_kv.iter().map(|f| f[i].clone()).unzip();
+                    (Tensor::cat(k, 2), Tensor::cat(v, 2))
+                })
+                .collect();
+            if self.growing { StepKind::Grow } else { StepKind::Slide }
+        } else if self.growing {
+            let (text, visual) =
+                self.frames.back().cloned().ok_or_else(|| ModelError::Tensor("no frame".into()))?;
+            let pose =
+                self.pose_tokens.back().cloned().ok_or_else(|| ModelError::Tensor("no frame".into()))?;
+            let obs = m.with_timestep(Exo2EgoPose::assemble(text, pose, visual), h - 1);
             m.backbone.observe_step(obs.reshape([1, no, c]), &mut self.kv);
             StepKind::Grow
         } else {
             let (text, visual): (Vec<_>, Vec<_>) = self.frames.iter().cloned().unzip();
             let pose = Tensor::cat(self.pose_tokens.iter().cloned().collect(), 1);
-            let obs = Exo2EgoPose::assemble(Tensor::cat(text, 1), pose, Tensor::cat(visual, 1))
-                + embed.narrow(0, 0, h).reshape([1, h, 1, c]);
+            let obs =
+                m.with_timestep(Exo2EgoPose::assemble(Tensor::cat(text, 1), pose, Tensor::cat(visual, 1)), 0);
             let mask = Tensor::<2>::ones([1, h], &self.device);
             self.kv = m.backbone.observe(obs, &mask).kv;
             StepKind::Slide
         };
         let q = m.without_ego_queries(m.query_tokens());
         let nq = q.dims()[0];
-        let q = m.backbone.read_latest(q.reshape([1, nq, c]), &self.kv).reshape([1, 1, nq, c]);
+        let q = m.backbone.read_latest(q.reshape([1, nq, c]), &self.kv, no).reshape([1, 1, nq, c]);
         let anchor =
             m.anchor_of(&LastValid::from_host(&flat_pose, &flat_valid, 1, h), &self.device).narrow(h - 1, 1);
         Ok((m.heads(q, false, anchor), kind))

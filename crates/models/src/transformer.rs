@@ -13,15 +13,25 @@
 //!   itself, not to other queries), computed from the cached observation K/V of the same layer
 //!   ([`Transformer::read_queries`]); queries never need keys or values of their own.
 //!
+//! **Relative positions** (`relative_distances > 0`; a model option, not GR-1's): an observation
+//! token attends only to the tokens before it in its own timestep, so a frame's keys and values
+//! depend on that frame alone; a query at timestep t reads the observation tokens of timesteps
+//! t' ≤ t with a learned per-layer, per-head bias `b[layer, head, t − t']` added to its attention
+//! scores (T5-style, one entry per distance, initialised with ALiBi's slopes; no timestep
+//! embedding). A sliding window then recomputes nothing: the kept frames' keys and values stay,
+//! only the distances the queries see change ([`Transformer::observe_frame`],
+//! [`Transformer::read_latest`]).
+//!
 //! [`Transformer::forward_reference`] is the plain masked form over the flattened `time × (obs +
 //! queries)` sequence; the split form is tested equal to it.
 
+use burn::backend::ops::AttentionModuleOptions;
 use burn::config::Config;
-use burn::module::Module;
+use burn::module::{Module, Param};
 use burn::nn::{Dropout, DropoutConfig, Linear};
 use burn::tensor::activation::{relu, softmax};
-use burn::tensor::module::linear;
-use burn::tensor::{Bool, Device, Tensor, TensorData};
+use burn::tensor::module::{attention, linear};
+use burn::tensor::{Bool, Device, Int, Tensor, TensorData};
 
 use crate::layers::{LayerNorm, linear_normal, sdpa};
 use nn::{merge_heads, split_heads};
@@ -47,6 +57,11 @@ pub struct TransformerConfig {
     /// LayerNorm epsilon (GPT2Config: 1e-5).
     #[config(default = 1e-5)]
     pub layer_norm_eps: f64,
+    /// Relative positions over this many timestep distances (the window length); 0 = GR-1's
+    /// full causal attention over observation tokens (positions from the caller's timestep
+    /// embedding). See the module doc.
+    #[config(default = 0)]
+    pub relative_distances: usize,
 }
 
 /// GPT-2 attention: fused `c_attn` (C → 3C) and `c_proj`.
@@ -97,6 +112,9 @@ pub struct Transformer {
     pub ln_f: LayerNorm,
     /// Heads.
     pub n_head: usize,
+    /// Relative positions: the query-side score bias per layer, head and timestep distance
+    /// `[n_layer, n_head, distances]` (absent: GR-1's attention).
+    pub rel_bias: Option<Param<Tensor<3>>>,
 }
 
 /// Observation-side result of [`Transformer::observe`]: the per-layer keys/values that queries (now,
@@ -135,14 +153,33 @@ impl TransformerConfig {
                 n_head: self.n_head,
             })
             .collect();
+        let rel_bias = (self.relative_distances > 0).then(|| {
+            let (heads, dist) = (self.n_head, self.relative_distances);
+            let values: Vec<f32> = (0..self.n_layer)
+                .flat_map(|_| {
+                    (0..heads).flat_map(move |h| (0..dist).map(move |d| -alibi_slope(h, heads) * d as f32))
+                })
+                .collect();
+            Param::from_tensor(Tensor::from_data(
+                TensorData::new(values, [self.n_layer, heads, dist]),
+                device,
+            ))
+        });
         Transformer {
             embed_ln: ln(),
             dropout: DropoutConfig::new(self.dropout).init(),
             h,
             ln_f: ln(),
             n_head: self.n_head,
+            rel_bias,
         }
     }
+}
+
+/// ALiBi's slope of head `h` of `heads` (Press et al. 2022): the geometric sequence
+/// `2^(−8(h + 1)/heads)`, so the heads range from nearly flat to looking at the newest timestep.
+pub fn alibi_slope(h: usize, heads: usize) -> f32 {
+    2f32.powf(-8.0 * (h + 1) as f32 / heads as f32)
 }
 
 impl GptBlock {
@@ -211,6 +248,21 @@ impl Transformer {
         let s = l * no;
         let device = obs.device();
         let key_pad = key_padding(step_mask, no);
+        if self.rel_bias.is_some() {
+            // Relative positions: each timestep's tokens attend causally among themselves only.
+            let kv = self
+                .observe_frames(obs.reshape([b * l, no, c]))
+                .into_iter()
+                .map(|(k, v)| {
+                    let [_, heads, _, d] = k.dims();
+                    let merge = |t: Tensor<4>| {
+                        t.reshape([b, l, heads, no, d]).swap_dims(1, 2).reshape([b, heads, s, d])
+                    };
+                    (merge(k), merge(v))
+                })
+                .collect();
+            return ObsState { kv, key_pad, obs_per_step: no };
+        }
         let causal = Tensor::<2, Bool>::tril_mask([s, s], 0, &device).reshape([1, 1, s, s]);
         let mask = causal
             .expand([b, 1, s, s])
@@ -251,25 +303,102 @@ impl Transformer {
             .expand([b, 1, sq, sk])
             .bool_or(obs.key_pad.clone().reshape([b, 1, 1, sk]).expand([b, 1, sq, sk]))
             .expand([b, self.n_head, sq, sk]);
+        // Relative positions: the distance of every (query, key) pair, as an index into the bias.
+        let distances = self.rel_bias.as_ref().map(|_| {
+            let d: Vec<i64> =
+                (0..sq).flat_map(|i| (0..sk).map(move |j| (i / nq).saturating_sub(j / no) as i64)).collect();
+            Tensor::<1, Int>::from_data(TensorData::new(d, [sq * sk]), &device)
+        });
         let mut x = self.embed(queries.reshape([b, sq, c]));
-        for (block, (k, v)) in self.h.iter().zip(&obs.kv) {
+        for (layer, (block, (k, v))) in self.h.iter().zip(&obs.kv).enumerate() {
             let q = block.q_only(x.clone());
-            let ctx = sdpa(q, k.clone(), v.clone(), Some(mask.clone()));
+            let ctx = match &distances {
+                Some(d) => self.relative_attention(layer, q, k.clone(), v.clone(), Some(mask.clone()), d),
+                None => sdpa(q, k.clone(), v.clone(), Some(mask.clone())),
+            };
             x = block.finish(x, ctx);
         }
         self.ln_f.forward(x).reshape([b, l, nq, c])
+    }
+
+    /// Relative positions: the observation tokens of independent frames, each attending causally
+    /// among its own tokens, up to the last layer's keys and values (a frame's keys and values
+    /// depend on that frame alone).
+    ///
+    /// # Shapes
+    /// - obs: `[frames, obs, C]` (token embeddings, no timestep embedding)
+    /// - output: per layer, keys and values `[frames, heads, obs, head_dim]`
+    pub fn observe_frames(&self, obs: Tensor<3>) -> Vec<(Tensor<4>, Tensor<4>)> {
+        let mut x = self.embed(obs);
+        let mut kv = Vec::with_capacity(self.h.len());
+        for (i, block) in self.h.iter().enumerate() {
+            if i + 1 == self.h.len() {
+                kv.push(block.kv_only(x));
+                break;
+            }
+            let (q, k, v) = block.qkv(x.clone());
+            let ctx = kernels::attention(q, k.clone(), v.clone(), None, true);
+            kv.push((k, v));
+            x = block.finish(x, ctx);
+        }
+        kv
+    }
+
+    /// Attention of layer `layer` with the relative-position bias `rel_bias[layer, head,
+    /// distances]` added to the scores (burn's attention op with an additive bias; under
+    /// autodiff its decomposed form, so the bias learns).
+    ///
+    /// # Shapes
+    /// - q: `[n, heads, sq, d]`, k/v: `[n, heads, sk, d]`, mask: `[n, heads, sq, sk]` (true =
+    ///   masked), distances: `[sq·sk]` (row-major)
+    fn relative_attention(
+        &self,
+        layer: usize,
+        q: Tensor<4>,
+        k: Tensor<4>,
+        v: Tensor<4>,
+        mask: Option<Tensor<4, Bool>>,
+        distances: &Tensor<1, Int>,
+    ) -> Tensor<4> {
+        let [n, heads, sq, _] = q.dims();
+        let sk = k.dims()[2];
+        let Some(bias) = &self.rel_bias else { return sdpa(q, k, v, mask) };
+        let dist = bias.dims()[2];
+        let bias = bias
+            .val()
+            .narrow(0, layer, 1)
+            .reshape([heads, dist])
+            .select(1, distances.clone())
+            .reshape([1, heads, sq, sk])
+            .expand([n, heads, sq, sk]);
+        let options = AttentionModuleOptions { scale: None, softcap: None, is_causal: false };
+        attention(q, k, v, mask, Some(bias), options)
     }
 
     /// One more timestep of observation tokens on top of the per-layer keys/values `kv` of the
     /// timesteps before it (streaming): each new token attends to every cached token and to the
     /// tokens of its own timestep up to itself — the rows [`Transformer::observe`] computes for the
     /// last timestep of a window with no padding. Appends the new keys/values to `kv` (an empty
-    /// `kv` starts a window).
+    /// `kv` starts a window). With relative positions the new tokens attend to their own
+    /// timestep only ([`Transformer::observe_frames`]).
     ///
     /// # Shapes
     /// - obs: `[batch, obs, C]` (token embeddings incl. timestep embedding); `kv`: per layer
     ///   `[batch, heads, cached, head_dim]`
     pub fn observe_step(&self, obs: Tensor<3>, kv: &mut Vec<(Tensor<4>, Tensor<4>)>) {
+        if self.rel_bias.is_some() {
+            // Relative positions: the new timestep's tokens attend among themselves only.
+            let new = self.observe_frames(obs);
+            if kv.is_empty() {
+                *kv = new;
+            } else {
+                for ((ck, cv), (k, v)) in kv.iter_mut().zip(new) {
+                    *ck = Tensor::cat(vec![ck.clone(), k], 2);
+                    *cv = Tensor::cat(vec![cv.clone(), v], 2);
+                }
+            }
+            return;
+        }
         let [b, no, _] = obs.dims();
         let cached = kv.first().map_or(0, |(k, _)| k.dims()[2]);
         let device = obs.device();
@@ -308,17 +437,34 @@ impl Transformer {
     }
 
     /// The queries of the newest timestep: they attend to every key of `kv` (all observation
-    /// tokens of the window so far, none padding), as [`Transformer::read_queries`] does for the
-    /// last timestep of a window.
+    /// tokens of the window so far, `obs_per_step` per timestep in time order, none padding), as
+    /// [`Transformer::read_queries`] does for the last timestep of a window.
     ///
     /// # Shapes
     /// - queries: `[batch, queries, C]`; `kv`: per layer `[batch, heads, keys, head_dim]`
     /// - output: `[batch, queries, C]` (after `ln_f`)
-    pub fn read_latest(&self, queries: Tensor<3>, kv: &[(Tensor<4>, Tensor<4>)]) -> Tensor<3> {
+    pub fn read_latest(
+        &self,
+        queries: Tensor<3>,
+        kv: &[(Tensor<4>, Tensor<4>)],
+        obs_per_step: usize,
+    ) -> Tensor<3> {
+        let nq = queries.dims()[1];
+        let device = queries.device();
+        let distances = self.rel_bias.as_ref().zip(kv.first()).map(|(_, (k, _))| {
+            let sk = k.dims()[2];
+            let steps = sk.div_ceil(obs_per_step.max(1));
+            let d: Vec<i64> =
+                (0..nq).flat_map(|_| (0..sk).map(move |j| (steps - 1 - j / obs_per_step) as i64)).collect();
+            Tensor::<1, Int>::from_data(TensorData::new(d, [nq * sk]), &device)
+        });
         let mut x = self.embed(queries);
-        for (block, (k, v)) in self.h.iter().zip(kv) {
+        for (layer, (block, (k, v))) in self.h.iter().zip(kv).enumerate() {
             let q = block.q_only(x.clone());
-            let ctx = sdpa(q, k.clone(), v.clone(), None);
+            let ctx = match &distances {
+                Some(d) => self.relative_attention(layer, q, k.clone(), v.clone(), None, d),
+                None => sdpa(q, k.clone(), v.clone(), None),
+            };
             x = block.finish(x, ctx);
         }
         self.ln_f.forward(x)
@@ -358,13 +504,61 @@ impl Transformer {
         let obs_valid = step.expand([b, l, no]);
         let q_valid = Tensor::<3>::zeros([b, l, nq], &device);
         let key_masked = Tensor::cat(vec![obs_valid, q_valid], 2).reshape([b, 1, 1, s]).lower_elem(0.5);
-        let causal = Tensor::<2, Bool>::tril_mask([s, s], 0, &device).reshape([1, 1, s, s]);
-        let mask = causal.expand([b, self.n_head, s, s]).bool_or(key_masked.expand([b, self.n_head, s, s]));
+        let causal = match &self.rel_bias {
+            None => Tensor::<2, Bool>::tril_mask([s, s], 0, &device),
+            // Relative positions: an observation token sees the tokens before it in its own
+            // timestep; a query sees the observation tokens of its own and earlier timesteps.
+            Some(_) => {
+                let masked: Vec<bool> = (0..s)
+                    .flat_map(|r| {
+                        (0..s).map(move |c| {
+                            let (tr, pr, tc) = (r / per, r % per, c / per);
+                            if pr < no { tc != tr || c > r } else { tc > tr }
+                        })
+                    })
+                    .collect();
+                Tensor::<2, Bool>::from_data(TensorData::new(masked, [s, s]), &device)
+            }
+        };
+        let mask = causal.reshape([1, 1, s, s]).expand([b, self.n_head, s, s]).bool_or(key_masked.expand([
+            b,
+            self.n_head,
+            s,
+            s,
+        ]));
+        // Relative positions: the bias of a query row is indexed by its distance in timesteps;
+        // observation rows get none (index `distances`, a zero column).
+        let rel = self.rel_bias.as_ref().map(|bias| {
+            let [_, heads, dist] = bias.dims();
+            let idx: Vec<i64> = (0..s)
+                .flat_map(|r| {
+                    (0..s).map(move |c| {
+                        if r % per < no {
+                            dist as i64
+                        } else {
+                            (r / per).saturating_sub(c / per).min(dist - 1) as i64
+                        }
+                    })
+                })
+                .collect();
+            (Tensor::<1, Int>::from_data(TensorData::new(idx, [s * s]), &device), heads, dist)
+        });
         let mut x = self.embed(x);
-        for block in &self.h {
+        for (layer, block) in self.h.iter().enumerate() {
             let (q, k, v) = block.qkv(x.clone());
             let d = q.dims()[3];
-            let scores = q.matmul(k.transpose()).mul_scalar(1.0 / (d as f64).sqrt());
+            let mut scores = q.matmul(k.transpose()).mul_scalar(1.0 / (d as f64).sqrt());
+            if let (Some(bias), Some((idx, heads, dist))) = (&self.rel_bias, &rel) {
+                let table = Tensor::cat(
+                    vec![
+                        bias.val().narrow(0, layer, 1).reshape([*heads, *dist]),
+                        Tensor::zeros([*heads, 1], &device),
+                    ],
+                    1,
+                );
+                scores = scores
+                    + table.select(1, idx.clone()).reshape([1, *heads, s, s]).expand([b, *heads, s, s]);
+            }
             let probs = softmax(scores.mask_fill(mask.clone(), -1e9), 3);
             x = block.finish(x, probs.matmul(v));
         }

@@ -120,12 +120,23 @@ fn ablation_presets_build_only_enabled_modules() {
     assert!(Exo2EgoPoseConfig::tiny().with_ver(false).validate().is_err(), "gmm without ver");
 }
 
+/// The two position schemes of the backbone (`positions`): GR-1's timestep embedding and the
+/// relative variant.
+fn both_positions() -> [Exo2EgoPoseConfig; 2] {
+    [Exo2EgoPoseConfig::tiny(), Exo2EgoPoseConfig::tiny().relative_positions()]
+}
+
 #[test]
 fn split_backbone_equals_masked_reference() {
+    for cfg in both_positions() {
+        split_backbone_equals_masked_reference_for(&cfg);
+    }
+}
+
+fn split_backbone_equals_masked_reference_for(cfg: &Exo2EgoPoseConfig) {
     let dev = device(1);
-    let cfg = Exo2EgoPoseConfig::tiny();
-    let model = tiny_model(&cfg, &dev);
-    let mut batch = Batch::random(&cfg, 2, &dev);
+    let model = tiny_model(cfg, &dev);
+    let mut batch = Batch::random(cfg, 2, &dev);
     // Second window right-padded after 7 steps.
     let mask = Tensor::<2>::from_floats([[1.0; 10], [1., 1., 1., 1., 1., 1., 1., 0., 0., 0.]], &dev);
     batch.inputs.step_mask = mask;
@@ -135,7 +146,7 @@ fn split_backbone_equals_masked_reference() {
     let q1 = model.backbone.forward(obs.clone(), q.clone(), &batch.inputs.step_mask);
     let (_, q2) = model.backbone.forward_reference(obs, q, &batch.inputs.step_mask);
     let dq = max_diff(&q1, &q2);
-    assert!(dq <= 1e-5, "split vs reference: q {dq}");
+    assert!(dq <= 1e-5, "{:?}: split vs reference: q {dq}", cfg.positions);
     let a = model.forward(&batch.inputs, true).expect("forward");
     let b = model.forward_reference(&batch.inputs, true).expect("forward");
     assert_prefix_equal(&a, &b, 10, 1e-5);
@@ -143,10 +154,15 @@ fn split_backbone_equals_masked_reference() {
 
 #[test]
 fn outputs_are_causal_in_time() {
+    for cfg in both_positions() {
+        outputs_are_causal_in_time_for(&cfg);
+    }
+}
+
+fn outputs_are_causal_in_time_for(cfg: &Exo2EgoPoseConfig) {
     let dev = device(2);
-    let cfg = Exo2EgoPoseConfig::tiny();
-    let model = tiny_model(&cfg, &dev);
-    let batch = Batch::random(&cfg, 1, &dev);
+    let model = tiny_model(cfg, &dev);
+    let batch = Batch::random(cfg, 1, &dev);
     let base = model.forward(&batch.inputs, true).expect("forward");
     for i in [0usize, 4, 8] {
         let x = &batch.inputs;
@@ -212,10 +228,15 @@ fn inference_without_ego_queries_keeps_every_other_output() {
 
 #[test]
 fn padded_timesteps_do_not_change_valid_outputs() {
+    for cfg in both_positions() {
+        padded_timesteps_do_not_change_valid_outputs_for(&cfg);
+    }
+}
+
+fn padded_timesteps_do_not_change_valid_outputs_for(cfg: &Exo2EgoPoseConfig) {
     let dev = device(4);
-    let cfg = Exo2EgoPoseConfig::tiny();
-    let model = tiny_model(&cfg, &dev);
-    let mut batch = Batch::random(&cfg, 1, &dev);
+    let model = tiny_model(cfg, &dev);
+    let mut batch = Batch::random(cfg, 1, &dev);
     batch.inputs.step_mask = Tensor::from_floats([[1., 1., 1., 1., 1., 1., 0., 0., 0., 0.]], &dev);
     let base = model.forward(&batch.inputs, true).expect("forward");
     let x = &batch.inputs;
@@ -289,6 +310,7 @@ fn every_parameter_gets_a_gradient_in_every_ablation() {
         t.clone().no_lmm(),
         t.clone().cfer_only(),
         t.clone().no_exo(),
+        t.clone().relative_positions(),
     ];
     for cfg in rows {
         let dev = device(6).autodiff();
@@ -632,4 +654,47 @@ fn the_projected_validity_reads_where_the_forecast_falls_without_moving_the_pose
     let bad = cfg.with_pose_output(models::PoseOutput::Absolute);
     let err = bad.validate().expect_err("projected validity without anchored poses");
     assert!(err.to_string().contains("projected"), "{err}");
+}
+
+/// With relative positions a frame's observation keys and values do not depend on the frames
+/// before it (what lets a stream slide without recomputing), the time order still reaches the
+/// forecast (through the distance bias), and a longer pose window is refused.
+#[test]
+fn relative_positions_keep_frames_independent_and_the_order_visible() {
+    let dev = device(12);
+    let cfg = Exo2EgoPoseConfig::tiny().relative_positions();
+    let model = tiny_model(&cfg, &dev);
+    assert!(model.timestep_embed.is_none());
+    let bias = model.backbone.rel_bias.as_ref().expect("relative bias");
+    assert_eq!(bias.dims(), [cfg.layers, cfg.heads, cfg.seq_len]);
+    let batch = Batch::random(&cfg, 1, &dev);
+    let (obs, _) = model.tokens(&batch.inputs).expect("shapes");
+    let state = model.backbone.observe(obs.clone(), &batch.inputs.step_mask);
+    let no = cfg.obs_tokens();
+    let last = obs.clone().narrow(1, cfg.seq_len - 1, 1).reshape([1, no, cfg.hidden]);
+    let alone = model.backbone.observe_frames(last);
+    for ((k, v), (ka, va)) in state.kv.iter().zip(&alone) {
+        let from = (cfg.seq_len - 1) * no;
+        assert!(max_diff(&k.clone().narrow(2, from, no), ka) <= 1e-6);
+        assert!(max_diff(&v.clone().narrow(2, from, no), va) <= 1e-6);
+    }
+    // Reversing the order of the first two frames changes the forecast at t = 1.
+    let x = &batch.inputs;
+    let swap = |t: &Tensor<4>| {
+        let l = t.dims()[1];
+        Tensor::cat(
+            vec![t.clone().narrow(1, 1, 1), t.clone().narrow(1, 0, 1), t.clone().narrow(1, 2, l - 2)],
+            1,
+        )
+    };
+    let swapped = Inputs { mae: swap(&x.mae), dino: swap(&x.dino), pose: swap(&x.pose), ..x.clone() };
+    let a = model.forward(x, true).expect("forward");
+    let b = model.forward(&swapped, true).expect("forward");
+    let features = |o: &ForecastOutput| o.aux.pose_features.clone().expect("aux features").narrow(1, 1, 1);
+    assert!(max_diff(&features(&a), &features(&b)) > 1e-6, "the order of frames must matter");
+    let e = Exo2EgoPoseConfig::tiny()
+        .with_positions(models::Positions::Relative)
+        .validate()
+        .expect_err("relative with a five-state pose window");
+    assert!(e.to_string().contains("pose_window"), "{e}");
 }

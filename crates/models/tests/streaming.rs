@@ -80,9 +80,21 @@ fn max_diff<const D: usize>(a: Tensor<D>, b: Tensor<D>) -> f32 {
 
 #[test]
 fn streaming_equals_the_full_window_forward_over_an_episode() {
+    streaming_equals_the_full_window_forward(Exo2EgoPoseConfig::tiny().with_dropout(0.0));
+}
+
+/// With relative positions the stream keeps every frame's keys and values (a slide recomputes
+/// nothing) and still gives the full-window forward's forecast.
+#[test]
+fn relative_streaming_equals_the_full_window_forward_over_an_episode() {
+    streaming_equals_the_full_window_forward(
+        Exo2EgoPoseConfig::tiny().relative_positions().with_dropout(0.0),
+    );
+}
+
+fn streaming_equals_the_full_window_forward(cfg: Exo2EgoPoseConfig) {
     let dev = Device::flex();
     dev.seed(7);
-    let cfg = Exo2EgoPoseConfig::tiny().with_dropout(0.0);
     let model = cfg.init(&dev).expect("tiny config").map(&mut Perturb);
     let l = cfg.seq_len;
     let n = 2 * l + 5;

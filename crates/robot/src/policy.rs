@@ -309,7 +309,7 @@ impl Gr1Policy {
             2,
         );
         let state = self.state_proj.forward(state).reshape([b, l, 1, c]);
-        let obs = Exo2EgoPose::assemble(text, state, visual) + bb.timestep_embed.val().reshape([1, l, 1, c]);
+        let obs = bb.with_timestep(Exo2EgoPose::assemble(text, state, visual), 0);
         let q = bb.query_tokens();
         let nq = q.dims()[0];
         let q = q.reshape([1, 1, nq, c]).expand([b, l, nq, c]);
