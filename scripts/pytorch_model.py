@@ -74,6 +74,7 @@ DEFAULTS = dict(
     ego_decoder_heads=16, ego_target_shift=3, ego_recon=True, ver=True, cfer=True, gmm=True,
     lmm=True, glmm="modulation", glmm_heads=12, glmm_mlp_residual=True, head_hidden=192,
     pose_output="anchored", exo_target="cls", validity_output="anchored", exo_input=False,
+    positions="absolute",
 )
 
 #: `VALIDITY_COPY_LOGIT` (crates/models/src/exo2egopose.rs).
@@ -102,6 +103,9 @@ def make_config(overrides: dict) -> dict:
     """Defaults updated by ``overrides`` (a parsed config JSON; unknown keys such as ``loss`` kept)."""
     cfg = dict(DEFAULTS)
     cfg.update(overrides)
+    if cfg["positions"] != "absolute":
+        raise SystemExit(f"positions = {cfg['positions']!r}: this port implements GR-1's timestep "
+                         "embedding only (`absolute`)")
     return cfg
 
 

@@ -183,7 +183,7 @@ fn time_matmul(what: String, [m, k, n]: [usize; 3], reps: usize, base: &Device) 
 #[derive(Debug, thiserror::Error)]
 pub enum BenchError {
     /// Unknown preset.
-    #[error("unknown preset `{0}` (known: tiny, paper)")]
+    #[error("unknown preset `{0}` (known: paper, tiny and their `<size>-<row>` variants, docs/model.md)")]
     Preset(String),
     /// The model.
     #[error(transparent)]
@@ -240,11 +240,13 @@ fn ms(t: Instant) -> f64 {
 
 /// The model config of a preset.
 pub fn preset_config(preset: &str) -> Result<Exo2EgoPoseConfig, BenchError> {
-    match preset {
-        "tiny" => Ok(Exo2EgoPoseConfig::tiny()),
-        "paper" => Ok(Exo2EgoPoseConfig::paper()),
-        other => Err(BenchError::Preset(other.to_string())),
-    }
+    Exo2EgoPoseConfig::preset(preset).map_err(|_| BenchError::Preset(preset.to_string()))
+}
+
+/// The size of a model preset (`paper` or `tiny`; `paper-relative` is `paper`), which picks the
+/// encoders' sizes and the default batch.
+pub fn preset_size(preset: &str) -> &str {
+    preset.split_once('-').map_or(preset, |(size, _)| size)
 }
 
 /// Frames per second of an image encoder's `forward` at batch 1 on a random `px`-pixel image:
@@ -475,12 +477,12 @@ pub const BENCH_TEXT_TOKENS: usize = 16;
 
 /// Frames/s of the preset's MAE and then DINOv2 tower at batch 1, unless `opts` skips them.
 fn time_encoders(opts: &BenchOptions, base: &Device) -> Result<EncoderTimes, BenchError> {
-    let (mae_cfg, dino_cfg) = match opts.preset.as_str() {
+    let (mae_cfg, dino_cfg) = match preset_size(&opts.preset) {
         "paper" => (encoders::mae::MaeConfig::paper(), encoders::dinov2::Dinov2Config::paper()),
         _ => (encoders::mae::MaeConfig::tiny(), encoders::dinov2::Dinov2Config::tiny()),
     };
     let px = [mae_cfg.image_size, dino_cfg.input_size];
-    let text_cfg = match opts.preset.as_str() {
+    let text_cfg = match preset_size(&opts.preset) {
         "paper" => encoders::ClipTextConfig::paper(),
         _ => encoders::ClipTextConfig::tiny(),
     };

@@ -4,7 +4,7 @@
 
 use burn::tensor::Device;
 use models::Exo2EgoPoseConfig;
-use train::bench::{BenchError, BenchOptions, format_report, preset_config, run_bench};
+use train::bench::{BenchError, BenchOptions, format_report, preset_config, preset_size, run_bench};
 
 #[test]
 fn a_tiny_bench_measures_every_phase() {
@@ -28,4 +28,10 @@ fn a_tiny_bench_measures_every_phase() {
     assert!(r.clip_text_per_s.is_some_and(|v| v > 0.0));
     assert!(format_report(&r).contains("window sliding"));
     assert!(matches!(preset_config("huge"), Err(BenchError::Preset(_))));
+    // Every model preset, the relative-position option included, and its size.
+    assert_eq!(
+        preset_config("paper-relative").expect("preset"),
+        Exo2EgoPoseConfig::paper().relative_positions()
+    );
+    assert_eq!((preset_size("paper-relative"), preset_size("tiny")), ("paper", "tiny"));
 }

@@ -14,7 +14,7 @@ use train::config::Layer;
 use train::data::{Dims, FeatureSource, SplitData, open_benchmark};
 use train::forecast::forecast_split;
 use train::metrics_log::read_metrics;
-use train::trainer::{Which, load_run_model, resolve_experiment};
+use train::trainer::{Which, load_run_model, parse_experiment, resolve_experiment};
 
 mod common;
 use common::{benchmark, train_quiet};
@@ -81,6 +81,21 @@ fn exo2egopose_trains_one_step_and_reloads() {
     // The reloaded weights give the trainer's validation figure.
     let m = evaluate_loaded::<Exo2EgoPoseConfig>(&run);
     assert!((m - val_mpjpe(&run)).abs() < 1e-3, "{m} vs {}", val_mpjpe(&run));
+    // A run written before `model.positions` existed reads with its preset's value (the
+    // behaviour of the code that wrote it); a misspelt key is still refused.
+    let text = std::fs::read_to_string(run.join("config.toml")).expect("config.toml");
+    let older: String =
+        text.lines().filter(|l| !l.starts_with("positions = ")).map(|l| format!("{l}\n")).collect();
+    assert_ne!(older, text);
+    let dir = tempfile::tempdir().expect("tempdir");
+    let path = dir.path().join("config.toml");
+    std::fs::write(&path, &older).expect("write");
+    let read = parse_experiment::<Exo2EgoPoseConfig>(&older, &path).expect("an older run's config");
+    assert_eq!(read.model, rm.config.model);
+    let typo = older.replace("pose_window = ", "pose_windw = ");
+    std::fs::write(&path, &typo).expect("write");
+    let e = parse_experiment::<Exo2EgoPoseConfig>(&typo, &path).expect_err("misspelt key");
+    assert!(e.to_string().contains("pose_window"), "{e}");
 }
 
 #[test]

@@ -1,4 +1,4 @@
-//! `exo2egopose bench [--preset tiny|paper] [--batch B] [--repeats N] [--json]`: training-step
+//! `exo2egopose bench [--preset tiny|paper|<size>-<row>] [--batch B] [--repeats N] [--json]`: training-step
 //! time (forward / backward / optimiser), samples/s, forward latency at batch 1, streaming latency
 //! per new frame, encoder throughput and peak memory on this machine (`train::bench`,
 //! docs/performance.md). Speed is measured here, never in tests.
@@ -6,10 +6,10 @@
 /// Arguments of `bench`.
 #[derive(clap::Args, Debug)]
 pub struct Args {
-    /// Model preset.
+    /// Model preset (`tiny`, `paper`, or a `<size>-<row>` variant such as `paper-relative`).
     #[arg(long, default_value = "tiny")]
     pub preset: String,
-    /// Training batch size (default: 8 for tiny, 2 for paper).
+    /// Training batch size (default: 8 for tiny sizes, 2 for paper ones).
     #[arg(long)]
     pub batch: Option<usize>,
     /// Timed repetitions of each measurement, after one warm-up.
@@ -35,7 +35,7 @@ pub struct Args {
 
 /// Runs `bench` on `--device`.
 pub fn run(args: Args) -> anyhow::Result<()> {
-    let batch = args.batch.unwrap_or(if args.preset == "paper" { 2 } else { 8 });
+    let batch = args.batch.unwrap_or(if train::bench::preset_size(&args.preset) == "paper" { 2 } else { 8 });
     let opts = train::bench::BenchOptions {
         preset: args.preset.clone(),
         batch,

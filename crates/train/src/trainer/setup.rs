@@ -60,12 +60,32 @@ pub fn resolve_experiment<C: MethodConfig>(
 }
 
 /// Parses a run's `config.toml`.
+///
+/// A run written before a config key existed lacks that key: its keys are then merged over its
+/// own `preset` (as `train --config` merges a file), so the key takes the preset's value — which
+/// is the behaviour of the code that wrote the run, as every added key defaults to it (e.g.
+/// `model.positions = "absolute"`). Any other error is the strict parse's.
 pub fn parse_experiment<C: MethodConfig>(text: &str, origin: &Path) -> Result<Experiment<C>, TrainError> {
-    let e: Experiment<C> = toml::from_str(text).map_err(|e| ConfigError::Deserialize {
-        message: format!("{}: {}", origin.display(), e.message()),
-    })?;
-    validate_experiment(&e)?;
-    Ok(e)
+    match toml::from_str::<Experiment<C>>(text) {
+        Ok(e) => {
+            validate_experiment(&e)?;
+            Ok(e)
+        }
+        Err(strict) => {
+            let preset = text
+                .parse::<toml::Table>()
+                .ok()
+                .and_then(|t| t.get("preset").and_then(|p| p.as_str()).map(str::to_string));
+            let layer = [Layer::File(origin.to_path_buf())];
+            match preset.map(|p| resolve_experiment::<C>(&p, &layer)) {
+                Some(Ok(r)) if strict.message().starts_with("missing field") => Ok(r.config),
+                _ => Err(ConfigError::Deserialize {
+                    message: format!("{}: {}", origin.display(), strict.message()),
+                }
+                .into()),
+            }
+        }
+    }
 }
 
 /// Weights of any method through `models::checkpoint` (PyTorch-style names, method name and
