@@ -9,10 +9,10 @@ use std::time::Instant;
 
 use burn::tensor::{Device, Distribution, Tensor};
 
-/// `[m, k, n]`: the CLIP text tower at 16 tokens (q/k/v, MLP in, MLP out), the MAE at 197 tokens,
-/// a perceiver's 9 latents, and a streamed `paper` timestep's 22 observation tokens.
+/// `[m, k, n]`: the CLIP text tower at 16 tokens (q, k, v and out, MLP in, MLP out), the MAE at
+/// 197 tokens, a perceiver's 9 latents, and a streamed `paper` timestep's 22 observation tokens.
 const SHAPES: [[usize; 3]; 6] =
-    [[16, 512, 1536], [16, 512, 2048], [16, 2048, 512], [197, 768, 2304], [9, 768, 768], [22, 384, 1152]];
+    [[16, 512, 512], [16, 512, 2048], [16, 2048, 512], [197, 768, 2304], [9, 768, 768], [22, 384, 1152]];
 
 fn main() {
     let dev = Device::flex();
