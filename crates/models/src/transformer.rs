@@ -19,7 +19,7 @@
 //! t' ≤ t with a learned per-layer, per-head bias `b[layer, head, t − t']` added to its attention
 //! scores (T5-style, one entry per distance, initialised with ALiBi's slopes; no timestep
 //! embedding). A sliding window then recomputes nothing: the kept frames' keys and values stay,
-//! only the distances the queries see change ([`Transformer::observe_frame`],
+//! only the distances the queries see change ([`Transformer::observe_frames`],
 //! [`Transformer::read_latest`]).
 //!
 //! [`Transformer::forward_reference`] is the plain masked form over the flattened `time × (obs +
