@@ -2,7 +2,7 @@
 //! (`ŝ_{t+k} = s̃_t + Δ̂_k`, docs/model.md) and the honest constant-pose / constant-velocity
 //! baselines (docs/design.md §5).
 //!
-//! For window position t and joint j, s̃_t[j] is the pose of j at the latest position t' ≤ t
+//! For window position t and joint j, `s̃_t[j]` is the pose of j at the latest position t' ≤ t
 //! where j was valid (padding positions are never valid). A joint never seen in positions 0..t
 //! falls back, in this order, to the last valid value of its hand's wrist, to the mean of the
 //! last valid values of its hand's seen joints, and to the camera origin when no joint of its

@@ -250,7 +250,7 @@ impl Exo2EgoPoseConfig {
     pub fn ego_queries(&self) -> usize {
         if self.ego_recon { self.num_latents + 1 } else { 0 }
     }
-    /// Query tokens per timestep (T̄ + [1] + [T̄] + [N + 1]).
+    /// Query tokens per timestep (`T̄ + [1] + [T̄] + [N + 1]`).
     pub fn query_tokens(&self) -> usize {
         self.horizon + usize::from(self.ver) + if self.cfer { self.horizon } else { 0 } + self.ego_queries()
     }

@@ -230,7 +230,7 @@ pub fn resolve_experiment(preset: &str, data: &Path, layers: &[Layer]) -> Result
     Ok(r)
 }
 
-/// What [`train`] is asked to do.
+/// What [`train()`] is asked to do.
 #[derive(Debug, Clone)]
 pub struct RobotTrainOptions {
     /// The run directory.

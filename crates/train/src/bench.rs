@@ -471,7 +471,7 @@ struct EncoderTimes {
     text: Option<f64>,
 }
 
-/// Tokens of the instruction [`time_encoders`] encodes: SOT, 14 word ids, EOT (a typical
+/// Tokens of the instruction `time_encoders` encodes: SOT, 14 word ids, EOT (a typical
 /// instruction of the benchmarks tokenises to 8–20 ids).
 pub const BENCH_TEXT_TOKENS: usize = 16;
 

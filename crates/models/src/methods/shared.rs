@@ -2,15 +2,15 @@
 //! on (the paper's §4.2: "the same backbones"), the latent-goal encoder of GCBC / MCIL / HULC, the
 //! plan distributions of MCIL / HULC and their KL terms.
 //!
-//! **The shared backbone** is [`Exo2EgoPose`] itself with everything of the paper's own removed
+//! **The shared backbone** is [`Exo2EgoPose`](crate::Exo2EgoPose) itself with everything of the paper's own removed
 //! ([`shared_backbone`]): frozen-feature tokenisation (language, pose state, MAE and DINOv2
 //! resampled patches and CLS), the GR-1 GPT-2 with its masking, the pose queries, the pose +
 //! validity head with the anchored output, and L_base = λ_P L_P + λ_va L_va. No Exo query, no
 //! GLMM, and no ego frame reconstruction (that is GR-1's own addition, on for `gr1` and `ar-vrm`).
-//! A method adds its module through the hooks of [`Exo2EgoPose`]: an extra observation token
-//! ([`Exo2EgoPose::with_obs_token`]), a per-timestep bias of the pose queries
-//! ([`Exo2EgoPose::with_pose_query_bias`]), or a refinement of the pose features before the head
-//! ([`Exo2EgoPose::heads_with`]).
+//! A method adds its module through the hooks of [`Exo2EgoPose`](crate::Exo2EgoPose): an extra observation token
+//! ([`Exo2EgoPose::with_obs_token`](crate::Exo2EgoPose::with_obs_token)), a per-timestep bias of the pose queries
+//! ([`Exo2EgoPose::with_pose_query_bias`](crate::Exo2EgoPose::with_pose_query_bias)), or a refinement of the pose features before the head
+//! ([`Exo2EgoPose::heads_with`](crate::Exo2EgoPose::heads_with)).
 
 use burn::module::Module;
 use burn::nn::Linear;

@@ -7,7 +7,7 @@
 //!   instruction before its frame does — as at test time;
 //! - pose targets: frames f+1..f+T̄ (masked past the episode end);
 //! - Exo targets (docs/design.md §4, first exo view): v_exo = mean MAE CLS of the exo frames
-//!   aligned to the ego frames [start, f+T̄] ∩ episode (T' = i+1, so t−T'+1 = start), f_exo[k] =
+//!   aligned to the ego frames `[start, f+T̄] ∩ episode` (T' = i+1, so t−T'+1 = start), `f_exo[k]` =
 //!   MAE CLS of the exo frame aligned to f+1+k, masked past the episode end; both masked when
 //!   there is no exo view;
 //! - ego patches: the raw pixels (0..1) of frame f as `grid²` patches of `p·p·3` values (MAE
