@@ -155,11 +155,7 @@ impl<'m> Stream<'m> {
         let no = cfg.obs_tokens();
         let kind = if relative {
             // The new frame's keys and values, from its own tokens only; the kept frames' stay.
-            let (text, visual) =
-                self.frames.back().cloned().ok_or_else(|| ModelError::Tensor("no frame".into()))?;
-            let pose =
-                self.pose_tokens.back().cloned().ok_or_else(|| ModelError::Tensor("no frame".into()))?;
-            let obs = Exo2EgoPose::assemble(text, pose, visual);
+            let obs = self.newest_obs()?;
             self.frame_kv.push_back(m.backbone.observe_frames(obs.reshape([1, no, c])));
             self.kv = (0..cfg.layers)
                 .map(|i| {
@@ -169,11 +165,7 @@ impl<'m> Stream<'m> {
                 .collect();
             if self.growing { StepKind::Grow } else { StepKind::Slide }
         } else if self.growing {
-            let (text, visual) =
-                self.frames.back().cloned().ok_or_else(|| ModelError::Tensor("no frame".into()))?;
-            let pose =
-                self.pose_tokens.back().cloned().ok_or_else(|| ModelError::Tensor("no frame".into()))?;
-            let obs = m.with_timestep(Exo2EgoPose::assemble(text, pose, visual), h - 1);
+            let obs = m.with_timestep(self.newest_obs()?, h - 1);
             m.backbone.observe_step(obs.reshape([1, no, c]), &mut self.kv);
             StepKind::Grow
         } else {
@@ -191,6 +183,16 @@ impl<'m> Stream<'m> {
         let anchor =
             m.anchor_of(&LastValid::from_host(&flat_pose, &flat_valid, 1, h), &self.device).narrow(h - 1, 1);
         Ok((m.heads(q, false, anchor), kind))
+    }
+}
+
+impl Stream<'_> {
+    /// The newest frame's observation tokens, without the timestep embedding (`[1, 1, obs, C]`).
+    fn newest_obs(&self) -> Result<Tensor<4>, ModelError> {
+        let no_frame = || ModelError::Tensor("no frame".into());
+        let (text, visual) = self.frames.back().cloned().ok_or_else(no_frame)?;
+        let pose = self.pose_tokens.back().cloned().ok_or_else(no_frame)?;
+        Ok(Exo2EgoPose::assemble(text, pose, visual))
     }
 }
 

@@ -268,7 +268,24 @@ impl Transformer {
             .expand([b, 1, s, s])
             .bool_or(key_pad.clone().reshape([b, 1, 1, s]).expand([b, 1, s, s]))
             .expand([b, self.n_head, s, s]);
-        let mut x = self.embed(obs.reshape([b, s, c]));
+        let kv = self.observe_stack(obs.reshape([b, s, c]), Some(mask), false);
+        ObsState { kv, key_pad, obs_per_step: no }
+    }
+
+    /// The observation stream through every block, up to the last layer's keys and values (the
+    /// observation tokens' own outputs feed nothing), attention masked by `mask` and causal where
+    /// asked.
+    ///
+    /// # Shapes
+    /// - obs: `[n, tokens, C]` (token embeddings); mask: `[n, heads, tokens, tokens]`
+    /// - output: per layer, keys and values `[n, heads, tokens, head_dim]`
+    fn observe_stack(
+        &self,
+        obs: Tensor<3>,
+        mask: Option<Tensor<4, Bool>>,
+        causal: bool,
+    ) -> Vec<(Tensor<4>, Tensor<4>)> {
+        let mut x = self.embed(obs);
         let mut kv = Vec::with_capacity(self.h.len());
         for (i, block) in self.h.iter().enumerate() {
             if i + 1 == self.h.len() {
@@ -276,11 +293,11 @@ impl Transformer {
                 break;
             }
             let (q, k, v) = block.qkv(x.clone());
-            let ctx = sdpa(q, k.clone(), v.clone(), Some(mask.clone()));
+            let ctx = kernels::attention(q, k.clone(), v.clone(), mask.clone(), causal);
             kv.push((k, v));
             x = block.finish(x, ctx);
         }
-        ObsState { kv, key_pad, obs_per_step: no }
+        kv
     }
 
     /// Query read-out: every query at timestep t attends to the valid observation tokens of
@@ -329,19 +346,7 @@ impl Transformer {
     /// - obs: `[frames, obs, C]` (token embeddings, no timestep embedding)
     /// - output: per layer, keys and values `[frames, heads, obs, head_dim]`
     pub fn observe_frames(&self, obs: Tensor<3>) -> Vec<(Tensor<4>, Tensor<4>)> {
-        let mut x = self.embed(obs);
-        let mut kv = Vec::with_capacity(self.h.len());
-        for (i, block) in self.h.iter().enumerate() {
-            if i + 1 == self.h.len() {
-                kv.push(block.kv_only(x));
-                break;
-            }
-            let (q, k, v) = block.qkv(x.clone());
-            let ctx = kernels::attention(q, k.clone(), v.clone(), None, true);
-            kv.push((k, v));
-            x = block.finish(x, ctx);
-        }
-        kv
+        self.observe_stack(obs, None, true)
     }
 
     /// Attention of layer `layer` with the relative-position bias `rel_bias[layer, head,
