@@ -25,7 +25,7 @@ use super::{Experiment, Loggers, TrainError, TrainOptions};
 /// The base config of a preset name: `paper`, `tiny`, or a method preset with a row
 /// (`tiny-no-gmm`: the `tiny` training recipe with the `tiny-no-gmm` model).
 pub fn base_experiment<C: MethodConfig>(preset: &str) -> Result<Experiment<C>, TrainError> {
-    let size = preset.split_once('-').map_or(preset, |(s, _)| s);
+    let size = crate::bench::preset_size(preset);
     let model = C::preset(preset)?;
     let mut e = ExperimentConfig::preset(size, model)?;
     e.preset = preset.to_string();
