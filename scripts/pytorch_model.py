@@ -74,7 +74,7 @@ DEFAULTS = dict(
     ego_decoder_heads=16, ego_target_shift=3, ego_recon=True, ver=True, cfer=True, gmm=True,
     lmm=True, glmm="modulation", glmm_heads=12, glmm_mlp_residual=True, head_hidden=192,
     pose_output="anchored", exo_target="cls", validity_output="anchored", exo_input=False,
-    positions="absolute",
+    positions="absolute", exo_input_scale="standardised", exo_target_scale="raw",
 )
 
 #: `VALIDITY_COPY_LOGIT` (crates/models/src/exo2egopose.rs).
@@ -106,6 +106,9 @@ def make_config(overrides: dict) -> dict:
     if cfg["positions"] != "absolute":
         raise SystemExit(f"positions = {cfg['positions']!r}: this port implements GR-1's timestep "
                          "embedding only (`absolute`)")
+    if cfg["exo_target_scale"] != "raw":
+        raise SystemExit(f"exo_target_scale = {cfg['exo_target_scale']!r}: this port implements raw "
+                         "Exo targets only (`raw`)")
     return cfg
 
 

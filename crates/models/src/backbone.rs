@@ -14,7 +14,7 @@ use nn::l2_normalise;
 
 use crate::anchor::Anchors;
 use crate::error::{ModelError, check_shape};
-use crate::exo2egopose::Exo2EgoPose;
+use crate::exo2egopose::{Exo2EgoPose, ExoInputWindow, ExoScale};
 use crate::perceiver::Perceiver;
 use crate::{AuxOutput, ForecastOutput, Inputs, JOINTS};
 
@@ -92,8 +92,21 @@ impl Exo2EgoPose {
         let e = self.config.exo_dim();
         check_shape("privileged.exo_video", &p.exo_video, [b, l, e])?;
         check_shape("privileged.exo_frames", &p.exo_frames, [b, l, h, e])?;
-        let video = wv.forward(p.exo_video.clone()) * p.exo_video_mask.clone().reshape([b, l, 1]);
-        let frames = wf.forward(p.exo_frames.clone()) * p.exo_frames_mask.clone().reshape([b, l, h, 1]);
+        let (video, video_mask, frames, frames_mask) = match self.config.exo_input_window {
+            ExoInputWindow::Future => (
+                p.exo_video.clone(),
+                p.exo_video_mask.clone(),
+                p.exo_frames.clone(),
+                p.exo_frames_mask.clone(),
+            ),
+            ExoInputWindow::Observed => observed_exo(p, h),
+        };
+        let (video, frames) = match self.config.exo_input_scale {
+            ExoScale::Standardised => (self.standardise_exo(video), self.standardise_exo(frames)),
+            ExoScale::Raw => (video, frames),
+        };
+        let video = wv.forward(video) * video_mask.reshape([b, l, 1]);
+        let frames = wf.forward(frames) * frames_mask.reshape([b, l, h, 1]);
         let bias = frames + video.reshape([b, l, 1, c]); // [b, l, h, C]
         let pose = q.clone().narrow(2, 0, h) + bias;
         Ok(if nq == h { pose } else { Tensor::cat(vec![pose, q.narrow(2, h, nq - h)], 2) })
@@ -345,4 +358,32 @@ impl Exo2EgoPose {
         let (_, q) = self.backbone.forward_reference(obs, q, &x.step_mask);
         Ok(self.heads(q, aux, self.anchor(x)?))
     }
+}
+
+/// The upper bound's `observed` input: for window position i and k = 0..T̄, the Exo frame i − k,
+/// which is f_exo[0] (the frame after its position) of position i − k − 1, masked where that
+/// position is before the window or its frame is missing; and as v_exo the masked mean of those
+/// frames.
+///
+/// # Shapes
+/// - output: (video `[batch, time, exo_dim]`, its mask `[batch, time]`, frames `[batch, time, T̄,
+///   exo_dim]`, their mask `[batch, time, T̄]`)
+fn observed_exo(p: &crate::Privileged, h: usize) -> (Tensor<3>, Tensor<2>, Tensor<4>, Tensor<3>) {
+    let [b, l, _, e] = p.exo_frames.dims();
+    let device = p.exo_frames.device();
+    // The frame after each position, preceded by T̄ empty positions: entry h + j is frame j + 1.
+    let next = p.exo_frames.clone().narrow(2, 0, 1).reshape([b, l, e]);
+    let next_mask = p.exo_frames_mask.clone().narrow(2, 0, 1).reshape([b, l]);
+    let next = Tensor::cat(vec![Tensor::zeros([b, h, e], &device), next], 1);
+    let next_mask = Tensor::cat(vec![Tensor::zeros([b, h], &device), next_mask], 1);
+    // Frame i − k = entry h + i − k − 1.
+    let frames: Vec<Tensor<3>> = (0..h).map(|k| next.clone().narrow(1, h - k - 1, l)).collect();
+    let masks: Vec<Tensor<2>> = (0..h).map(|k| next_mask.clone().narrow(1, h - k - 1, l)).collect();
+    let frames = Tensor::stack::<4>(frames, 2);
+    let mask = Tensor::stack::<3>(masks, 2);
+    let count = mask.clone().sum_dim(2); // [b, l, 1]
+    let video = (frames.clone() * mask.clone().reshape([b, l, h, 1])).sum_dim(2).reshape([b, l, e])
+        / count.clone().clamp_min(1.0).reshape([b, l, 1]);
+    let video_mask = count.reshape([b, l]).clamp_max(1.0);
+    (video, video_mask, frames, mask)
 }

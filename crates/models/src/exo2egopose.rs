@@ -172,6 +172,24 @@ pub struct Exo2EgoPoseConfig {
     /// It bounds what Exo supervision can transfer (docs/model.md).
     #[config(default = false)]
     pub exo_input: bool,
+    /// How the Exo upper bound reads its privileged input (`exo_input` only): `standardised`
+    /// (default: each value minus its training-split mean, over its standard deviation,
+    /// `TrainStats::exo_moments`, the model's fixed `exo_mean` / `exo_inv_std`) or `raw` (the
+    /// frozen MAE tokens as they are; runs written before this key read them so). docs/model.md.
+    #[config(default = "ExoScale::Standardised")]
+    pub exo_input_scale: ExoScale,
+    /// Which Exo frames the upper bound reads (`exo_input` only): `future` (default: DERM's own
+    /// targets, v_exo over the window up to t + T̄ and f_exo of t + 1 … t + T̄) or `observed` (the
+    /// Exo frames up to t only: pose query k of window position t reads the Exo frame t − k,
+    /// taken from the f_exo of earlier window positions, and v_exo is their mean; what a static
+    /// Exo camera has shown by the time of the forecast). docs/model.md.
+    #[config(default = "ExoInputWindow::Future")]
+    pub exo_input_window: ExoInputWindow,
+    /// How DERM's targets v_exo / f_exo enter L_V and L_F (eqs. 13–14): `raw` (default, the
+    /// paper: the frozen MAE tokens as they are; q''_v / q''_f predict them) or `standardised`
+    /// (as `exo_input_scale`; q''_v / q''_f then predict the standardised tokens).
+    #[config(default = "ExoScale::Raw")]
+    pub exo_target_scale: ExoScale,
     /// Where the backbone takes time order from: `absolute` (the paper, GR-1: a learned
     /// timestep embedding e_t per window position on every observation token, causal attention
     /// over the window's observation tokens) or `relative` (a model option: no e_t, each
@@ -183,6 +201,26 @@ pub struct Exo2EgoPoseConfig {
     /// Loss weights (§4.1.3).
     #[config(default = "LossWeights::new()")]
     pub loss: LossWeights,
+}
+
+/// How Exo tokens are scaled where the model reads them (`exo_input_scale`, `exo_target_scale`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum ExoScale {
+    /// The frozen MAE tokens as the cache holds them.
+    Raw,
+    /// Each of the `exo_dim` values minus its training-split mean, over its standard deviation.
+    Standardised,
+}
+
+/// Which Exo frames the upper bound reads (`exo_input_window`).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum ExoInputWindow {
+    /// DERM's targets: the Exo frames up to t + T̄.
+    Future,
+    /// The Exo frames up to t.
+    Observed,
 }
 
 /// Where the backbone takes time order from (`positions`).
@@ -261,6 +299,13 @@ impl Exo2EgoPoseConfig {
     /// Values per ego patch (patch²·3).
     pub fn ego_patch_values(&self) -> usize {
         self.ego_patch_size * self.ego_patch_size * 3
+    }
+    /// Whether the model standardises Exo tokens anywhere (and so holds `exo_mean` /
+    /// `exo_inv_std`): the upper bound's input with `exo_input_scale = "standardised"`, or DERM's
+    /// targets with `exo_target_scale = "standardised"`.
+    pub fn standardises_exo(&self) -> bool {
+        (self.exo_input && self.exo_input_scale == ExoScale::Standardised)
+            || ((self.ver || self.cfer) && self.exo_target_scale == ExoScale::Standardised)
     }
     /// Width of one Exo target (v_exo, and each frame of f_exo): C_v for `cls`, N_M·C_v for
     /// `patches`.
@@ -417,6 +462,13 @@ impl Exo2EgoPoseConfig {
             // Zero-initialised: the upper bound starts as the full model and learns what to read.
             exo_input_video: self.exo_input.then(|| linear_zero(self.exo_dim(), c, device)),
             exo_input_frames: self.exo_input.then(|| linear_zero(self.exo_dim(), c, device)),
+            // The identity until `fit` sets the training split's moments.
+            exo_mean: self
+                .standardises_exo()
+                .then(|| Param::from_tensor(Tensor::zeros([self.exo_dim()], device)).set_require_grad(false)),
+            exo_inv_std: self
+                .standardises_exo()
+                .then(|| Param::from_tensor(Tensor::ones([self.exo_dim()], device)).set_require_grad(false)),
             validity_copy: self
                 .validity_output
                 .is_anchored()
@@ -485,6 +537,13 @@ pub struct Exo2EgoPose {
     pub exo_input_video: Option<Linear>,
     /// Exo upper bound: f_exo of step k → a bias of pose query k (`exo_input`).
     pub exo_input_frames: Option<Linear>,
+    /// The training split's mean `[exo_dim]` of every Exo token value (fixed, set by `fit` from
+    /// `TrainStats::exo_moments`; zeros before), when the model standardises Exo tokens
+    /// ([`Exo2EgoPoseConfig::standardises_exo`]).
+    pub exo_mean: Option<Param<Tensor<1>>>,
+    /// The reciprocal of the training split's standard deviation `[exo_dim]` (fixed, as
+    /// `exo_mean`; ones before).
+    pub exo_inv_std: Option<Param<Tensor<1>>>,
     /// Anchored validity: the confidence `[T̄]` (logit) with which step k copies each joint's
     /// validity at t (init [`VALIDITY_COPY_LOGIT`]).
     pub validity_copy: Option<Param<Tensor<1>>>,
@@ -580,7 +639,10 @@ impl Exo2EgoPose {
             + c.cfer
             + c.ego_decoder
             + c.heads;
-        debug_assert_eq!(c.total_trainable, self.num_params());
+        // Every parameter but the fixed Exo moments.
+        let fixed = self.exo_mean.as_ref().map_or(0, |p| p.num_params())
+            + self.exo_inv_std.as_ref().map_or(0, |p| p.num_params());
+        debug_assert_eq!(c.total_trainable, self.num_params() - fixed);
         c
     }
 }
@@ -599,7 +661,7 @@ impl Forecaster for Exo2EgoPose {
 
     fn loss(&self, batch: &Batch, out: &ForecastOutput) -> Result<LossReport, ModelError> {
         self.check_inputs(&batch.inputs)?;
-        crate::losses::exo2egopose_loss(self.config(), batch, out)
+        crate::losses::exo2egopose_loss(self.config(), &self.loss_targets(batch), out)
     }
 }
 
@@ -662,7 +724,48 @@ impl crate::Method for Exo2EgoPose {
             // state, and the copy would then not train).
             self.validity_copy = Some(Param::from_tensor(t));
         }
+        if let (Some(mean), Some(_), Some(m)) = (&self.exo_mean, &self.exo_inv_std, &stats.exo_moments)
+            && m.mean.len() == self.config.exo_dim()
+            && m.std.len() == m.mean.len()
+        {
+            let device = mean.val().device();
+            let e = m.mean.len();
+            let fixed = |v: Vec<f32>| {
+                Param::from_tensor(Tensor::<1>::from_data(burn::tensor::TensorData::new(v, [e]), &device))
+                    .set_require_grad(false)
+            };
+            self.exo_mean = Some(fixed(m.mean.clone()));
+            self.exo_inv_std = Some(fixed(m.std.iter().map(|s| 1.0 / s).collect()));
+        }
         self
+    }
+}
+
+impl Exo2EgoPose {
+    /// Exo tokens `[.., exo_dim]` standardised with the training split's moments (`exo_mean`,
+    /// `exo_inv_std`); unchanged when the model holds none.
+    pub fn standardise_exo<const D: usize>(&self, x: Tensor<D>) -> Tensor<D> {
+        match (&self.exo_mean, &self.exo_inv_std) {
+            (Some(mean), Some(inv)) => {
+                let e = self.config.exo_dim();
+                let mut shape = [1; D];
+                shape[D - 1] = e;
+                (x - mean.val().reshape(shape)) * inv.val().reshape(shape)
+            }
+            _ => x,
+        }
+    }
+
+    /// The targets of `batch` as the losses read them: DERM's v_exo / f_exo standardised when
+    /// `exo_target_scale = "standardised"`, else `batch` itself.
+    fn loss_targets<'a>(&self, batch: &'a Batch) -> std::borrow::Cow<'a, Batch> {
+        if self.config.exo_target_scale != ExoScale::Standardised || !(self.config.ver || self.config.cfer) {
+            return std::borrow::Cow::Borrowed(batch);
+        }
+        let mut b = batch.clone();
+        b.targets.exo_video = self.standardise_exo(b.targets.exo_video);
+        b.targets.exo_frames = self.standardise_exo(b.targets.exo_frames);
+        std::borrow::Cow::Owned(b)
     }
 }
 

@@ -38,12 +38,12 @@ pub mod validity;
 
 pub use error::ModelError;
 pub use exo2egopose::{
-    Exo2EgoPose, Exo2EgoPoseConfig, ExoTarget, GlmmKind, ParamCounts, PoseOutput, Positions,
-    VALIDITY_COPY_LOGIT, VALIDITY_GEOMETRY_HIDDEN, ValidityOutput,
+    Exo2EgoPose, Exo2EgoPoseConfig, ExoInputWindow, ExoScale, ExoTarget, GlmmKind, ParamCounts, PoseOutput,
+    Positions, VALIDITY_COPY_LOGIT, VALIDITY_GEOMETRY_HIDDEN, ValidityOutput,
 };
 pub use forecaster::{AuxOutput, Batch, ForecastOutput, Forecaster, Inputs, Privileged, Targets};
 pub use losses::{LossReport, LossValues};
-pub use methods::{DataNeeds, FeatureDims, Method, MethodConfig, TrainStats};
+pub use methods::{DataNeeds, ExoMoments, FeatureDims, Method, MethodConfig, TrainStats};
 
 /// Number of hand joints (right 0–20, left 21–41; docs/design.md §2).
 pub const JOINTS: usize = 42;

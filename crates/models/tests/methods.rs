@@ -68,6 +68,7 @@ fn random(seed: u64) -> RandomUniform {
         valid_joints: 2,
         exo_bank: None,
         validity_kept: vec![],
+        exo_moments: None,
     };
     cfg.init(&Device::flex()).expect("init").fit(&stats)
 }
@@ -148,4 +149,23 @@ fn baselines_use_the_last_valid_values_across_gaps() {
     assert_eq!((at(&cv, 1, 1, 0), at(&cv, 2, 1, 1)), (0.0, 9.0));
     // Joint 2, never seen, falls back to the right wrist.
     assert_eq!(at(&cp, 2, 0, 2), 1.0);
+}
+
+#[test]
+fn exo_moments_are_per_value_with_a_floor_for_constant_values() {
+    use models::ExoMoments;
+    // Two episodes of [frames, 3] rows: value 0 takes 1, 2, 3, 4; value 1 is always 5; value 2 takes
+    // -1, 1, -1, 1.
+    let a = [1.0, 5.0, -1.0, 2.0, 5.0, 1.0];
+    let b = [3.0, 5.0, -1.0, 4.0, 5.0, 1.0];
+    let m = ExoMoments::of([a.as_slice(), b.as_slice()], 3).expect("moments");
+    assert_eq!(m.frames, 4);
+    assert_eq!(m.mean, vec![2.5, 5.0, 0.0]);
+    assert!((m.std[0] - 1.25f32.sqrt()).abs() < 1e-6, "{:?}", m.std);
+    assert!((m.std[2] - 1.0).abs() < 1e-6, "{:?}", m.std);
+    // The constant value's deviation is 1 % of the root mean square deviation, not 0.
+    let rms = ((1.25 + 0.0 + 1.0) / 3.0f32).sqrt();
+    assert!((m.std[1] - 0.01 * rms).abs() < 1e-6, "{:?}", m.std);
+    assert!(ExoMoments::of(std::iter::empty(), 3).is_none());
+    assert!(ExoMoments::of([a.as_slice()], 0).is_none());
 }

@@ -575,6 +575,117 @@ fn the_exo_upper_bound_reads_the_exo_targets_and_nothing_else_does() {
     assert!(full.forward(&none, false).is_ok());
 }
 
+#[test]
+fn exo_tokens_are_standardised_with_the_training_moments_where_the_config_says() {
+    use models::{ExoMoments, ExoScale, Method, TrainStats};
+    let dev = device(25);
+    let cfg = Exo2EgoPoseConfig::preset("tiny-exo-input").expect("preset");
+    assert_eq!(cfg.exo_input_scale, ExoScale::Standardised);
+    assert_eq!(cfg.exo_target_scale, ExoScale::Raw);
+    let e = cfg.exo_dim();
+    let mean: Vec<f32> = (0..e).map(|i| 0.5 + (i % 7) as f32).collect();
+    let std: Vec<f32> = (0..e).map(|i| 0.2 + 0.1 * (i % 5) as f32).collect();
+    let stats = TrainStats {
+        exo_moments: Some(ExoMoments { frames: 10, mean: mean.clone(), std: std.clone() }),
+        ..TrainStats::default()
+    };
+    let mut model = tiny_model(&cfg, &dev).fit(&stats);
+    // Non-zero input maps, so that the privileged input matters.
+    model.exo_input_video = Some(burn::nn::LinearConfig::new(e, cfg.hidden).init(&dev));
+    model.exo_input_frames = Some(burn::nn::LinearConfig::new(e, cfg.hidden).init(&dev));
+    let batch = Batch::random(&cfg, 2, &dev);
+    // The pose queries' features (the anchored head starts at zero, so the pose would not show it).
+    let pose = |m: &Exo2EgoPose, x: &Inputs| {
+        m.forward(x, true).expect("forward").aux.pose_features.expect("pose features")
+    };
+    // The same weights reading raw tokens, given the tokens standardised by hand.
+    let raw_cfg = Exo2EgoPoseConfig { exo_input_scale: ExoScale::Raw, ..cfg.clone() };
+    assert!(tiny_model(&raw_cfg, &dev).exo_mean.is_none(), "a raw model holds no moments");
+    let without_moments = |m: &Exo2EgoPose, c: &Exo2EgoPoseConfig| {
+        let mut r = m.clone();
+        (r.exo_mean, r.exo_inv_std, r.config) = (None, None, c.clone());
+        r
+    };
+    let raw = without_moments(&model, &raw_cfg);
+    let t1 = |v: &[f32]| Tensor::<1>::from_data(burn::tensor::TensorData::new(v.to_vec(), [e]), &dev);
+    let (m4, s4) = (t1(&mean).reshape([1, 1, 1, e]), t1(&std).reshape([1, 1, 1, e]));
+    let mut by_hand = batch.inputs.clone();
+    let p = by_hand.privileged.as_mut().expect("privileged");
+    p.exo_frames = (p.exo_frames.clone() - m4.clone()) / s4.clone();
+    p.exo_video = (p.exo_video.clone() - m4.reshape([1, 1, e])) / s4.reshape([1, 1, e]);
+    let d = max_diff(&pose(&model, &batch.inputs), &pose(&raw, &by_hand));
+    assert!(d < 1e-5, "standardised input = raw input standardised by hand: {d}");
+    assert!(max_diff(&pose(&model, &batch.inputs), &pose(&raw, &batch.inputs)) > 1e-4, "the scale matters");
+    // The moments are fixed: no gradient reaches them.
+    let fixed = model.exo_mean.as_ref().expect("moments");
+    assert!(!fixed.is_require_grad());
+    // DERM's targets: standardised only with `exo_target_scale = "standardised"`.
+    let derm_cfg =
+        Exo2EgoPoseConfig { exo_target_scale: ExoScale::Standardised, ..Exo2EgoPoseConfig::tiny() };
+    let derm = tiny_model(&derm_cfg, &dev).fit(&stats);
+    let plain = without_moments(&derm, &Exo2EgoPoseConfig::tiny());
+    let out = derm.forward(&batch.inputs, true).expect("forward");
+    let mut std_batch = batch.clone();
+    let (m4, s4) = (t1(&mean).reshape([1, 1, 1, e]), t1(&std).reshape([1, 1, 1, e]));
+    std_batch.targets.exo_frames = (std_batch.targets.exo_frames.clone() - m4.clone()) / s4.clone();
+    std_batch.targets.exo_video =
+        (std_batch.targets.exo_video.clone() - m4.reshape([1, 1, e])) / s4.reshape([1, 1, e]);
+    let a = derm.loss(&batch, &out).expect("loss");
+    let b = plain.loss(&std_batch, &out).expect("loss");
+    let close = |x: Tensor<1>, y: Tensor<1>| (x.into_scalar::<f32>() - y.into_scalar::<f32>()).abs();
+    assert!(close(a.frame.clone(), b.frame.clone()) < 1e-4 && close(a.video.clone(), b.video.clone()) < 1e-4);
+    assert!(close(a.frame, plain.loss(&batch, &out).expect("loss").frame) > 1e-3, "raw targets differ");
+}
+
+#[test]
+fn the_observed_exo_upper_bound_reads_no_exo_frame_after_its_window_position() {
+    use models::ExoInputWindow;
+    let dev = device(26);
+    let cfg = Exo2EgoPoseConfig {
+        exo_input_window: ExoInputWindow::Observed,
+        ..Exo2EgoPoseConfig::preset("tiny-exo-input").expect("preset")
+    };
+    let (e, l, h) = (cfg.exo_dim(), cfg.seq_len, cfg.horizon);
+    let mut model = tiny_model(&cfg, &dev);
+    model.exo_input_video = Some(burn::nn::LinearConfig::new(e, cfg.hidden).init(&dev));
+    model.exo_input_frames = Some(burn::nn::LinearConfig::new(e, cfg.hidden).init(&dev));
+    let batch = Batch::random(&cfg, 2, &dev);
+    let features = |x: &Inputs| model.forward(x, true).expect("forward").aux.pose_features.expect("features");
+    let base = features(&batch.inputs);
+    let i = 4;
+    // Every Exo input of positions i.. (their f_exo holds frames i + 1 … ) and every v_exo: positions
+    // up to i do not move.
+    let mut later = batch.inputs.clone();
+    let p = later.privileged.as_mut().expect("privileged");
+    let fresh = p.exo_frames.clone().narrow(1, i, l - i).random_like(Distribution::Normal(0.0, 1.0));
+    p.exo_frames = Tensor::cat(vec![p.exo_frames.clone().narrow(1, 0, i), fresh], 1);
+    p.exo_video = p.exo_video.random_like(Distribution::Normal(0.0, 1.0));
+    let moved = features(&later);
+    let upto = |t: &Tensor<4>| t.clone().narrow(1, 0, i + 1);
+    assert!(max_diff(&upto(&base), &upto(&moved)) < 1e-6, "a frame after position i reached it");
+    assert!(max_diff(&base, &moved) > 1e-5, "later positions read them");
+    // Frame i (the first f_exo frame of position i - 1) reaches position i; the rest of that
+    // position's f_exo (frames after i) does not.
+    let mut frame_i = batch.inputs.clone();
+    let p = frame_i.privileged.as_mut().expect("privileged");
+    let mut noise = vec![0f32; 2 * l * h * e];
+    for bi in 0..2 {
+        for k in 0..h {
+            for v in 0..e {
+                noise[((bi * l + (i - 1)) * h + k) * e + v] = if k == 0 { 1.0 } else { 0.5 };
+            }
+        }
+    }
+    p.exo_frames = p.exo_frames.clone()
+        + Tensor::<4>::from_data(burn::tensor::TensorData::new(noise, [2, l, h, e]), &dev);
+    let at = |t: &Tensor<4>, j: usize| t.clone().narrow(1, j, 1);
+    assert!(max_diff(&at(&base, i), &at(&features(&frame_i), i)) > 1e-5, "frame i reaches position i");
+    assert!(
+        max_diff(&at(&base, i - 1), &at(&features(&frame_i), i - 1)) < 1e-6,
+        "frame i is after position i - 1"
+    );
+}
+
 /// The fitted validity copy's logits, one per horizon step.
 fn validity_copy_logits(m: &Exo2EgoPose) -> Vec<f32> {
     let p = m.validity_copy.as_ref().expect("validity copy");

@@ -82,8 +82,10 @@ fn exo2egopose_trains_one_step_and_reloads() {
     let m = evaluate_loaded::<Exo2EgoPoseConfig>(&run);
     assert!((m - val_mpjpe(&run)).abs() < 1e-3, "{m} vs {}", val_mpjpe(&run));
     // A run written before `model.positions` existed reads with its preset's value (the
-    // behaviour of the code that wrote it); a misspelt key is still refused.
+    // behaviour of the code that wrote it), one written before `model.exo_input_scale` with the
+    // value of `train::trainer::ADDED_KEYS` ("raw", the code before it); a misspelt key is still refused.
     let text = std::fs::read_to_string(run.join("config.toml")).expect("config.toml");
+    assert!(text.contains("exo_input_scale = \"standardised\""), "{text}");
     let older: String =
         text.lines().filter(|l| !l.starts_with("positions = ")).map(|l| format!("{l}\n")).collect();
     assert_ne!(older, text);
@@ -92,6 +94,16 @@ fn exo2egopose_trains_one_step_and_reloads() {
     std::fs::write(&path, &older).expect("write");
     let read = parse_experiment::<Exo2EgoPoseConfig>(&older, &path).expect("an older run's config");
     assert_eq!(read.model, rm.config.model);
+    let oldest: String =
+        older.lines().filter(|l| !l.starts_with("exo_input_scale = ")).map(|l| format!("{l}\n")).collect();
+    assert_ne!(oldest, older);
+    std::fs::write(&path, &oldest).expect("write");
+    let read = parse_experiment::<Exo2EgoPoseConfig>(&oldest, &path).expect("an older run's config");
+    assert_eq!(read.model.exo_input_scale, models::ExoScale::Raw);
+    assert_eq!(
+        Exo2EgoPoseConfig { exo_input_scale: models::ExoScale::Standardised, ..read.model },
+        rm.config.model
+    );
     let typo = older.replace("pose_window = ", "pose_windw = ");
     std::fs::write(&path, &typo).expect("write");
     let e = parse_experiment::<Exo2EgoPoseConfig>(&typo, &path).expect_err("misspelt key");

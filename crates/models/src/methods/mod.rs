@@ -207,6 +207,57 @@ pub struct TrainStats {
     /// validity" gets right k steps ahead); empty when not computed. The anchored validity
     /// output starts its copy confidence at these log-odds.
     pub validity_kept: Vec<f64>,
+    /// Per-value mean and standard deviation of the split's Exo targets (every frame of the
+    /// first exo view, `exo_dim` values each); `None` when the split has none. The models that
+    /// standardise Exo tokens (`exo_input_scale`, `exo_target_scale`) take them from here.
+    pub exo_moments: Option<ExoMoments>,
+}
+
+/// Per-value moments of Exo target rows ([`TrainStats::exo_moments`]).
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct ExoMoments {
+    /// Frames the moments are taken over.
+    pub frames: u64,
+    /// Mean of each value `[exo_dim]`.
+    pub mean: Vec<f32>,
+    /// Standard deviation of each value `[exo_dim]` (population), floored at 1 % of the root
+    /// mean square over the values, so a value that never changes in training stays near 0 when
+    /// standardised instead of being magnified.
+    pub std: Vec<f32>,
+}
+
+impl ExoMoments {
+    /// The moments of `rows`, each a slice of flattened `[frames, dim]` rows; `None` when there
+    /// are no rows or `dim` is 0.
+    pub fn of<'a>(rows: impl IntoIterator<Item = &'a [f32]>, dim: usize) -> Option<ExoMoments> {
+        if dim == 0 {
+            return None;
+        }
+        let mut sum = vec![0f64; dim];
+        let mut sq = vec![0f64; dim];
+        let mut n = 0u64;
+        for r in rows {
+            for row in r.chunks_exact(dim) {
+                n += 1;
+                for ((s, q), &v) in sum.iter_mut().zip(sq.iter_mut()).zip(row) {
+                    *s += f64::from(v);
+                    *q += f64::from(v) * f64::from(v);
+                }
+            }
+        }
+        if n == 0 {
+            return None;
+        }
+        let mean: Vec<f64> = sum.iter().map(|s| s / n as f64).collect();
+        let var: Vec<f64> = sq.iter().zip(&mean).map(|(q, m)| (q / n as f64 - m * m).max(0.0)).collect();
+        let rms = (var.iter().sum::<f64>() / dim as f64).sqrt();
+        let floor = (0.01 * rms).max(1e-6);
+        Some(ExoMoments {
+            frames: n,
+            mean: mean.iter().map(|&m| m as f32).collect(),
+            std: var.iter().map(|v| v.sqrt().max(floor) as f32).collect(),
+        })
+    }
 }
 
 /// A retrieval bank of the training split (AR-VRM's memory, docs/methods.md): for evenly spaced
@@ -264,6 +315,7 @@ impl TrainStats {
             valid_joints: n,
             exo_bank: None,
             validity_kept: vec![],
+            exo_moments: None,
         }
     }
 

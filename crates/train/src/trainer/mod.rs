@@ -51,8 +51,8 @@ use crate::seeds::EpochOrder;
 pub use loggers::Loggers;
 pub use run_model::{RunModel, Which, load_run_model, run_method};
 pub use setup::{
-    Session, base_experiment, check_resume_config, optimizer, parse_experiment, resolve_experiment,
-    validate_experiment,
+    ADDED_KEYS, Session, base_experiment, check_resume_config, optimizer, parse_experiment,
+    resolve_experiment, validate_experiment,
 };
 
 /// An experiment config with the `[model]` section of method config `C` (Exo2EgoPose by default).

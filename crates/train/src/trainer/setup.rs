@@ -59,12 +59,28 @@ pub fn resolve_experiment<C: MethodConfig>(
     Ok(r)
 }
 
+/// Config keys added after runs were written whose presets do not take the value that
+/// reproduces such runs, with that value (the behaviour of the code before the key existed).
+pub const ADDED_KEYS: &[(&str, &str)] = &[("model.exo_input_scale", "\"raw\"")];
+
+/// Whether the dotted `key` names a value in `table`.
+fn has_key(table: &toml::Table, key: &str) -> bool {
+    let mut parts = key.split('.');
+    let Some(first) = parts.next() else { return false };
+    let mut cur = table.get(first);
+    for p in parts {
+        cur = cur.and_then(|v| v.as_table()).and_then(|t| t.get(p));
+    }
+    cur.is_some()
+}
+
 /// Parses a run's `config.toml`.
 ///
 /// A run written before a config key existed lacks that key: its keys are then merged over its
-/// own `preset` (as `train --config` merges a file), so the key takes the preset's value — which
-/// is the behaviour of the code that wrote the run, as every added key defaults to it (e.g.
-/// `model.positions = "absolute"`). Any other error is the strict parse's.
+/// own `preset` (as `train --config` merges a file), so the key takes the preset's value, which
+/// is the behaviour of the code that wrote the run for most added keys (e.g.
+/// `model.positions = "absolute"`); the keys of [`ADDED_KEYS`] take the value listed there
+/// instead. Any other error is the strict parse's.
 pub fn parse_experiment<C: MethodConfig>(text: &str, origin: &Path) -> Result<Experiment<C>, TrainError> {
     match toml::from_str::<Experiment<C>>(text) {
         Ok(e) => {
@@ -72,12 +88,23 @@ pub fn parse_experiment<C: MethodConfig>(text: &str, origin: &Path) -> Result<Ex
             Ok(e)
         }
         Err(strict) => {
-            let preset = text
-                .parse::<toml::Table>()
-                .ok()
-                .and_then(|t| t.get("preset").and_then(|p| p.as_str()).map(str::to_string));
-            let layer = [Layer::File(origin.to_path_buf())];
-            match preset.map(|p| resolve_experiment::<C>(&p, &layer)) {
+            let run = text.parse::<toml::Table>().ok();
+            let preset =
+                run.as_ref().and_then(|t| t.get("preset").and_then(|p| p.as_str()).map(str::to_string));
+            let layers = |p: &str| -> Vec<Layer> {
+                let known = base_experiment::<C>(p).ok().and_then(|b| toml::Table::try_from(&b).ok());
+                let mut layers: Vec<Layer> = ADDED_KEYS
+                    .iter()
+                    .filter(|(k, _)| {
+                        known.as_ref().is_some_and(|t| has_key(t, k))
+                            && !run.as_ref().is_some_and(|t| has_key(t, k))
+                    })
+                    .map(|(k, v)| Layer::Set(format!("{k}={v}")))
+                    .collect();
+                layers.push(Layer::File(origin.to_path_buf()));
+                layers
+            };
+            match preset.map(|p| resolve_experiment::<C>(&p, &layers(&p))) {
                 Some(Ok(r)) if strict.message().starts_with("missing field") => Ok(r.config),
                 _ => Err(ConfigError::Deserialize {
                     message: format!("{}: {}", origin.display(), strict.message()),
