@@ -74,7 +74,8 @@ DEFAULTS = dict(
     ego_decoder_heads=16, ego_target_shift=3, ego_recon=True, ver=True, cfer=True, gmm=True,
     lmm=True, glmm="modulation", glmm_heads=12, glmm_mlp_residual=True, head_hidden=192,
     pose_output="anchored", exo_target="cls", validity_output="anchored", exo_input=False,
-    positions="absolute", exo_input_scale="standardised", exo_target_scale="raw",
+    positions="absolute", exo_input_scale="standardised", exo_input_window="future",
+    exo_target_scale="raw",
 )
 
 #: `VALIDITY_COPY_LOGIT` (crates/models/src/exo2egopose.rs).
