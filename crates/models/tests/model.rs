@@ -616,9 +616,23 @@ fn exo_tokens_are_standardised_with_the_training_moments_where_the_config_says()
     let d = max_diff(&pose(&model, &batch.inputs), &pose(&raw, &by_hand));
     assert!(d < 1e-5, "standardised input = raw input standardised by hand: {d}");
     assert!(max_diff(&pose(&model, &batch.inputs), &pose(&raw, &batch.inputs)) > 1e-4, "the scale matters");
-    // The moments are fixed: no gradient reaches them.
+    // The moments are fixed: no gradient reaches them; the checkpoint carries them.
     let fixed = model.exo_mean.as_ref().expect("moments");
     assert!(!fixed.is_require_grad());
+    let dir = std::env::temp_dir().join(format!("models-ub-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).expect("temp dir");
+    let path = dir.join("ub.safetensors");
+    models::checkpoint::save(&model, &path).expect("save");
+    let loaded = models::checkpoint::load(tiny_model(&cfg, &dev), &path).expect("load");
+    let moments = |m: &Exo2EgoPose| {
+        let v = |p: &Option<Param<Tensor<1>>>| {
+            p.as_ref().expect("moments").val().into_data().try_to_vec::<f32>().expect("f32")
+        };
+        (v(&m.exo_mean), v(&m.exo_inv_std))
+    };
+    assert_eq!(moments(&loaded), moments(&model));
+    assert_eq!(moments(&loaded).0, mean);
+    std::fs::remove_dir_all(&dir).ok();
     // DERM's targets: standardised only with `exo_target_scale = "standardised"`.
     let derm_cfg =
         Exo2EgoPoseConfig { exo_target_scale: ExoScale::Standardised, ..Exo2EgoPoseConfig::tiny() };
