@@ -425,7 +425,8 @@ fn from_tree<T: DeserializeOwned>(tree: &Value) -> Result<T, ConfigError> {
         .map_err(|e: toml::de::Error| ConfigError::Deserialize { message: e.message().to_string() })
 }
 
-fn lookup<'a>(tree: &'a Value, dotted: &str) -> Option<&'a Value> {
+/// The value at the dotted path `dotted` of `tree`, if any.
+pub(crate) fn lookup<'a>(tree: &'a Value, dotted: &str) -> Option<&'a Value> {
     dotted.split('.').try_fold(tree, |t, k| t.as_table().and_then(|t| t.get(k)))
 }
 

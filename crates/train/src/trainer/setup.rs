@@ -12,7 +12,7 @@ use models::{Method, MethodConfig};
 
 use crate::adamw::AdamW;
 use crate::checkpoint::{TrainProgress, WeightsIo, load_checkpoint, read_checkpoint_state, save_checkpoint};
-use crate::config::{ConfigError, ExperimentConfig, Layer, Resolved, resolve};
+use crate::config::{ConfigError, ExperimentConfig, Layer, Resolved, lookup, resolve};
 use crate::data::{Dims, FeatureSource, SplitData, open_benchmark};
 use crate::device::{DeviceSpec, parse_devices};
 use crate::rundir::{ResumeEntry, RunDir, RunDirError, RunMeta, git_commit, utc_now};
@@ -63,17 +63,6 @@ pub fn resolve_experiment<C: MethodConfig>(
 /// reproduces such runs, with that value (the behaviour of the code before the key existed).
 pub const ADDED_KEYS: &[(&str, &str)] = &[("model.exo_input_scale", "\"raw\"")];
 
-/// Whether the dotted `key` names a value in `table`.
-fn has_key(table: &toml::Table, key: &str) -> bool {
-    let mut parts = key.split('.');
-    let Some(first) = parts.next() else { return false };
-    let mut cur = table.get(first);
-    for p in parts {
-        cur = cur.and_then(|v| v.as_table()).and_then(|t| t.get(p));
-    }
-    cur.is_some()
-}
-
 /// Parses a run's `config.toml`.
 ///
 /// A run written before a config key existed lacks that key: its keys are then merged over its
@@ -88,16 +77,16 @@ pub fn parse_experiment<C: MethodConfig>(text: &str, origin: &Path) -> Result<Ex
             Ok(e)
         }
         Err(strict) => {
-            let run = text.parse::<toml::Table>().ok();
+            let run = text.parse::<toml::Table>().ok().map(toml::Value::Table);
             let preset =
-                run.as_ref().and_then(|t| t.get("preset").and_then(|p| p.as_str()).map(str::to_string));
+                run.as_ref().and_then(|t| lookup(t, "preset")).and_then(|p| p.as_str()).map(str::to_string);
             let layers = |p: &str| -> Vec<Layer> {
-                let known = base_experiment::<C>(p).ok().and_then(|b| toml::Table::try_from(&b).ok());
+                let known = base_experiment::<C>(p).ok().and_then(|b| toml::Value::try_from(&b).ok());
                 let mut layers: Vec<Layer> = ADDED_KEYS
                     .iter()
                     .filter(|(k, _)| {
-                        known.as_ref().is_some_and(|t| has_key(t, k))
-                            && !run.as_ref().is_some_and(|t| has_key(t, k))
+                        known.as_ref().is_some_and(|t| lookup(t, k).is_some())
+                            && run.as_ref().is_none_or(|t| lookup(t, k).is_none())
                     })
                     .map(|(k, v)| Layer::Set(format!("{k}={v}")))
                     .collect();
