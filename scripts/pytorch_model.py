@@ -73,7 +73,8 @@ DEFAULTS = dict(
     ego_grid=14, ego_patch_size=16, ego_decoder_dim=384, ego_decoder_depth=2,
     ego_decoder_heads=16, ego_target_shift=3, ego_recon=True, ver=True, cfer=True, gmm=True,
     lmm=True, glmm="modulation", glmm_heads=12, glmm_mlp_residual=True, head_hidden=192,
-    pose_output="anchored", exo_target="cls", validity_output="anchored", exo_input=False,
+    pose_output="anchored", exo_target="cls", validity_output="history", validity_prior_size=1024,
+    exo_input=False,
     positions="absolute", exo_input_scale="standardised", exo_input_window="future",
     exo_target_scale="raw",
 )
@@ -107,6 +108,10 @@ def make_config(overrides: dict) -> dict:
     if cfg["positions"] != "absolute":
         raise SystemExit(f"positions = {cfg['positions']!r}: this port implements GR-1's timestep "
                          "embedding only (`absolute`)")
+    if cfg["validity_output"] not in ("anchored", "free"):
+        raise SystemExit(f"validity_output = {cfg['validity_output']!r}: this port implements the "
+                         "`anchored` and `free` outputs only (not the projective refinement or "
+                         "the fitted validity-history prior)")
     if cfg["exo_target_scale"] != "raw":
         raise SystemExit(f"exo_target_scale = {cfg['exo_target_scale']!r}: this port implements raw "
                          "Exo targets only (`raw`)")

@@ -9,7 +9,7 @@
 //! hand was seen. [`LastValid`] also keeps, per joint, the position of that value and the one
 //! before it (for a velocity from the last two valid values).
 
-use burn::tensor::{Device, Tensor, TensorData};
+use burn::tensor::{Device, Int, Tensor, TensorData};
 
 use crate::error::ModelError;
 use crate::exo2egopose::Exo2EgoPose;
@@ -37,6 +37,9 @@ pub struct LastValid {
     pub prev_seen: Vec<f32>,
     /// Its window position: `[batch, time, 42]`.
     pub prev_pos: Vec<f32>,
+    /// The validity-history code of each joint at each position
+    /// (`validity_history::HistoryKey::code`): `[batch, time, 42]`.
+    pub history: Vec<u32>,
 }
 
 impl LastValid {
@@ -53,8 +56,11 @@ impl LastValid {
             prev_value: vec![0.0; n * 3],
             prev_seen: vec![0.0; n],
             prev_pos: vec![0.0; n],
+            history: Vec::with_capacity(n),
         };
         for bi in 0..b {
+            let rows = &valid[bi * l * JOINTS..(bi + 1) * l * JOINTS];
+            lv.history.extend(crate::validity_history::window_keys(rows, l).into_iter().flatten());
             // Running state per joint: (last value, its position), (previous value, position).
             let mut last: [Option<([f32; 3], usize)>; JOINTS] = [None; JOINTS];
             let mut prev: [Option<([f32; 3], usize)>; JOINTS] = [None; JOINTS];
@@ -148,6 +154,9 @@ pub struct Anchors {
     pub pose: Option<Tensor<4>>,
     /// 1 where the joint is valid at the position itself: `[batch, time, 42]`.
     pub validity: Option<Tensor<3>>,
+    /// The validity-history prior's logit offsets (`validity_output = "history"` only):
+    /// `[batch, time, T̄, 42]`.
+    pub validity_prior: Option<Tensor<4>>,
 }
 
 impl Anchors {
@@ -156,6 +165,7 @@ impl Anchors {
         Anchors {
             pose: self.pose.map(|p| p.narrow(1, start, len)),
             validity: self.validity.map(|v| v.narrow(1, start, len)),
+            validity_prior: self.validity_prior.map(|v| v.narrow(1, start, len)),
         }
     }
 }
@@ -176,6 +186,30 @@ impl LastValid {
 }
 
 impl Exo2EgoPose {
+    /// The validity-history prior's offsets of `lv`'s history codes (`validity_output =
+    /// "history"`; `None` otherwise): the fitted row of each code, the zero row for a code the
+    /// prior has none for.
+    ///
+    /// # Shapes
+    /// - output: `[batch, time, T̄, 42]`
+    pub fn validity_prior_of(&self, lv: &LastValid, device: &Device) -> Option<Tensor<4>> {
+        let (codes, table) = (self.validity_prior_codes.as_ref()?, self.validity_prior.as_ref()?);
+        let codes: Vec<i64> =
+            codes.val().into_data().convert::<i64>().try_to_vec::<i64>().expect("i64 after convert");
+        let filled = &codes[..codes.iter().take_while(|&&c| c >= 0).count()];
+        let none = codes.len() as i64;
+        let rows: Vec<i64> = lv
+            .history
+            .iter()
+            .map(|&c| filled.binary_search(&i64::from(c)).map_or(none, |i| i as i64))
+            .collect();
+        let [b, l] = lv.dims;
+        let rows = Tensor::<1, Int>::from_data(TensorData::new(rows, [b * l * JOINTS]), device);
+        let table = table.val();
+        let h = table.dims()[1];
+        Some(table.select(0, rows).reshape([b, l, JOINTS, h]).swap_dims(2, 3))
+    }
+
     /// The anchors of the outputs ([`Anchors`]): for the pose, each joint's last valid value in
     /// the window (`anchor::LastValid`), where a joint not seen yet takes its hand's reference
     /// plus the learned `anchor_relative` offset and a joint whose hand was not seen the learned
@@ -198,8 +232,9 @@ impl Exo2EgoPose {
     /// - output: pose `[batch, time, 42, 3]`, validity `[batch, time, 42]`
     pub fn anchor_of(&self, lv: &LastValid, device: &Device) -> Anchors {
         let validity = self.validity_copy.as_ref().map(|_| lv.valid_now_tensor(device));
+        let validity_prior = self.validity_prior_of(lv, device);
         let (Some(rel), Some(abs)) = (&self.anchor_relative, &self.anchor_absolute) else {
-            return Anchors { pose: None, validity };
+            return Anchors { pose: None, validity, validity_prior };
         };
         let [b, l] = lv.dims;
         let unseen = lv.seen_tensor(device).neg().add_scalar(1.0).reshape([b, l, JOINTS, 1]);
@@ -207,7 +242,7 @@ impl Exo2EgoPose {
         let rel = rel.val().reshape([1, 1, JOINTS, 3]);
         let abs = abs.val().reshape([1, 1, JOINTS, 3]);
         let fill = hand.clone() * rel + hand.neg().add_scalar(1.0) * abs; // [b, l, 42, 3]
-        Anchors { pose: Some(lv.value_tensor(device) + unseen * fill), validity }
+        Anchors { pose: Some(lv.value_tensor(device) + unseen * fill), validity, validity_prior }
     }
 }
 

@@ -228,6 +228,11 @@ impl Exo2EgoPose {
             }
             _ => validity_logits,
         };
+        // Validity-history prior: + the fitted offset of each joint's history code.
+        let validity_logits = match anchor.validity_prior.clone() {
+            Some(p) => validity_logits + p,
+            None => validity_logits,
+        };
         // Projected validity: + g(forecast joint in its camera, the joint at t, v_t, k).
         let validity_logits = match (&self.validity_geometry, anchor.pose, anchor.validity) {
             (Some(g), Some(a), Some(v)) => validity_logits + g.forward(pose.clone(), a, v),

@@ -20,7 +20,7 @@
 use burn::config::Config;
 use burn::module::{Module, Param};
 use burn::nn::Linear;
-use burn::tensor::{Device, Distribution, Tensor};
+use burn::tensor::{Device, Distribution, Int, Tensor};
 
 use crate::derm::{EgoDecoder, EgoDecoderConfig};
 use crate::error::ModelError;
@@ -156,15 +156,21 @@ pub struct Exo2EgoPoseConfig {
     /// frame, N_M·C_v values, which keep where in the Exo image things are). docs/model.md.
     #[config(default = "ExoTarget::Cls")]
     pub exo_target: ExoTarget,
-    /// Validity output: `anchored` (default) = logits `a_k·(2v_t − 1) + Δ_k` around each joint's
+    /// Validity output: `anchored` = logits `a_k·(2v_t − 1) + Δ_k` around each joint's
     /// validity at t, with a learned per-step confidence a_k starting at
     /// [`VALIDITY_COPY_LOGIT`] and the head's validity Linear zero-initialised, so training
     /// starts at "each joint keeps its last observed validity"; `projected` = the same plus
     /// `g(forecast joint in its camera, the joint at t, v_t, k)`, a zero-initialised MLP on where
     /// each forecast joint falls in the image (`validity.rs`; needs `pose_output = "anchored"`);
-    /// `free` = the head's logits alone.
-    #[config(default = "ValidityOutput::Anchored")]
+    /// `history` (default) = `anchored` plus a fixed per-key, per-step logit offset fitted on the
+    /// training split from each joint's validity history in the window
+    /// (`validity_history.rs`); `free` = the head's logits alone.
+    #[config(default = "ValidityOutput::History")]
     pub validity_output: ValidityOutput,
+    /// Capacity of the validity-history prior (`validity_output = "history"` only): at most
+    /// this many history keys get an offset, those with the most training cases.
+    #[config(default = 1024)]
+    pub validity_prior_size: usize,
     /// The Exo upper bound (a diagnostic, not a method of the paper): the Exo targets v_exo and
     /// f_exo of each window position are also given as inputs, at training and at test time,
     /// added to the pose queries through two zero-initialised Linear maps (`exo_input_video`,
@@ -258,6 +264,9 @@ pub enum ValidityOutput {
     Anchored,
     /// `Anchored` plus the projective refinement of the forecast joints (`validity.rs`).
     Projected,
+    /// `Anchored` plus the validity-history prior fitted on the training split
+    /// (`validity_history.rs`).
+    History,
     /// The head's logits alone.
     Free,
 }
@@ -475,6 +484,17 @@ impl Exo2EgoPoseConfig {
                 .then(|| Param::from_tensor(Tensor::full([self.horizon], VALIDITY_COPY_LOGIT, device))),
             validity_geometry: (self.validity_output == ValidityOutput::Projected)
                 .then(|| crate::validity::ProjectiveValidity::new(VALIDITY_GEOMETRY_HIDDEN, device)),
+            // Empty until `fit`: every code −1, every offset 0 (the plain copy).
+            validity_prior_codes: (self.validity_output == ValidityOutput::History).then(|| {
+                Param::initialized(
+                    burn::module::ParamId::new(),
+                    Tensor::<1, Int>::full([self.validity_prior_size], -1, device),
+                )
+            }),
+            validity_prior: (self.validity_output == ValidityOutput::History).then(|| {
+                Param::from_tensor(Tensor::zeros([self.validity_prior_size + 1, self.horizon], device))
+                    .set_require_grad(false)
+            }),
             config: self.clone(),
         })
     }
@@ -549,6 +569,12 @@ pub struct Exo2EgoPose {
     pub validity_copy: Option<Param<Tensor<1>>>,
     /// Projected validity: the refinement of each forecast joint's logit (`validity.rs`).
     pub validity_geometry: Option<crate::validity::ProjectiveValidity>,
+    /// Validity-history prior: the history codes that have an offset, ascending, then −1
+    /// (`[validity_prior_size]`; fixed, set by `fit`).
+    pub validity_prior_codes: Option<Param<Tensor<1, Int>>>,
+    /// Their logit offsets `[validity_prior_size + 1, T̄]`, row i for code i of
+    /// `validity_prior_codes`, the last row zeros for a code without one (fixed, set by `fit`).
+    pub validity_prior: Option<Param<Tensor<2>>>,
     /// The config the model was built from.
     #[module(skip)]
     pub config: Exo2EgoPoseConfig,
@@ -639,9 +665,11 @@ impl Exo2EgoPose {
             + c.cfer
             + c.ego_decoder
             + c.heads;
-        // Every parameter but the fixed Exo moments.
+        // Every parameter but the fixed Exo moments and validity prior.
         let fixed = self.exo_mean.as_ref().map_or(0, |p| p.num_params())
-            + self.exo_inv_std.as_ref().map_or(0, |p| p.num_params());
+            + self.exo_inv_std.as_ref().map_or(0, |p| p.num_params())
+            + self.validity_prior_codes.as_ref().map_or(0, |p| p.num_params())
+            + self.validity_prior.as_ref().map_or(0, |p| p.num_params());
         debug_assert_eq!(c.total_trainable, self.num_params() - fixed);
         c
     }
@@ -723,6 +751,30 @@ impl crate::Method for Exo2EgoPose {
             // A new trainable parameter (`Param::map` would keep the fresh tensor's inactive
             // state, and the copy would then not train).
             self.validity_copy = Some(Param::from_tensor(t));
+        }
+        if let (Some(prior), Some(hist)) = (&self.validity_prior, &stats.validity_history)
+            && hist.horizon == h
+        {
+            let device = prior.val().device();
+            let copy: Vec<f32> = self.validity_copy.as_ref().map_or_else(Vec::new, |c| {
+                c.val().into_data().convert::<f32>().try_to_vec::<f32>().expect("f32 after convert")
+            });
+            let n = self.config.validity_prior_size;
+            let (codes, mut offsets) = hist.table(n, &copy);
+            let mut codes: Vec<i64> = codes.into_iter().map(i64::from).collect();
+            codes.resize(n, -1);
+            offsets.resize((n + 1) * h, 0.0);
+            self.validity_prior_codes = Some(Param::initialized(
+                burn::module::ParamId::new(),
+                Tensor::<1, Int>::from_data(burn::tensor::TensorData::new(codes, [n]), &device),
+            ));
+            self.validity_prior = Some(
+                Param::from_tensor(Tensor::<2>::from_data(
+                    burn::tensor::TensorData::new(offsets, [n + 1, h]),
+                    &device,
+                ))
+                .set_require_grad(false),
+            );
         }
         if let (Some(mean), Some(_), Some(m)) = (&self.exo_mean, &self.exo_inv_std, &stats.exo_moments)
             && m.mean.len() == self.config.exo_dim()

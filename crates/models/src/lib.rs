@@ -35,6 +35,7 @@ pub mod sharded;
 pub mod streaming;
 pub mod transformer;
 pub mod validity;
+pub mod validity_history;
 
 pub use error::ModelError;
 pub use exo2egopose::{

@@ -69,6 +69,7 @@ fn random(seed: u64) -> RandomUniform {
         exo_bank: None,
         validity_kept: vec![],
         exo_moments: None,
+        validity_history: None,
     };
     cfg.init(&Device::flex()).expect("init").fit(&stats)
 }

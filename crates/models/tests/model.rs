@@ -273,11 +273,14 @@ fn glmm_is_identity_at_init_and_not_after_one_step() {
     assert!(max_diff(&out, &x) > 1e-5, "GLMM must move after one step");
 }
 
-/// Collects, for every float parameter, its path and whether its gradient is non-zero.
+/// Collects, for every trainable float parameter, its path and whether its gradient is non-zero
+/// (`zero`); for every fixed one (no `require_grad`: the fitted validity prior, the Exo moments)
+/// its path if a gradient reached it anyway (`moved`). Integer tensors are only counted.
 struct GradCheck<'a> {
     grads: &'a GradientsParams,
     path: Vec<String>,
     zero: Vec<String>,
+    moved: Vec<String>,
     seen: usize,
 }
 
@@ -292,9 +295,16 @@ impl ModuleVisitor for GradCheck<'_> {
         self.seen += 1;
         let nonzero =
             self.grads.get::<D>(param.id).map(|g| g.abs().max().into_scalar::<f32>() > 0.0).unwrap_or(false);
-        if !nonzero {
+        if !param.is_require_grad() {
+            if self.grads.get::<D>(param.id).is_some() {
+                self.moved.push(self.path.join("."));
+            }
+        } else if !nonzero {
             self.zero.push(self.path.join("."));
         }
+    }
+    fn visit_int<const D: usize>(&mut self, _param: &Param<Tensor<D, burn::tensor::Int>>) {
+        self.seen += 1;
     }
 }
 
@@ -324,7 +334,8 @@ fn every_parameter_gets_a_gradient_in_every_ablation() {
             assert!(v.total.is_finite() && v.pose > 0.0 && v.validity > 0.0, "{v:?}");
             let grads = GradientsParams::from_grads(report.total.backward(), &model);
             if step == 2 {
-                let mut check = GradCheck { grads: &grads, path: vec![], zero: vec![], seen: 0 };
+                let mut check =
+                    GradCheck { grads: &grads, path: vec![], zero: vec![], moved: vec![], seen: 0 };
                 model.visit(&mut check);
                 assert_eq!(check.seen, model.num_params_tensors(), "visited every tensor");
                 // GMM attends to a single key (q''_v), so its softmax is 1 whatever q and k are:
@@ -346,6 +357,7 @@ fn every_parameter_gets_a_gradient_in_every_ablation() {
                 let zero: Vec<&String> =
                     check.zero.iter().filter(|p| !single_key.contains(&p.as_str())).collect();
                 assert!(zero.is_empty(), "{:?}: zero gradient for {:?}", cfg.glmm, zero);
+                assert!(check.moved.is_empty(), "gradient into fixed parameters {:?}", check.moved);
             }
             model = opt.step(1e-3, model, grads);
         }
@@ -761,8 +773,8 @@ fn the_projected_validity_reads_where_the_forecast_falls_without_moving_the_pose
     let g = model.validity_geometry.as_mut().expect("the projected output has the refinement");
     g.fc2 = burn::nn::LinearConfig::new(models::VALIDITY_GEOMETRY_HIDDEN, 1).init(&dev);
     let out = model.forward(&batch.inputs, false).expect("forward");
-    let anchored = Exo2EgoPoseConfig::tiny();
-    assert_eq!(anchored.validity_output, models::ValidityOutput::Anchored, "the default");
+    assert_eq!(Exo2EgoPoseConfig::tiny().validity_output, models::ValidityOutput::History, "the default");
+    let anchored = Exo2EgoPoseConfig::tiny().with_validity_output(models::ValidityOutput::Anchored);
     let mut plain = tiny_model(&anchored, &dev);
     plain.pose_head.pose = model.pose_head.pose.clone();
     let base = plain.forward(&batch.inputs, false).expect("forward");
@@ -779,6 +791,81 @@ fn the_projected_validity_reads_where_the_forecast_falls_without_moving_the_pose
     let bad = cfg.with_pose_output(models::PoseOutput::Absolute);
     let err = bad.validate().expect_err("projected validity without anchored poses");
     assert!(err.to_string().contains("projected"), "{err}");
+}
+
+/// `validity_output = "history"`: before fitting it is the plain copy; fitted, an untrained
+/// model forecasts each joint's validity with the frequency its history code had in training,
+/// and the checkpoint carries the prior.
+#[test]
+fn the_history_prior_starts_each_joint_at_its_codes_training_frequency() {
+    use models::validity_history::{HistoryKey, MIN_CASES, ValidityHistory, window_keys};
+    use models::{Method, TrainStats};
+    let dev = device(27);
+    let cfg = Exo2EgoPoseConfig::tiny().with_validity_output(models::ValidityOutput::History);
+    let (l, h) = (cfg.seq_len, cfg.horizon);
+    // Validity that changes: joint j invalid where (t + j) % 4 = 0, the right hand absent at
+    // positions 5 and 6 (an annotation-gap look).
+    let mut batch = Batch::random(&cfg, 2, &dev);
+    let v: Vec<f32> = (0..2 * l * 42)
+        .map(|i| {
+            let (t, j) = ((i / 42) % l, i % 42);
+            f32::from(u8::from((t + j) % 4 != 0 && !(j < 21 && (5..7).contains(&t))))
+        })
+        .collect();
+    let mask = Tensor::<3>::from_data(burn::tensor::TensorData::new(v, [2, l, 42]), &dev);
+    batch.inputs.pose = batch.inputs.pose.clone() * mask.clone().unsqueeze_dim::<4>(3);
+    batch.inputs.pose_valid = mask;
+    let anchored = Exo2EgoPoseConfig::tiny().with_validity_output(models::ValidityOutput::Anchored);
+    let copy = tiny_model(&anchored, &dev).forward(&batch.inputs, false).expect("forward");
+    let unfitted = tiny_model(&cfg, &dev).forward(&batch.inputs, false).expect("forward");
+    assert_eq!(max_diff(&unfitted.validity_logits, &copy.validity_logits), 0.0, "unfitted: the copy");
+    // Training episodes: the batch's first window three times in a row, repeated so that every
+    // cell has enough cases.
+    let valid: Vec<f32> = batch.inputs.pose_valid.clone().into_data().try_to_vec::<f32>().expect("f32");
+    let window: Vec<[bool; 42]> = (0..l).map(|t| std::array::from_fn(|j| valid[t * 42 + j] > 0.5)).collect();
+    let frames = [window.clone(), window.clone(), window].concat();
+    let episodes = vec![frames.as_slice(); MIN_CASES as usize];
+    let stats = TrainStats {
+        validity_kept: TrainStats::validity_kept(episodes.iter().copied(), h),
+        validity_history: Some(ValidityHistory::count(episodes.iter().copied(), l, h)),
+        ..TrainStats::default()
+    };
+    let model = tiny_model(&cfg, &dev).fit(&stats);
+    let out = model.forward(&batch.inputs, false).expect("forward");
+    // Position l − 1 of the first window reads frame l − 1's history as the protocol does.
+    let hist = stats.validity_history.as_ref().expect("counted");
+    let codes = &window_keys(&valid[..l * 42], l)[l - 1];
+    let logits: Vec<f32> = out
+        .validity_logits
+        .clone()
+        .narrow(0, 0, 1)
+        .narrow(1, l - 1, 1)
+        .into_data()
+        .try_to_vec::<f32>()
+        .expect("f32");
+    let mut checked = 0;
+    for (j, &code) in codes.iter().enumerate() {
+        let i = hist.codes.binary_search(&code).expect("counted code");
+        for k in 0..h {
+            let (n, v) = (hist.cases[i * h + k], hist.valid[i * h + k]);
+            let p = 1.0 / (1.0 + (-logits[k * 42 + j]).exp());
+            let freq = (v as f32 / n as f32).clamp(1e-3, 1.0 - 1e-3);
+            assert!((p - freq).abs() < 1e-4, "joint {j} step {k}: {p} against {freq} ({v}/{n})");
+            checked += usize::from(HistoryKey::valid_of(code) != (freq > 0.5));
+        }
+    }
+    assert!(checked > 0, "some cells forecast a change from the validity at t");
+    // The prior is fixed and the checkpoint carries it.
+    let prior = model.validity_prior.as_ref().expect("prior");
+    assert!(!prior.is_require_grad());
+    let dir = std::env::temp_dir().join(format!("models-prior-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).expect("temp dir");
+    let path = dir.join("prior.safetensors");
+    models::checkpoint::save(&model, &path).expect("save");
+    let loaded = models::checkpoint::load(tiny_model(&cfg, &dev), &path).expect("load");
+    let again = loaded.forward(&batch.inputs, false).expect("forward");
+    assert_eq!(max_diff(&again.validity_logits, &out.validity_logits), 0.0);
+    std::fs::remove_dir_all(&dir).ok();
 }
 
 /// With relative positions a frame's observation keys and values do not depend on the frames

@@ -211,6 +211,10 @@ pub struct TrainStats {
     /// first exo view, `exo_dim` values each); `None` when the split has none. The models that
     /// standardise Exo tokens (`exo_input_scale`, `exo_target_scale`) take them from here.
     pub exo_moments: Option<ExoMoments>,
+    /// Per validity-history key and step, the split's cases and how many were valid k steps
+    /// later (`validity_history::ValidityHistory`); `None` when not computed. The
+    /// validity-history prior (`validity_output = "history"`) is fitted from it.
+    pub validity_history: Option<crate::validity_history::ValidityHistory>,
 }
 
 /// Per-value moments of Exo target rows ([`TrainStats::exo_moments`]).
@@ -316,6 +320,7 @@ impl TrainStats {
             exo_bank: None,
             validity_kept: vec![],
             exo_moments: None,
+            validity_history: None,
         }
     }
 

@@ -180,6 +180,11 @@ impl SplitData {
             self.episodes.iter().map(|e| e.episode.valid.as_slice()),
             self.dims.spec.horizon,
         );
+        stats.validity_history = Some(models::validity_history::ValidityHistory::count(
+            self.episodes.iter().map(|e| e.episode.valid.as_slice()),
+            self.dims.spec.len,
+            self.dims.spec.horizon,
+        ));
         stats.exo_moments = self.dims.features.and_then(|d| {
             models::ExoMoments::of(self.episodes.iter().filter_map(|e| e.exo_target.as_deref()), d.exo_dim())
         });
