@@ -216,6 +216,29 @@ fn resume_after_kill_reaches_the_same_weights() {
         assert_eq!(Some(hands), rescored[group]["hands"].as_u64(), "{group}: {history}");
     }
     assert_eq!(buckets["0"]["out_of_view"]["hands"], 0, "out of view at t is out of view in a frame");
+    // eval on another benchmark with its own cache: files named after it, the run's own kept.
+    let other = dir.join("other-bench");
+    let mut synth = bin();
+    synth.args(["synth", "--episodes", "6", "--seed", "4", "--image-size", "32", "--out"]).arg(&other);
+    ok(synth.output().expect("synth"), "synth other");
+    let mut extract = bin();
+    extract.args(["extract", "--preset", "tiny", "--data"]).arg(&other).arg("--out").arg(other.join("f"));
+    ok(extract.output().expect("extract"), "extract other");
+    let eval_other = bin()
+        .args(["eval", "--split", "test", "--run"])
+        .arg(&full)
+        .arg("--data")
+        .arg(&other)
+        .arg("--features")
+        .arg(other.join("f"))
+        .output()
+        .expect("eval other");
+    let text = ok(eval_other, "eval on another benchmark");
+    assert!(text.contains("test.other-bench.json"), "{text}");
+    assert_eq!(std::fs::read_to_string(full.join("eval/test.json")).expect("scores"), eval_line, "kept");
+    let theirs = std::fs::read_to_string(full.join("eval/test.other-bench.json")).expect("other scores");
+    assert_ne!(theirs, eval_line, "scored on the other benchmark");
+    assert!(full.join("eval/test.other-bench.forecast.json").is_file());
     let ep = fixture().join("data/episodes");
     let first = std::fs::read_dir(&ep)
         .expect("episodes")

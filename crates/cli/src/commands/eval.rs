@@ -33,9 +33,14 @@ pub struct Args {
     /// Device (`cpu`, `cuda:N`, `wgpu`).
     #[arg(long, default_value = "cpu")]
     pub device: String,
-    /// Benchmark directory (default: the run's `data.benchmark`).
+    /// Benchmark directory (default: the run's `data.benchmark`). Scored on another benchmark
+    /// than the run's, the files are named after it (`eval/<split>.<benchmark dir name>.json`),
+    /// so the run's own evaluation is kept.
     #[arg(long)]
     pub data: Option<PathBuf>,
+    /// Feature cache of that benchmark (default: the run's `data.features`).
+    #[arg(long)]
+    pub features: Option<PathBuf>,
     /// Also write rerun recordings of a few test samples into this directory (`<episode>_t<t>.rrd`:
     /// the observed window, the forecast and the ground truth; needs a build with `--features
     /// rerun`, docs/viewer.md).
@@ -74,13 +79,25 @@ fn run_with<C: MethodConfig>(args: Args) -> anyhow::Result<()> {
     let cfg = &rm.config;
     let bench_dir = args.data.clone().unwrap_or_else(|| PathBuf::from(&cfg.data.benchmark));
     let bench = open_benchmark(&bench_dir)?;
-    let source = FeatureSource::from_config(&cfg.data.features, &bench_dir);
+    let features =
+        args.features.as_ref().map_or_else(|| cfg.data.features.clone(), |p| p.display().to_string());
+    let source = FeatureSource::from_config(&features, &bench_dir);
+    // Files named after the benchmark when it is not the run's own.
+    let own = |p: &std::path::Path| std::fs::canonicalize(p).unwrap_or_else(|_| p.to_path_buf());
+    let stem = match &args.data {
+        Some(d) if own(d) != own(std::path::Path::new(&cfg.data.benchmark)) => {
+            let name =
+                own(d).file_name().map_or_else(|| "other".to_string(), |n| n.to_string_lossy().into_owned());
+            format!("{}.{name}", args.split)
+        }
+        _ => args.split.clone(),
+    };
     let data = SplitData::load(&bench, &args.split, &source, Dims::of(cfg.model.data_needs()))?;
     let Evaluation { samples, report } = evaluate(&rm.model, &data, &device, args.batch, cfg.data.workers)?;
     let label = models::methods::label(C::NAME);
-    let meta = serde_json::json!({"run": args.run.display().to_string(), "checkpoint": rm.checkpoint.display().to_string(), "step": rm.step});
+    let meta = serde_json::json!({"run": args.run.display().to_string(), "checkpoint": rm.checkpoint.display().to_string(), "step": rm.step, "benchmark": bench_dir.display().to_string()});
     let (sp, fp) =
-        write_eval_files(&rm.run.eval_dir(), &args.split, label, cfg.horizon(), &samples, &report, meta)?;
+        write_eval_files(&rm.run.eval_dir(), &stem, label, cfg.horizon(), &samples, &report, meta)?;
     // The per-horizon curve, against each joint's last valid value (constant pose) on the same split.
     let mut curves = vec![(label.to_string(), report.scores.per_horizon_mm.clone())];
     if C::NAME != models::methods::ConstantPoseConfig::NAME {
@@ -89,7 +106,7 @@ fn run_with<C: MethodConfig>(args: Args) -> anyhow::Result<()> {
         curves.push((eval::baseline::CONSTANT_POSE_LABEL.to_string(), reference.scores.per_horizon_mm));
     }
     let pairs: Vec<(&str, &[Option<f64>])> = curves.iter().map(|(n, v)| (n.as_str(), v.as_slice())).collect();
-    let hp = rm.run.plots_dir().join(format!("per_horizon_{}.png", args.split));
+    let hp = rm.run.plots_dir().join(format!("per_horizon_{stem}.png"));
     std::fs::create_dir_all(rm.run.plots_dir())
         .with_context(|| format!("creating {}", rm.run.plots_dir().display()))?;
     let mut plot = eval::plot::per_horizon_plot(&pairs);
