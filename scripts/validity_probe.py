@@ -1,12 +1,14 @@
 #!/usr/bin/env python3
 """How far can validity changes be predicted from what the model sees at t? (docs/model.md)
 
-Joint-level rows over a benchmark's episodes: for every third frame t with a full observed window
-(L = 10) and every joint, features available at t (the joint's validity over the window, frames
-since it was last valid, its hand's valid-joint counts at t and t-1, its last valid position in
-the camera of its frame, the hand's velocity, its pixel position now and extrapolated k steps
-ahead, its distance to the image border, and 5 x 5 RGB patches of the ego frame at t around both
-pixel positions). A gradient-boosted classifier (scikit-learn's HistGradientBoostingClassifier,
+Joint-level rows over a benchmark's episodes: for every frame t with a full observed window
+(L = 10) of the test split and every third such frame of train and val, and every joint,
+features available at t (the joint's validity over the window, frames since it was last valid,
+its hand's valid-joint counts at t and t-1, how many frames in a row its hand has had no valid
+joint, the hand's valid-joint count and the joint's validity at the hand's latest frame with a
+valid joint, its last valid position in the camera of its frame, the hand's velocity, its pixel
+position now and extrapolated k steps ahead, its distance to the image border, and 5 x 5 RGB
+patches of the ego frame at t around both pixel positions). A gradient-boosted classifier (scikit-learn's HistGradientBoostingClassifier,
 300 iterations) is fitted on train to predict the validity at t + k; its F1 is printed on val and
 test at 0.5 and at the threshold that is best on val, next to "each joint keeps its validity at
 t". With --oracle a second model also gets the ego frame at t + k sampled where the joint truly
@@ -45,7 +47,8 @@ def rows(split, oracle):
         def img(t):
             if t not in imgs: imgs[t]=np.asarray(Image.open(f'{e}/ego/{t:06d}.png').convert('RGB'),dtype=np.float32)
             return imgs[t]
-        for t in range(L-1,N-K,3):
+        step=1 if split=='test' else 3
+        for t in range(L-1,N-K,step):
             im=img(t)
             # last valid position per joint within window
             for j in range(42):
@@ -69,6 +72,12 @@ def rows(split, oracle):
                 pe=p+vel*K; ze=max(pe[2],1.0); ue=fx*pe[0]/ze+cx; ve=fy*pe[1]/ze+cy
                 f=[V[t,j],hist.sum(),hist[-2],hist[-3],age,hv.sum(),V[t-1,h*21:(h+1)*21].sum(),j%21,h,*p,*vel,u,v,ue,ve,
                    min(u,64-u,v,64-v)]
+                cnt=V[:,h*21:(h+1)*21].sum(1)
+                n=0
+                while n<L and cnt[t-n]==0: n+=1
+                before=cnt[t-n] if n<L else -1
+                vb=V[t-n,j] if n<L else -1
+                f+=[n,before,vb]
                 f+=patch(im,u,v)+patch(im,ue,ve)
                 if oracle:
                     pf=P[t+K,j] if V[t+K,j]>0 else pe

@@ -8,7 +8,8 @@
 //!   tokens, queries, heads), [`pose_encoder`] (E_P, HandFormer, eq. 5), [`perceiver`] (PR,
 //!   eqs. 7–8), [`transformer`] (𝒯, GR-1's GPT-2, eq. 9), [`derm`] (VER, CFER and the ego
 //!   decoder, §3.3), [`amu`] and [`glmm`] (GMM + LMM, §3.4), [`pose_head`], [`anchor`] (the
-//!   anchored output), [`validity`] (the projective validity refinement), [`losses`] (eqs. 13–15, 23).
+//!   anchored output), [`validity`] (the projective validity refinement), [`validity_history`]
+//!   (the validity-history prior), [`losses`] (eqs. 13–15, 23).
 //! - [`methods`]: every comparison method of Table 1, one file each, and the method registry.
 //! - [`checkpoint`]: safetensors save/load with PyTorch-style names.
 //!
