@@ -17,6 +17,10 @@ pub const RUN_CAP: usize = 10;
 pub const MIN_CASES: u64 = 20;
 /// Fitted frequencies are clamped to [PRIOR_EPS, 1 − PRIOR_EPS] before the log-odds.
 pub const PRIOR_EPS: f64 = 1e-3;
+/// Each cell's frequency is shrunk towards the plain copy's probability with this many
+/// pseudo-cases (additive smoothing): `(valid + m·q) / (cases + m)`, q = σ(a_k·(2v_t − 1)).
+/// Chosen on the demo benchmark's val split (docs/model.md).
+pub const PRIOR_PSEUDO_CASES: f64 = 10.0;
 
 /// A hand's valid-joint count in six buckets: 0, 1–3, 4–7, 8–11, 12–15, 16–21.
 pub fn count_bucket(count: usize) -> u32 {
@@ -165,8 +169,9 @@ impl ValidityHistory {
 
     /// The prior's table for at most `size` codes: the codes with the most cases (ties by code),
     /// ascending, and for each the logit offset `[horizon]` that brings the copy
-    /// `copy[k]·(2v_t − 1)` to the log-odds of the counted frequency, in cells with at least
-    /// [`MIN_CASES`] cases (0 elsewhere: the plain copy).
+    /// `copy[k]·(2v_t − 1)` to the log-odds of the counted frequency, shrunk towards the copy's
+    /// probability with [`PRIOR_PSEUDO_CASES`], in cells with at least [`MIN_CASES`] cases (0
+    /// elsewhere: the plain copy).
     pub fn table(&self, size: usize, copy: &[f32]) -> (Vec<u32>, Vec<f32>) {
         let h = self.horizon;
         let mut order: Vec<usize> = (0..self.codes.len()).collect();
@@ -181,7 +186,9 @@ impl ValidityHistory {
                 let (n, v) = (self.cases[i * h + k], self.valid[i * h + k]);
                 let a = copy.get(k).copied().unwrap_or(0.0);
                 offsets.push(if n >= MIN_CASES {
-                    let p = (v as f64 / n as f64).clamp(PRIOR_EPS, 1.0 - PRIOR_EPS);
+                    let q = 1.0 / (1.0 + (-f64::from(a * sign)).exp());
+                    let m = PRIOR_PSEUDO_CASES;
+                    let p = ((v as f64 + m * q) / (n as f64 + m)).clamp(PRIOR_EPS, 1.0 - PRIOR_EPS);
                     (p / (1.0 - p)).ln() as f32 - a * sign
                 } else {
                     0.0
@@ -281,8 +288,13 @@ mod tests {
         let (codes, offsets) = hist.table(1024, &[2.0, 1.0]);
         let i = codes.binary_search(&code).expect("kept");
         let logit = |p: f64| ((p / (1.0 - p)).ln()) as f32;
-        assert!((offsets[i * 2] + 2.0 - logit(PRIOR_EPS)).abs() < 1e-5, "valid at t, never at t + 1");
-        assert!((offsets[i * 2 + 1] + 1.0 - logit(1.0 - PRIOR_EPS)).abs() < 1e-5);
+        let shrunk = |valid: f64, a: f64| {
+            let (n, m) = (MIN_CASES as f64, PRIOR_PSEUDO_CASES);
+            let q = 1.0 / (1.0 + (-a).exp());
+            ((valid + m * q) / (n + m)).clamp(PRIOR_EPS, 1.0 - PRIOR_EPS)
+        };
+        assert!((offsets[i * 2] + 2.0 - logit(shrunk(0.0, 2.0))).abs() < 1e-5, "valid at t, never at t + 1");
+        assert!((offsets[i * 2 + 1] + 1.0 - logit(shrunk(MIN_CASES as f64, 1.0))).abs() < 1e-5);
         // The size keeps the codes with the most cases.
         let (few, _) = hist.table(3, &[2.0, 1.0]);
         assert_eq!(few.len(), 3);

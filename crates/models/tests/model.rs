@@ -831,6 +831,7 @@ fn the_history_prior_starts_each_joint_at_its_codes_training_frequency() {
         ..TrainStats::default()
     };
     let model = tiny_model(&cfg, &dev).fit(&stats);
+    let copy_logit = validity_copy_logits(&model);
     let out = model.forward(&batch.inputs, false).expect("forward");
     // Position l − 1 of the first window reads frame l − 1's history as the protocol does.
     let hist = stats.validity_history.as_ref().expect("counted");
@@ -849,7 +850,11 @@ fn the_history_prior_starts_each_joint_at_its_codes_training_frequency() {
         for k in 0..h {
             let (n, v) = (hist.cases[i * h + k], hist.valid[i * h + k]);
             let p = 1.0 / (1.0 + (-logits[k * 42 + j]).exp());
-            let freq = (v as f32 / n as f32).clamp(1e-3, 1.0 - 1e-3);
+            // The copy's probability, and the frequency shrunk towards it.
+            let sign = if HistoryKey::valid_of(code) { 1.0 } else { -1.0 };
+            let q = 1.0 / (1.0 + (-sign * copy_logit[k]).exp());
+            let m = models::validity_history::PRIOR_PSEUDO_CASES as f32;
+            let freq = ((v as f32 + m * q) / (n as f32 + m)).clamp(1e-3, 1.0 - 1e-3);
             assert!((p - freq).abs() < 1e-4, "joint {j} step {k}: {p} against {freq} ({v}/{n})");
             checked += usize::from(HistoryKey::valid_of(code) != (freq > 0.5));
         }
