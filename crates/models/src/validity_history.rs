@@ -84,7 +84,8 @@ pub fn window_keys(valid: &[f32], len: usize) -> Vec<[u32; JOINTS]> {
     let is_valid = |t: usize, j: usize| valid[t * JOINTS + j] > 0.5;
     let mut run = [0usize; JOINTS];
     let mut prev: [Option<u32>; 2] = [None; 2];
-    let mut latest: [Option<usize>; 2] = [None; 2];
+    // Each hand's latest position with a valid joint, and its count there.
+    let mut latest: [Option<(usize, usize)>; 2] = [None; 2];
     let mut out = vec![[0u32; JOINTS]; len];
     for (t, keys) in out.iter_mut().enumerate() {
         for (j, r) in run.iter_mut().enumerate() {
@@ -94,10 +95,9 @@ pub fn window_keys(valid: &[f32], len: usize) -> Vec<[u32; JOINTS]> {
             let joints = h * HAND_JOINTS..(h + 1) * HAND_JOINTS;
             let count = joints.clone().filter(|&j| is_valid(t, j)).count();
             if count > 0 {
-                latest[h] = Some(t);
+                latest[h] = Some((t, count));
             }
-            let absent = latest[h].map_or(t + 1, |at| t - at);
-            let at_latest = latest[h].map(|at| (at, joints.clone().filter(|&j| is_valid(at, j)).count()));
+            let absent = latest[h].map_or(t + 1, |(at, _)| t - at);
             for j in joints {
                 keys[j] = HistoryKey {
                     valid: is_valid(t, j),
@@ -105,7 +105,7 @@ pub fn window_keys(valid: &[f32], len: usize) -> Vec<[u32; JOINTS]> {
                     count_now: count_bucket(count),
                     count_prev: prev[h],
                     absent,
-                    latest: at_latest.map(|(at, c)| (count_bucket(c), is_valid(at, j))),
+                    latest: latest[h].map(|(at, c)| (count_bucket(c), is_valid(at, j))),
                 }
                 .code();
             }

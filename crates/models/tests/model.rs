@@ -21,6 +21,18 @@ fn tiny_model(cfg: &Exo2EgoPoseConfig, dev: &Device) -> Exo2EgoPose {
     cfg.init(dev).expect("valid tiny config")
 }
 
+/// `model` saved to a checkpoint and loaded into a fresh model of `cfg` (a temporary file
+/// named after `name`, removed afterwards).
+fn reloaded(model: &Exo2EgoPose, cfg: &Exo2EgoPoseConfig, dev: &Device, name: &str) -> Exo2EgoPose {
+    let dir = std::env::temp_dir().join(format!("models-{name}-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).expect("temp dir");
+    let path = dir.join(format!("{name}.safetensors"));
+    models::checkpoint::save(model, &path).expect("save");
+    let loaded = models::checkpoint::load(tiny_model(cfg, dev), &path).expect("load");
+    std::fs::remove_dir_all(&dir).ok();
+    loaded
+}
+
 /// Replaces timesteps > i of a `[batch, time, ...]` tensor by fresh random values.
 /// `batch` with observation gaps: every third joint-position invalid (its coordinates zeroed), and
 /// in the second window joint 0 never seen and the left hand never seen, so that both fallbacks of
@@ -631,11 +643,7 @@ fn exo_tokens_are_standardised_with_the_training_moments_where_the_config_says()
     // The moments are fixed: no gradient reaches them; the checkpoint carries them.
     let fixed = model.exo_mean.as_ref().expect("moments");
     assert!(!fixed.is_require_grad());
-    let dir = std::env::temp_dir().join(format!("models-ub-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).expect("temp dir");
-    let path = dir.join("ub.safetensors");
-    models::checkpoint::save(&model, &path).expect("save");
-    let loaded = models::checkpoint::load(tiny_model(&cfg, &dev), &path).expect("load");
+    let loaded = reloaded(&model, &cfg, &dev, "ub");
     let moments = |m: &Exo2EgoPose| {
         let v = |p: &Option<Param<Tensor<1>>>| {
             p.as_ref().expect("moments").val().into_data().try_to_vec::<f32>().expect("f32")
@@ -644,7 +652,6 @@ fn exo_tokens_are_standardised_with_the_training_moments_where_the_config_says()
     };
     assert_eq!(moments(&loaded), moments(&model));
     assert_eq!(moments(&loaded).0, mean);
-    std::fs::remove_dir_all(&dir).ok();
     // DERM's targets: standardised only with `exo_target_scale = "standardised"`.
     let derm_cfg =
         Exo2EgoPoseConfig { exo_target_scale: ExoScale::Standardised, ..Exo2EgoPoseConfig::tiny() };
@@ -863,14 +870,9 @@ fn the_history_prior_starts_each_joint_at_its_codes_training_frequency() {
     // The prior is fixed and the checkpoint carries it.
     let prior = model.validity_prior.as_ref().expect("prior");
     assert!(!prior.is_require_grad());
-    let dir = std::env::temp_dir().join(format!("models-prior-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).expect("temp dir");
-    let path = dir.join("prior.safetensors");
-    models::checkpoint::save(&model, &path).expect("save");
-    let loaded = models::checkpoint::load(tiny_model(&cfg, &dev), &path).expect("load");
+    let loaded = reloaded(&model, &cfg, &dev, "prior");
     let again = loaded.forward(&batch.inputs, false).expect("forward");
     assert_eq!(max_diff(&again.validity_logits, &out.validity_logits), 0.0);
-    std::fs::remove_dir_all(&dir).ok();
 }
 
 /// With relative positions a frame's observation keys and values do not depend on the frames
